@@ -1,0 +1,28 @@
+"""float64 guard: jaxcal never flips global JAX config at import; entry points call this."""
+
+import jax
+
+X64_MESSAGE = (
+    "jaxcal needs 64-bit JAX: call jax.config.update('jax_enable_x64', True) "
+    "before creating arrays (the jaxcal CLI does this for you)."
+)
+
+
+def require_x64() -> None:
+    """Raise RuntimeError unless jax_enable_x64 is on (bundle adjustment is float64 only)."""
+    if not jax.config.read("jax_enable_x64"):
+        raise RuntimeError(X64_MESSAGE)
+
+
+def enable_x64_and_cache() -> None:
+    """For CLI/examples only: switch x64 on and turn on the persistent compilation cache."""
+    import os
+
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("JAXCAL_CACHE_DIR", os.path.expanduser("~/.cache/jaxcal/jax"))
+    try:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except Exception:  # pragma: no cover - older jax without these options
+        pass

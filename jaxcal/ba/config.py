@@ -1,0 +1,111 @@
+"""What to refine (Refine), how the datum is fixed (Gauge) and how to solve (SolveOptions).
+
+All three are frozen and hashable: they shape the compiled solve (static), so changing them
+recompiles while changing the problem's values does not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+LOSSES = ("trivial", "huber", "cauchy", "soft_l1")
+METHODS = ("lm", "gn", "dogleg")
+LINEAR_SOLVERS = ("auto", "cholesky", "pcg")
+
+
+@dataclasses.dataclass(frozen=True)
+class Refine:
+    """Free parameters. Fixed ones come back bitwise unchanged.
+
+    intrinsics: names of the model parameters to refine in every intrinsic group ("all" for
+        every parameter, () for none), e.g. ("f", "cx", "cy", "k1", "k2", "p1", "p2").
+    fixed_cameras: intrinsic groups held fixed entirely.
+    poses / fixed_images: refine poses (all but `fixed_images`).
+    points / fixed_points: refine tie points (all but `fixed_points`).
+    """
+
+    intrinsics: tuple[str, ...] | Literal["all"] = "all"
+    fixed_cameras: tuple[int, ...] = ()
+    poses: bool = True
+    fixed_images: tuple[int, ...] = ()
+    points: bool = True
+    fixed_points: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        if isinstance(self.intrinsics, list):
+            object.__setattr__(self, "intrinsics", tuple(self.intrinsics))
+        for name in ("fixed_cameras", "fixed_images", "fixed_points"):
+            object.__setattr__(self, name, tuple(int(i) for i in getattr(self, name)))
+
+
+@dataclasses.dataclass(frozen=True)
+class Gauge:
+    """The datum. Never implicit: every solve states one.
+
+    kind:
+      "controlled": GCPs and/or camera-position priors define the datum (>= 3 non-collinear
+          GCPs, or >= 3 non-collinear position priors, or a combination giving 7 DOF);
+          a clear error names the missing constraint otherwise.
+      "first_pose_and_scale": free network; the pose of `image` is fixed and the distance
+          between its centre and `scale_image`'s centre kept (7 DOF removed).
+      "inner": free network with inner constraints (minimum-norm over poses and points).
+    """
+
+    kind: Literal["controlled", "first_pose_and_scale", "inner"] = "controlled"
+    image: int = 0
+    scale_image: int = 1
+
+    @staticmethod
+    def controlled() -> "Gauge":
+        return Gauge("controlled")
+
+    @staticmethod
+    def first_pose_and_scale(image: int = 0, scale_image: int = 1) -> "Gauge":
+        return Gauge("first_pose_and_scale", image, scale_image)
+
+    @staticmethod
+    def inner() -> "Gauge":
+        return Gauge("inner")
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveOptions:
+    """Solver settings (Ceres-like defaults).
+
+    method: "lm" (Levenberg-Marquardt, Marquardt diagonal damping), "gn", "dogleg".
+    loss / loss_scale_px: robust loss on the reprojection error (in sigma-scaled pixels).
+    max_steps: maximum iterations. ftol: stop when |d cost| / cost < ftol on an accepted step.
+    xtol, gtol: step-size and gradient tolerances (Ceres parameter_tolerance, gradient_tolerance).
+    linear_solver: reduced camera system by "cholesky" (dense), "pcg" (Schur-Jacobi PCG),
+        or "auto" (Cholesky up to a size threshold).
+    outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
+        residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
+    covariance: compute posterior intrinsic covariance at the solution.
+    verbose: print one line per iteration (cost, step norm, lambda).
+    """
+
+    method: Literal["lm", "gn", "dogleg"] = "lm"
+    loss: Literal["trivial", "huber", "cauchy", "soft_l1"] = "trivial"
+    loss_scale_px: float = 1.0
+    max_steps: int = 100
+    ftol: float = 1e-6
+    xtol: float = 1e-8
+    gtol: float = 1e-10
+    linear_solver: Literal["auto", "cholesky", "pcg"] = "auto"
+    outlier_sigma: float = 0.0
+    outlier_rounds: int = 0
+    covariance: bool = True
+    verbose: bool = False
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"SolveOptions(method={self.method!r}) must be one of {METHODS}.")
+        if self.loss not in LOSSES:
+            raise ValueError(f"SolveOptions(loss={self.loss!r}) must be one of {LOSSES}.")
+        if self.linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(f"SolveOptions(linear_solver={self.linear_solver!r}) must be one of {LINEAR_SOLVERS}.")
+        if not self.max_steps > 0:
+            raise ValueError(f"SolveOptions(max_steps=...) must be positive, got {self.max_steps}.")
+        if not self.loss_scale_px > 0:
+            raise ValueError(f"SolveOptions(loss_scale_px=...) must be positive, got {self.loss_scale_px}.")

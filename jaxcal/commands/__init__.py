@@ -1,0 +1,1 @@
+"""One module per CLI subcommand (discovered by jaxcal.cli); each defines register(subparsers)."""
