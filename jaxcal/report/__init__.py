@@ -1,0 +1,1 @@
+"""Numbers (metrics), figures (plots) and the Markdown report of simulations and solves."""
