@@ -9,6 +9,11 @@ parameter names in order and two pure single-point functions:
 * ``unproject(params, pixel) -> ray``: pixel -> normalized point on the z = 1 plane (``ray_kind
   == "plane"``) or a unit ray (``ray_kind == "unit"``, fisheye / equirectangular models whose
   domain reaches or exceeds 90 degrees off-axis).
+* optional ``cam_ray(params, pixel) -> unit ray (3,)``; derived from ``unproject`` when absent.
+
+Parameter groups: ``focal_names``, ``principal_point_names``, ``metadata_names`` (fixed image
+size carried in the vector, e.g. EQUIRECTANGULAR's w, h -- never refine these) and the rest,
+``extra_names`` (distortion).
 
 Batching, jit and autodiff are added once for every model in ``_project.py``.
 """
@@ -37,6 +42,12 @@ class CameraModel:
     doc: str = ""
     # initial_params(width, height, focal_px) -> np.ndarray; default: focal(s), centre, zeros.
     initial: Callable | None = dataclasses.field(default=None, repr=False)
+    metadata_names: tuple[str, ...] = ()
+    """Parameters that are fixed metadata (image width/height in px), not estimable."""
+    source: str = "COLMAP"
+    """Where the definition comes from: "COLMAP", "OpenCV", "Metashape", "BAL"."""
+    cam_ray: Callable | None = dataclasses.field(default=None, repr=False)
+    """Optional (params, pixel) -> unit ray (3,); default derived from ``unproject``."""
 
     @property
     def num_params(self) -> int:
@@ -45,7 +56,7 @@ class CameraModel:
     @property
     def extra_names(self) -> tuple[str, ...]:
         """Parameters other than focal lengths and principal point (the distortion)."""
-        skip = set(self.focal_names) | set(self.principal_point_names)
+        skip = set(self.focal_names) | set(self.principal_point_names) | set(self.metadata_names)
         return tuple(n for n in self.param_names if n not in skip)
 
     def index(self, name: str) -> int:
@@ -66,6 +77,8 @@ class CameraModel:
         p = np.zeros(self.num_params)
         for n in self.focal_names:
             p[self.index(n)] = focal_px
+        for n, v in zip(self.metadata_names, (width, height)):
+            p[self.index(n)] = v
         if len(self.principal_point_names) == 2:
             p[self.index(self.principal_point_names[0])] = width / 2.0
             p[self.index(self.principal_point_names[1])] = height / 2.0
