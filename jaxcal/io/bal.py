@@ -55,11 +55,8 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             message names the file, the line and the offending token.
         RuntimeError: JAX is not in 64-bit mode (see `jaxcal.require_x64`).
     """
-    from .._x64 import require_x64
-    from ..ba.problem import BundleProblem
     from ..geometry import so3
 
-    require_x64()
     path = Path(path)
     lines = _read_lines(path)
     nonblank = [i for i, line in enumerate(lines) if line.strip()]
@@ -147,14 +144,12 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
         k = int(nonfinite[0][0])
         raise FormatError(path, obs_rows[k] + 1, f"observation {k} pixel is not finite", obs_lines[k].strip())
 
-    angle_axis = np.ascontiguousarray(cams[:, 0:3])
-    quat_wxyz = np.array(so3.quat_from_axis_angle(angle_axis), dtype=np.float64)
-    translation = np.ascontiguousarray(cams[:, 3:6])
-    intrinsics = np.ascontiguousarray(cams[:, 6:9])
+    problem = problem_from_bal_arrays(cams, points, obs_image, obs_point, obs_pixels)
+    angle_axis, quat_wxyz, translation = problem.meta["bal_angle_axis"], problem.quat_wxyz, problem.translation
 
     if points_behind not in ("error", "drop", "keep"):
         raise ValueError(f"read_bal(points_behind={points_behind!r}) must be 'error', 'drop' or 'keep'.")
-    meta = {"format": "BAL", "source": str(path), "bal_angle_axis": angle_axis, "bal_quat_wxyz": quat_wxyz.copy()}
+    meta = dict(problem.meta, source=str(path))
     if points_behind != "keep":
         p_cam = np.asarray(so3.quat_rotate(quat_wxyz[obs_image], points[obs_point])) + translation[obs_image]
         in_front = p_cam[:, 2] < 0.0  # BAL cameras look down -z
@@ -181,18 +176,59 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
                               f"(read_bal(..., points_behind='drop'), jaxcal adjust --points-behind drop)",
                               " ".join(repr(float(v)) for v in points[j]))
 
+    return problem.replace(points=np.ascontiguousarray(points), obs_pixels=obs_pixels, obs_image=obs_image,
+                           obs_point=obs_point, meta=meta)
+
+
+def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
+    """BundleProblem (model "BAL") from BAL arrays, without any file.
+
+    Args:
+        cameras: (n_cam, 9) angle-axis r (rad), translation t, f (px), k1, k2 per camera.
+        points: (n_pt, 3) world points. camera_index, point_index: (n_obs,) ints.
+        pixels: (n_obs, 2) observed BAL pixels (origin at the image centre, y up).
+    """
+    from .._x64 import require_x64
+    from ..ba.problem import BundleProblem
+    from ..geometry import so3
+
+    require_x64()
+    cameras = np.asarray(cameras, dtype=np.float64)
+    angle_axis = np.ascontiguousarray(cameras[:, 0:3])
+    quat_wxyz = np.array(so3.quat_from_axis_angle(angle_axis), dtype=np.float64)
     return BundleProblem(
         model="BAL",
-        intrinsics=intrinsics,
-        image_camera=np.arange(n_cam, dtype=np.int64),
+        intrinsics=np.ascontiguousarray(cameras[:, 6:9]),
+        image_camera=np.arange(len(cameras), dtype=np.int64),
         quat_wxyz=quat_wxyz,
-        translation=translation,
-        points=np.ascontiguousarray(points),
-        obs_pixels=obs_pixels,
-        obs_image=obs_image,
-        obs_point=obs_point,
-        meta=meta,
+        translation=np.ascontiguousarray(cameras[:, 3:6]),
+        points=np.ascontiguousarray(points, dtype=np.float64),
+        obs_pixels=np.ascontiguousarray(pixels, dtype=np.float64),
+        obs_image=np.asarray(camera_index, dtype=np.int64),
+        obs_point=np.asarray(point_index, dtype=np.int64),
+        meta={"format": "BAL", "bal_angle_axis": angle_axis, "bal_quat_wxyz": quat_wxyz.copy()},
     )
+
+
+def bal_arrays_from_problem(problem) -> dict:
+    """The inverse of `problem_from_bal_arrays`: dict of cameras (n_img, 9), points,
+    camera_index, point_index, pixels (see `write_bal` for how rotations are converted)."""
+    from ..geometry import so3
+
+    if problem.model != "BAL":
+        raise ValueError(f"BAL files hold the 'BAL' (Snavely) camera model only, got "
+                         f"model {problem.model!r}; write this problem in its own format instead.")
+    quat = np.asarray(problem.quat_wxyz, dtype=np.float64)
+    angle_axis = np.array(so3.axis_angle_from_quat(quat), dtype=np.float64)
+    aa0, q0 = problem.meta.get("bal_angle_axis"), problem.meta.get("bal_quat_wxyz")
+    if aa0 is not None and q0 is not None and np.shape(q0) == quat.shape:
+        same = np.all(np.asarray(q0) == quat, axis=1)
+        angle_axis[same] = np.asarray(aa0)[same]
+    intr = np.asarray(problem.intrinsics, dtype=np.float64)[np.asarray(problem.image_camera)]
+    cams = np.concatenate([angle_axis, np.asarray(problem.translation, dtype=np.float64), intr], axis=1)
+    return {"cameras": cams, "points": np.asarray(problem.points, dtype=np.float64),
+            "camera_index": np.asarray(problem.obs_image), "point_index": np.asarray(problem.obs_point),
+            "pixels": np.asarray(problem.obs_pixels, dtype=np.float64)}
 
 
 def write_bal(path: str | os.PathLike, problem) -> None:
@@ -207,21 +243,9 @@ def write_bal(path: str | os.PathLike, problem) -> None:
     Raises:
         ValueError: the problem's model is not "BAL".
     """
-    from ..geometry import so3
-
-    if problem.model != "BAL":
-        raise ValueError(f"write_bal: BAL files hold the 'BAL' (Snavely) camera model only, got "
-                         f"model {problem.model!r}; write this problem in its own format instead.")
+    arrays = bal_arrays_from_problem(problem)
+    cams = arrays["cameras"]
     n_img, n_pt, n_obs = problem.num_images, problem.num_points, problem.num_observations
-    quat = np.asarray(problem.quat_wxyz, dtype=np.float64)
-    angle_axis = np.array(so3.axis_angle_from_quat(quat), dtype=np.float64)
-    aa0, q0 = problem.meta.get("bal_angle_axis"), problem.meta.get("bal_quat_wxyz")
-    if aa0 is not None and q0 is not None and np.shape(q0) == quat.shape:
-        same = np.all(np.asarray(q0) == quat, axis=1)
-        angle_axis[same] = np.asarray(aa0)[same]
-    intr = np.asarray(problem.intrinsics, dtype=np.float64)[np.asarray(problem.image_camera)]
-    cams = np.concatenate([angle_axis, np.asarray(problem.translation, dtype=np.float64), intr], axis=1)
-
     out = [f"{n_img} {n_pt} {n_obs}\n"]
     px = np.asarray(problem.obs_pixels, dtype=np.float64).tolist()
     out.extend(f"{c} {p} {x!r} {y!r}\n" for c, p, (x, y) in
