@@ -1,0 +1,40 @@
+"""Human-readable summary.txt of an adjustment (from the report.json dict of `jaxcal adjust`)."""
+
+from __future__ import annotations
+
+
+def _g(v, fmt=".6g", unit=""):
+    return "n/a" if v is None else f"{v:{fmt}}{unit}"
+
+
+def format_summary(report: dict, solver_full: str = "") -> str:
+    """A few aligned lines (sizes, costs in px^2, RMS in px, termination, timings, settings),
+    then the solver's own full summary text when given."""
+    inp, st = report.get("input", {}), report.get("settings", {})
+    ic, fc = report.get("initial_cost"), report.get("final_cost")
+    decrease = "n/a" if not ic or fc is None else f"{100 * (1 - fc / ic):.4g} %"
+    rows = [
+        ("input", f"{inp.get('path')} ({inp.get('format')}, model {inp.get('model')})"),
+        ("images / cameras", f"{report.get('num_images')} images, {report.get('num_cameras')} intrinsic groups"),
+        ("points / observations", f"{report.get('num_points')} points, {report.get('num_observations')} observations"),
+        ("initial cost", f"{_g(ic, '.10g')} px^2  (0.5 * sum of squared weighted residuals)"),
+        ("final cost", f"{_g(fc, '.10g')} px^2  (decrease {decrease})"),
+        ("RMS reprojection error", _g(report.get("rms_px"), ".4f", " px")),
+        ("iterations", str(report.get("iterations"))),
+        ("termination", f"{report.get('termination')}  {report.get('termination_message', '')}".rstrip()),
+        ("time", f"compile {_g(report.get('compile_time_s'), '.2f', ' s')}, "
+                 f"solve {_g(report.get('solve_time_s'), '.2f', ' s')}"),
+        ("refined intrinsics", str(st.get("refine_intrinsics"))),
+        ("gauge", str(st.get("gauge"))),
+        ("loss", f"{st.get('loss')} (scale {st.get('loss_scale_px')} px)"),
+        ("linear solver", str(st.get("linear_solver"))),
+    ]
+    if st.get("calibration"):
+        rows.append(("calibration", f"{st['calibration']['path']} ({st['calibration']['mode']})"))
+    for note in inp.get("notes") or []:
+        rows.append(("note", note))
+    width = max(len(k) for k, _ in rows)
+    text = "jaxcal adjust summary\n\n" + "\n".join(f"{k:<{width}}  {v}" for k, v in rows) + "\n"
+    if solver_full:
+        text += "\nSolver report\n\n" + solver_full.rstrip() + "\n"
+    return text
