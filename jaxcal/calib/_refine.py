@@ -1,0 +1,280 @@
+"""Refinement of a planar-target calibration: board points fixed, one pose per view, one
+intrinsic group.
+
+Two engines share one interface (`refine(...) -> Refined`):
+
+* ``"ba"``: the jaxcal bundle adjuster, `jaxcal.ba.solve` on a BundleProblem whose points are
+  the board corners held fixed (``Refine(points=False)``, ``Gauge.controlled()``: the fixed
+  points are the datum).
+* ``"dense"``: a small dense Levenberg-Marquardt in this module (jacfwd Jacobian, Marquardt
+  damping, numpy normal equations), used for pose-only resection (hold-out validation) and as
+  the fallback while ``jaxcal.ba.solve`` is unavailable.
+
+Both report the covariance as OpenCV's calibrateCameraExtended does:
+sigma0^2 = sum r^2 / (n_residuals - n_free) with n_free = free intrinsics + 6 per view, and
+Cov = sigma0^2 (J^T J)^-1 over all free parameters, intrinsic block taken.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..camera import cam_from_img, get_model, img_from_cam
+from ..geometry import so3
+
+
+@dataclasses.dataclass
+class Refined:
+    params: np.ndarray  # (num_params,)
+    rotation: np.ndarray  # (n_img, 3, 3) cam_from_board
+    translation: np.ndarray  # (n_img, 3)
+    residuals: np.ndarray  # (n_obs, 2) projected - observed, px (unweighted)
+    covariance: np.ndarray | None  # (num_params, num_params), zero rows/cols for fixed
+    sigma0: float
+    iterations: int
+    termination: str
+    solve_time_s: float
+    compile_time_s: float
+    engine: str
+
+
+def ba_available() -> bool:
+    """True once `jaxcal.ba.solve` exists (the BA engineer's solver)."""
+    try:
+        from .. import ba
+    except Exception:  # pragma: no cover
+        return False
+    return hasattr(ba, "solve")
+
+
+# ----------------------------------------------------------------------------- projections
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _project(model, params, rotation, translation, points, obs_image):
+    pc = jnp.einsum("nij,nj->ni", rotation[obs_image], points) + translation[obs_image]
+    uv, valid = img_from_cam(model, params, pc)
+    return uv, valid
+
+
+def project_views(model, params, rotation, translation, points, obs_image):
+    """Pixels (n_obs, 2) and validity of board `points` (n_obs, 3) seen from poses
+    cam_from_board (`rotation` (n_img, 3, 3), `translation` (n_img, 3))."""
+    uv, valid = _project(get_model(model), jnp.asarray(params), jnp.asarray(rotation),
+                         jnp.asarray(translation), jnp.asarray(points), jnp.asarray(obs_image))
+    return np.asarray(uv), np.asarray(valid)
+
+
+_unproject_jit = jax.jit(cam_from_img, static_argnums=0)
+
+
+def unproject(model, params, pixels) -> np.ndarray:
+    """`cam_from_img` for many pixels, jitted; inputs padded to a power of two (>= 64) so
+    that views with different point counts share a compilation."""
+    pixels = np.asarray(pixels, np.float64).reshape(-1, 2)
+    n = len(pixels)
+    size = max(64, 1 << max(n - 1, 1).bit_length())
+    pad = np.zeros((size, 2))
+    pad[:n] = pixels
+    if n:
+        pad[n:] = pixels[0]
+    out = _unproject_jit(get_model(model), jnp.asarray(params, jnp.float64), jnp.asarray(pad))
+    return np.asarray(out)[:n]
+
+
+# ----------------------------------------------------------------------------- dense engine
+
+
+def _residual_fn(model):
+    def f(free_vals, dtheta, dt, base, free_idx, R0, t0, points, obs_image, obs, w):
+        params = base.at[free_idx].set(base[free_idx] + free_vals)
+        R = so3.exp(dtheta) @ R0  # left increment about the current rotation
+        t = t0 + dt
+        pc = jnp.einsum("nij,nj->ni", R[obs_image], points) + t[obs_image]
+        uv, valid = img_from_cam(model, params, pc)
+        return ((uv - obs) * (w * valid)[:, None]).ravel()
+
+    return f
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _linearize(model, base, free_idx, R0, t0, points, obs_image, obs, w):
+    f = _residual_fn(model)
+    n_img = R0.shape[0]
+    z = (jnp.zeros(free_idx.shape, base.dtype), jnp.zeros((n_img, 3), base.dtype),
+         jnp.zeros((n_img, 3), base.dtype))
+    args = (base, free_idx, R0, t0, points, obs_image, obs, w)
+    r = f(*z, *args)
+    Ji, Jr, Jt = jax.jacfwd(f, argnums=(0, 1, 2))(*z, *args)
+    m = r.shape[0]
+    # column order: intrinsics, then per image (rotation 3, translation 3)
+    Jp = jnp.concatenate([Jr.reshape(m, n_img, 3), Jt.reshape(m, n_img, 3)], -1).reshape(m, -1)
+    return r, jnp.concatenate([Ji, Jp], 1)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _cost_at(model, step_i, step_r, step_t, base, free_idx, R0, t0, points, obs_image, obs, w):
+    r = _residual_fn(model)(step_i, step_r, step_t, base, free_idx, R0, t0, points, obs_image, obs, w)
+    return jnp.sum(r * r)
+
+
+def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs_pixels, *,
+                 free=None, weights=None, max_steps: int = 100, covariance: bool = True) -> Refined:
+    """Dense LM over free intrinsics and all poses (board points fixed).
+
+    free: boolean mask (num_params,) of intrinsics to refine (None: all). weights: (n_obs,)
+    residual weights (1 / sigma_px; None: 1).
+    """
+    model = get_model(model)
+    t_start = time.perf_counter()
+    base = jnp.asarray(params0, jnp.float64)
+    free = np.ones(model.num_params, bool) if free is None else np.asarray(free, bool)
+    free_idx = jnp.asarray(np.flatnonzero(free), jnp.int32)
+    R = jnp.asarray(rotation0, jnp.float64)
+    t = jnp.asarray(translation0, jnp.float64)
+    n_img = R.shape[0]
+    pts = jnp.asarray(points, jnp.float64)
+    oi = jnp.asarray(obs_image, jnp.int32)
+    obs = jnp.asarray(obs_pixels, jnp.float64)
+    w = jnp.ones(len(obs)) if weights is None else jnp.asarray(weights, jnp.float64)
+    n_free_i = int(free.sum())
+    lam = 1e-4
+    termination, it = "max_steps", 0
+    compile_time = None
+    r, J = _linearize(model, base, free_idx, R, t, pts, oi, obs, w)
+    cost = float(jnp.sum(r * r))
+    compile_time = time.perf_counter() - t_start
+    for it in range(1, max_steps + 1):
+        Jn, rn = np.asarray(J), np.asarray(r)
+        A = Jn.T @ Jn
+        g = Jn.T @ rn
+        D = np.clip(np.diag(A), 1e-12, None)
+        accepted = False
+        for _ in range(20):
+            try:
+                dx = -np.linalg.solve(A + lam * np.diag(D), g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            di = dx[:n_free_i]
+            dp = dx[n_free_i:].reshape(n_img, 6)
+            new_cost = float(_cost_at(model, jnp.asarray(di), jnp.asarray(dp[:, :3]),
+                                      jnp.asarray(dp[:, 3:]), base, free_idx, R, t, pts, oi, obs, w))
+            predicted = -(g @ dx) * 2 - dx @ A @ dx
+            if np.isfinite(new_cost) and new_cost < cost:
+                accepted = True
+                break
+            lam *= 10
+        if not accepted:
+            termination = "converged" if cost < np.inf else "diverged"
+            break
+        base = base.at[free_idx].add(jnp.asarray(di))
+        R = so3.exp(jnp.asarray(dp[:, :3])) @ R
+        t = t + jnp.asarray(dp[:, 3:])
+        rel = (cost - new_cost) / max(cost, np.finfo(np.float64).tiny)
+        ratio = (cost - new_cost) / max(predicted, np.finfo(np.float64).tiny)
+        lam = max(lam * (0.3 if ratio > 0.75 else 1.0), 1e-12)
+        cost = new_cost
+        r, J = _linearize(model, base, free_idx, R, t, pts, oi, obs, w)
+        if rel < 1e-14 or np.max(np.abs(dx)) < 1e-13:
+            termination = "converged"
+            break
+    params = np.asarray(base)
+    Rn, tn = np.asarray(R), np.asarray(t)
+    uv, _ = project_views(model, params, Rn, tn, pts, oi)
+    res = uv - np.asarray(obs)
+    cov, sigma0 = None, float("nan")
+    n_res = 2 * len(obs)
+    n_par = n_free_i + 6 * n_img
+    if n_res > n_par:
+        rn = np.asarray(r)
+        sigma0 = float(np.sqrt(rn @ rn / (n_res - n_par)))
+    if covariance and n_res > n_par:
+        Jn = np.asarray(J)
+        full = np.linalg.pinv(Jn.T @ Jn) * sigma0**2
+        cov = np.zeros((model.num_params, model.num_params))
+        idx = np.flatnonzero(free)
+        cov[np.ix_(idx, idx)] = full[:n_free_i, :n_free_i]
+    return Refined(params, Rn, tn, res, cov, sigma0, it, termination,
+                   time.perf_counter() - t_start - compile_time, compile_time, "dense")
+
+
+# ----------------------------------------------------------------------------- BA engine
+
+
+def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pixels, *,
+              free=None, weights=None, max_steps: int = 100, covariance: bool = True,
+              image_names=None, size=None) -> Refined:
+    """The same refinement through `jaxcal.ba.solve` (board points fixed, controlled gauge)."""
+    from .. import ba
+
+    model = get_model(model)
+    t_start = time.perf_counter()
+    free = np.ones(model.num_params, bool) if free is None else np.asarray(free, bool)
+    names = tuple(n for n, f in zip(model.param_names, free) if f)
+    n_img = len(rotation0)
+    # Points: one per observation row would duplicate; the board's distinct points are enough
+    # (several views see the same corner id), but a per-observation copy keeps indices simple
+    # and all points are fixed anyway.
+    quat = np.asarray(so3.quat_from_matrix(jnp.asarray(rotation0)))
+    w = np.ones(len(obs_pixels)) if weights is None else np.asarray(weights, np.float64)
+    uniq, inverse = np.unique(np.round(np.asarray(points), 12), axis=0, return_inverse=True)
+    problem = ba.BundleProblem(
+        model=model.name,
+        intrinsics=np.asarray(params0, np.float64)[None],
+        image_camera=np.zeros(n_img, np.int64),
+        quat_wxyz=quat,
+        translation=np.asarray(translation0, np.float64),
+        points=uniq.astype(np.float64),
+        obs_pixels=np.asarray(obs_pixels, np.float64),
+        obs_image=np.asarray(obs_image, np.int64),
+        obs_point=np.asarray(inverse, np.int64).ravel(),
+        obs_sigma_px=1.0 / w,
+        image_names=tuple(image_names) if image_names is not None else None,
+        camera_sizes=None if size is None else np.array([size], np.int64),
+    )
+    result = ba.solve(problem, refine=ba.Refine(intrinsics=names, points=False),
+                      gauge=ba.Gauge.controlled(),
+                      options=ba.SolveOptions(max_steps=max_steps, covariance=covariance),
+                      throw=False)
+    out = result.problem
+    params = np.asarray(out.intrinsics[0], np.float64)
+    R = np.asarray(so3.matrix_from_quat(jnp.asarray(out.quat_wxyz)))
+    t = np.asarray(out.translation, np.float64)
+    uv, _ = project_views(model, params, R, t, points, obs_image)
+    res = uv - np.asarray(obs_pixels)
+    s = result.summary
+    cov = None
+    if covariance and getattr(result, "intrinsics_report", None):
+        rep = result.intrinsics_report[0]
+        rep = rep if isinstance(rep, dict) else dataclasses.asdict(rep) if dataclasses.is_dataclass(rep) else vars(rep)
+        rnames = list(rep["names"])
+        sig = np.asarray(rep["sigma"], np.float64)
+        corr = np.asarray(rep["correlation"], np.float64)
+        cov = np.zeros((model.num_params, model.num_params))
+        idx = [model.index(n) for n in rnames]
+        cov[np.ix_(idx, idx)] = corr * np.outer(sig, sig)
+    total = time.perf_counter() - t_start
+    compile_s = float(getattr(s, "compile_time_s", 0.0) or 0.0)
+    return Refined(params, R, t, res, cov, float(getattr(s, "sigma0", np.nan)),
+                   int(getattr(s, "iterations", 0)), str(getattr(s, "termination", "")),
+                   float(getattr(s, "solve_time_s", total - compile_s)), compile_s, "ba")
+
+
+def refine(engine: str, *args, **kwargs) -> Refined:
+    """Dispatch to `refine_ba` ("ba"), `refine_dense` ("dense") or "auto" (ba when available)."""
+    if engine == "auto":
+        engine = "ba" if ba_available() else "dense"
+    if engine == "ba":
+        return refine_ba(*args, **kwargs)
+    if engine == "dense":
+        kwargs.pop("image_names", None)
+        kwargs.pop("size", None)
+        return refine_dense(*args, **kwargs)
+    raise ValueError(f"refine(engine={engine!r}) must be 'auto', 'ba' or 'dense'.")
