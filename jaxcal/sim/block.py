@@ -70,6 +70,9 @@ class CameraSpec:
 
         model = get_model(self.model)
         vals = self.values()
+        if self.model == "METASHAPE_FRAME":  # offsets from the centre, p1/p2 swapped
+            vals.update(cx=self.cx_offset_px, cy=self.cy_offset_px, p1=self.p2, p2=self.p1,
+                        width=float(self.width_px), height=float(self.height_px))
         p = np.zeros(model.num_params)
         for i, name in enumerate(model.param_names):
             p[i] = vals.get(name, 0.0)

@@ -1,0 +1,270 @@
+"""Dome-effect experiments: scenarios (block + control + calibration mode), one runner, metrics.
+
+Calibration modes (all solved by `jaxcal.ba` under `Gauge.controlled()`):
+  "self"          (a) on-the-job self-calibration, `refine` free, started from the nominal
+                  camera (EXIF focal length, centred principal point, zero distortion);
+  "precal_fixed"  (b) pre-calibration held fixed (from a simulated checkerboard session
+                  calibrated with jaxcal, optionally with a relative focal error, e.g. drift);
+  "precal_prior"  (c) pre-calibration as a weighted prior (its posterior covariance times
+                  `prior_scale`^2), self-calibration of `refine` on top;
+  "dk1_fixed"     (d) the true camera with k1 + dk1, held fixed: the dome law;
+  "truth_fixed"   the true camera held fixed (reference).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..report import metrics as M
+from .block import BlockDesign, NoiseSpec, SimBlock, draw_noise, make_problem, simulate_block
+from .precal import CheckerboardSession, PreCalibration, simulate_precalibration
+
+MODES = ("self", "precal_fixed", "precal_prior", "dk1_fixed", "truth_fixed")
+
+_REFINE = {
+    "FULL_OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2"),
+    "OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"),
+    "METASHAPE_FRAME": ("f", "cx", "cy", "k1", "k2", "k3", "p1", "p2"),
+}
+
+
+def default_refine(model: str) -> tuple[str, ...]:
+    """Parameters a UAV self-calibration usually frees for `model` (focal, principal point,
+    k1-k3, p1, p2 where the model has them)."""
+    if model in _REFINE:
+        return _REFINE[model]
+    from ..camera import get_model
+
+    m = get_model(model)
+    return tuple(n for n in m.param_names if n in ("f", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2"))
+
+
+def focal_name(model: str) -> str:
+    from ..camera import get_model
+
+    return get_model(model).focal_names[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One experiment: a block design, noise and control, and a calibration mode (see module).
+
+    refine: intrinsics free in "self"/"precal_prior" (None: `default_refine(model)`).
+    dk1: k1 error for "dk1_fixed". precal_focal_error: relative focal error of the
+    pre-calibration (0.004 = +0.4 %). prior_scale: inflation of the pre-calibration sigma.
+    use_gcp: GCP priors on (False: GCPs are plain tie points). trials: Monte Carlo trials
+    (independent noise; trial 0 is also solved with full covariance).
+    """
+
+    name: str
+    description: str = ""
+    design: BlockDesign = BlockDesign()
+    noise: NoiseSpec = NoiseSpec()
+    calibration: str = "self"
+    refine: tuple[str, ...] | None = None
+    dk1: float = 0.0
+    precal_focal_error: float = 0.0
+    prior_scale: float = 1.0
+    use_gcp: bool = True
+    trials: int = 1
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.calibration not in MODES:
+            raise ValueError(f"Scenario {self.name!r}: calibration={self.calibration!r} must be one of {MODES}.")
+        if self.trials < 1:
+            raise ValueError(f"Scenario {self.name!r}: trials must be >= 1, got {self.trials}.")
+        if self.refine is not None:
+            object.__setattr__(self, "refine", tuple(self.refine))
+
+    @property
+    def model(self) -> str:
+        return self.design.camera.model
+
+    def free_names(self) -> tuple[str, ...]:
+        if self.calibration in ("self", "precal_prior"):
+            return self.refine if self.refine is not None else default_refine(self.model)
+        return ()
+
+    def replace(self, **kw) -> "Scenario":
+        return dataclasses.replace(self, **kw)
+
+
+@dataclasses.dataclass(eq=False)
+class ScenarioResult:
+    """Metrics (JSON-able dict), trial-0 check-point errors (for plots), the block."""
+
+    scenario: Scenario
+    metrics: dict
+    check_errors: np.ndarray  # (n_chk, 3) trial 0, est - true (m)
+    block: SimBlock
+    trial_metrics: list
+
+
+_BLOCKS: dict = {}
+
+
+def get_block(design: BlockDesign) -> SimBlock:
+    """simulate_block with a small cache (designs are frozen/hashable)."""
+    if design not in _BLOCKS:
+        if len(_BLOCKS) > 16:
+            _BLOCKS.clear()
+        _BLOCKS[design] = simulate_block(design)
+    return _BLOCKS[design]
+
+
+def _nominal_intrinsics(block: SimBlock) -> np.ndarray:
+    """What a user starts self-calibration from: EXIF focal length, image-centre principal
+    point, zero distortion."""
+    from ..camera import get_model
+
+    cam = block.design.camera
+    m = get_model(block.model)
+    return m.initial_params(cam.width_px, cam.height_px, cam.focal_mm / cam.pixel_pitch_mm)
+
+
+def scenario_inputs(sc: Scenario, block: SimBlock, precal: PreCalibration | None):
+    """(initial/fixed intrinsics, intrinsic prior or None) for the scenario's mode."""
+    from ..camera import get_model
+
+    m = get_model(sc.model)
+    truth = block.intrinsics
+    if sc.calibration == "self":
+        return _nominal_intrinsics(block), None
+    if sc.calibration == "truth_fixed":
+        return truth.copy(), None
+    if sc.calibration == "dk1_fixed":
+        p = truth.copy()
+        p[m.index("k1")] += sc.dk1
+        return p, None
+    if precal is None:
+        raise ValueError(f"Scenario {sc.name!r} ({sc.calibration}) needs a pre-calibration.")
+    pc = precal.with_focal_error(sc.precal_focal_error, sc.model) if sc.precal_focal_error else precal
+    if sc.calibration == "precal_fixed":
+        return pc.params.copy(), None
+    cov = pc.cov_full * sc.prior_scale**2
+    # parameters free now but not estimated in the lab get a weak prior (keeps cov invertible)
+    for n in sc.free_names():
+        i = m.index(n)
+        if cov[i, i] <= 0:
+            cov[i, i] = (1e3 if n in m.focal_names + m.principal_point_names else 1.0) ** 2
+    return pc.params.copy(), (pc.params.copy(), cov)
+
+
+def evaluate(block: SimBlock, intrinsics, check_xyz_est) -> tuple[dict, np.ndarray]:
+    """Check-point metrics of one adjusted block: RMSE, mean Z error, dome fit, intrinsics
+    error (estimated - true). Returns (dict, (n_chk, 3) errors est - true)."""
+    from ..camera import get_model
+
+    X = np.asarray(check_xyz_est, float)
+    err = X - block.check_xyz
+    out = M.checkpoint_errors(X, block.check_xyz)
+    out.update(M.dome_metrics(block.check_xyz, err[:, 2], block.design.width_m, block.design.height_m))
+    m = get_model(block.model)
+    meta = set(getattr(m, "metadata_names", ()))
+    out["intrinsics_error"] = {n: float(intrinsics[i] - block.intrinsics[i])
+                               for i, n in enumerate(m.param_names) if n not in meta}
+    return out, err
+
+
+def checkpoint_triangulator(block: SimBlock):
+    """jit-compiled (intrinsics, quat, trans, check_pixels) -> check XYZ for this block."""
+    import jax
+    import jax.numpy as jnp
+
+    from ._triangulate import triangulate_points
+
+    img, pt = jnp.asarray(block.check_obs_image), jnp.asarray(block.check_obs_point)
+    x0 = jnp.asarray(block.check_xyz)
+
+    @jax.jit
+    def tri(intr, quat, trans, pix):
+        return triangulate_points(block.model, intr, quat, trans, pix, img, pt, x0)
+
+    return tri
+
+
+def _corr(names, cov, a, b):
+    if a not in names or b not in names:
+        return None
+    c = M.correlation_from_cov(cov)
+    return float(c[names.index(a), names.index(b)])
+
+
+def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress=None,
+                 monte_carlo: bool = True) -> ScenarioResult:
+    """Simulate, adjust and evaluate one scenario; trials > 1 adds a vmapped Monte Carlo."""
+    from ._solve import solve_problem
+
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    block = get_block(sc.design)
+    intr0, prior = scenario_inputs(sc, block, precal)
+    names = sc.free_names()
+    draws0 = draw_noise(block, sc.noise, [sc.seed, 0])
+    problem = make_problem(block, sc.noise, draws=draws0, intrinsics=intr0, intrinsic_prior=prior,
+                           gcp=sc.use_gcp)
+    out = solve_problem(problem, names, point_cov_idx=block.check_twin_point)
+    tri = checkpoint_triangulator(block)
+    import jax.numpy as jnp
+
+    X = tri(jnp.asarray(out.intrinsics), jnp.asarray(out.quat_wxyz), jnp.asarray(out.translation),
+            jnp.asarray(problem.check_obs_pixels))
+    met, err = evaluate(block, out.intrinsics, X)
+    fn = focal_name(sc.model)
+    met.update(
+        name=sc.name, description=sc.description, calibration=sc.calibration,
+        num_images=block.num_images, num_oblique=block.image_group.count("oblique"),
+        num_points=block.num_points, num_observations=block.num_observations,
+        num_gcps=len(block.gcp_point) if sc.use_gcp else 0,
+        position_sigma_m=sc.noise.position_sigma_m, width_m=sc.design.width_m,
+        height_m=sc.design.height_m, rms_px=out.rms_px, termination=out.termination,
+        iterations=out.iterations, sigma0=out.sigma0,
+        corr_f_k1=_corr(out.cov_names, out.intrinsic_cov, fn, "k1"),
+        corr_k1_k2=_corr(out.cov_names, out.intrinsic_cov, "k1", "k2"),
+        corr_k1_k3=_corr(out.cov_names, out.intrinsic_cov, "k1", "k3"),
+        corr_cx_p1=_corr(out.cov_names, out.intrinsic_cov, "cx", "p1"),
+        intrinsics_sigma=({n: float(np.sqrt(out.intrinsic_cov[i, i])) for i, n in enumerate(out.cov_names)}
+                          if len(out.cov_names) else {}),
+        dk1=sc.dk1 if sc.calibration == "dk1_fixed" else None,
+    )
+    if out.point_cov is not None and len(out.point_cov):
+        sz = np.sqrt(out.point_cov[:, 2, 2])
+        met["z_sigma_posterior_m"] = float(np.sqrt(np.mean(sz**2)))
+        met["xy_sigma_posterior_m"] = float(np.sqrt(np.mean(out.point_cov[:, 0, 0] + out.point_cov[:, 1, 1])))
+    trial_metrics = [dict(met)]
+    if sc.trials > 1 and monte_carlo:
+        from .montecarlo import run_trials
+
+        say(f"  {sc.name}: Monte Carlo, {sc.trials} trials")
+        mc = run_trials(block, sc, intr0, prior, names, sc.trials, triangulate=tri)
+        trial_metrics = mc["trials"]
+        met["monte_carlo"] = mc["summary"]
+        # pooled over trials: the expected accuracy of this configuration
+        met["z_rmse_m"] = mc["summary"]["z_rmse_m"]["pooled"]
+        met["xy_rmse_m"] = mc["summary"]["xy_rmse_m"]["pooled"]
+    met["time_s"] = time.perf_counter() - t0
+    say(f"  {sc.name}: Z RMSE {1000 * met['z_rmse_m']:.1f} mm, dome {1000 * met['dome_amplitude_m']:+.1f} mm "
+        f"({met['dome_shape']}), {met['time_s']:.1f} s")
+    return ScenarioResult(scenario=sc, metrics=met, check_errors=err, block=block,
+                          trial_metrics=trial_metrics)
+
+
+def precalibrate(design: BlockDesign, refine: tuple[str, ...] | None = None,
+                 session: CheckerboardSession = CheckerboardSession()) -> PreCalibration:
+    """The lab pre-calibration of the design's camera (simulated checkerboard session)."""
+    names = refine if refine is not None else default_refine(design.camera.model)
+    return simulate_precalibration(design.camera, names, session)
+
+
+def dome_law_entry(res: ScenarioResult) -> dict:
+    """{"dk1", "width_m", "height_m", "predicted_m", "measured_m"} of a dk1_fixed result."""
+    sc = res.scenario
+    pred = M.predicted_dome_m(sc.dk1, sc.design.width_m, sc.design.height_m)
+    meas = res.metrics["dome_amplitude_m"]
+    return {"dk1": sc.dk1, "width_m": sc.design.width_m, "height_m": sc.design.height_m,
+            "predicted_m": pred, "measured_m": meas,
+            "ratio": meas / pred if pred else None, "name": sc.name}
