@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..report import metrics as M
+from .terrain import Terrain
 from .block import BlockDesign, NoiseSpec, SimBlock, draw_noise, make_problem, simulate_block
 from .precal import CheckerboardSession, PreCalibration, simulate_precalibration
 
@@ -268,3 +269,157 @@ def dome_law_entry(res: ScenarioResult) -> dict:
     return {"dk1": sc.dk1, "width_m": sc.design.width_m, "height_m": sc.design.height_m,
             "predicted_m": pred, "measured_m": meas,
             "ratio": meas / pred if pred else None, "name": sc.name}
+
+
+# ----------------------------------------------------------------------------- suites
+
+
+@dataclasses.dataclass(frozen=True)
+class Suite:
+    """A set of scenarios compared on one report, plus dome-law checks (dk1_fixed scenarios)
+    and the lab session used by pre-calibration scenarios."""
+
+    title: str
+    scenarios: tuple[Scenario, ...]
+    dome_law: tuple[Scenario, ...] = ()
+    session: CheckerboardSession = CheckerboardSession()
+    description: str = ""
+
+
+def demo_suite(quick: bool = False) -> Suite:
+    """The standard comparison of `jaxcal demo` on one default block.
+
+    Block: 200 x 200 m at 100 m (20 MP 1-inch camera, 75/60 % overlap, 45 nadir images),
+    gently undulating terrain, 4 corner GCPs and standalone GNSS (3 m) as the weak control,
+    0.5 px image noise. quick: fewer tie points, one trial per scenario, one dome-law geometry.
+    """
+    terrain = Terrain(kind="undulating", amplitude_m=4.0, wavelength_m=260.0)
+    base = BlockDesign(width_m=200.0, length_m=200.0, height_m=100.0, terrain=terrain,
+                       num_tie_points=700 if quick else 1200, gcp_layout="corners",
+                       check_per_side=6)
+    weak = NoiseSpec(sigma_px=0.5, position_sigma_m=3.0)
+    rtk = NoiseSpec(sigma_px=0.5, position_sigma_m=0.025)
+    trials = 1 if quick else 6
+    obl = base.replace(oblique_every=4, oblique_tilt_deg=30.0)
+    cross = base.replace(cross_strips=2)
+    S = Scenario
+    scen = (
+        S("nadir_selfcal", "nadir block, self-calibration, corner GCPs + GNSS", base, weak, "self", trials=trials),
+        S("precal_fixed", "nadir block, lab pre-calibration held fixed", base, weak, "precal_fixed", trials=trials),
+        S("precal_prior", "nadir block, pre-calibration as prior (sigma x3) + self-cal", base, weak,
+          "precal_prior", prior_scale=3.0, trials=trials),
+        S("selfcal_obliques", "self-cal + obliques (every 4th station, 30 deg)", obl, weak, "self", trials=trials),
+        S("selfcal_cross_strips", "self-cal + 2 cross strips", cross, weak, "self", trials=trials),
+        S("selfcal_rtk", "nadir block, self-cal + RTK camera positions (2.5 cm)", base, rtk, "self", trials=trials),
+        S("precal_fixed_f_drift", "pre-calibration held fixed, f off by +0.4 % (thermal drift)", base, weak,
+          "precal_fixed", precal_focal_error=0.004, trials=trials),
+        S("selfcal_obliques_rtk", "self-cal + obliques + RTK", obl, rtk, "self", trials=trials),
+        S("precal_fixed_f_drift_rtk", "pre-cal fixed, f +0.4 %, RTK positions", base, rtk,
+          "precal_fixed", precal_focal_error=0.004, trials=trials),
+    )
+    flat = BlockDesign(width_m=200.0, length_m=200.0, height_m=100.0, num_tie_points=700,
+                       gcp_layout="corners")
+    dk1 = 0.005
+    law = [S(f"dk1_{s:+g}_D200_H100", "k1 + dk1 held fixed, corner GCPs", flat, NoiseSpec(sigma_px=0.5),
+             "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
+    if not quick:
+        flat2 = flat.replace(width_m=150.0, length_m=150.0, height_m=60.0)
+        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, corner GCPs", flat2,
+                  NoiseSpec(sigma_px=0.5), "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
+    return Suite("jaxcal dome-effect demo", scen, tuple(law),
+                 description="Self-calibration of a nadir UAV block vs pre-calibration, obliques, "
+                             "cross strips and RTK camera positions, and the dk1 dome law.")
+
+
+def _ratio(a, b):
+    return float(a / b) if (a is not None and b not in (None, 0)) else None
+
+
+def findings(scen: dict, law: list) -> dict:
+    """The comparisons users ask for, from scenario metrics keyed by name (None if absent)."""
+    def get(name, key):
+        return scen.get(name, {}).get(key)
+
+    f = {
+        "z_rmse_ratio_nadir_selfcal_over_obliques": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_obliques", "z_rmse_m")),
+        "z_rmse_ratio_nadir_selfcal_over_rtk": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_rtk", "z_rmse_m")),
+        "z_rmse_ratio_nadir_selfcal_over_cross_strips": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_cross_strips", "z_rmse_m")),
+        "z_rmse_ratio_nadir_selfcal_over_precal_fixed": _ratio(get("nadir_selfcal", "z_rmse_m"), get("precal_fixed", "z_rmse_m")),
+        "z_rmse_ratio_precal_drift_over_obliques": _ratio(get("precal_fixed_f_drift", "z_rmse_m"), get("selfcal_obliques", "z_rmse_m")),
+        "z_rmse_ratio_precal_drift_rtk_over_obliques_rtk": _ratio(get("precal_fixed_f_drift_rtk", "z_rmse_m"), get("selfcal_obliques_rtk", "z_rmse_m")),
+        "corr_f_k1_nadir_selfcal": get("nadir_selfcal", "corr_f_k1"),
+        "corr_f_k1_selfcal_obliques": get("selfcal_obliques", "corr_f_k1"),
+        "corr_k1_k2_nadir_selfcal": get("nadir_selfcal", "corr_k1_k2"),
+        "corr_k1_k2_selfcal_obliques": get("selfcal_obliques", "corr_k1_k2"),
+    }
+    if law:
+        f["dome_law_max_relative_deviation"] = float(max(abs(e["measured_m"] / e["predicted_m"] - 1) for e in law))
+        f["dome_law_sign_flips"] = bool(all(np.sign(e["measured_m"]) == np.sign(e["dk1"]) for e in law))
+    return f
+
+
+def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict:
+    """Run every scenario of `suite`; returns {"report": JSON-able dict, "results": [...],
+    "dome_results": [...], "blocks": {...}}. `trials` overrides each scenario's trial count."""
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    scen = list(suite.scenarios)
+    if trials is not None:
+        scen = [s.replace(trials=trials) for s in scen]
+    precal = None
+    if any(s.calibration.startswith("precal") for s in scen):
+        base = next(s for s in scen if s.calibration.startswith("precal"))
+        say(f"pre-calibration: simulated checkerboard session ({suite.session.num_images} images)")
+        precal = precalibrate(base.design, base.refine, suite.session)
+        say(f"  lab calibration rms {precal.rms_px:.3f} px")
+    n = len(scen) + len(suite.dome_law)
+    results, dome_results = [], []
+    for i, sc in enumerate(scen):
+        say(f"[{i + 1}/{n}] {sc.name}: {sc.description}")
+        results.append(run_scenario(sc, precal=precal, progress=say))
+    for j, sc in enumerate(suite.dome_law):
+        say(f"[{len(scen) + j + 1}/{n}] {sc.name}: dome law, dk1 = {sc.dk1:+g}")
+        dome_results.append(run_scenario(sc, progress=say, monte_carlo=False))
+    law = [dome_law_entry(r) for r in dome_results]
+    by_name = {r.metrics["name"]: r.metrics for r in results}
+    report = {
+        "title": suite.title,
+        "description": suite.description,
+        "scenarios": [_json_metrics(r.metrics) for r in results],
+        "dome_law": law,
+        "dome_law_scenarios": [_json_metrics(r.metrics) for r in dome_results],
+        "findings": findings(by_name, law),
+        "precalibration": None if precal is None else {
+            "params": precal.params.tolist(), "names": list(precal.names),
+            "sigma": np.sqrt(np.diag(precal.cov)).tolist(), "rms_px": precal.rms_px,
+            "num_images": precal.num_images},
+        "conventions": {
+            "dome_amplitude_m": "centre-to-edge height error -d (D/2)^2 of the paraboloid dz = a + b x + "
+                                "c y + d (x^2 + y^2) fitted to check-point Z errors; > 0 dome, < 0 bowl",
+            "xy_rmse_m": "sqrt(mean(dx^2 + dy^2)) over check points",
+            "z_rmse_m": "check-point Z RMSE (pooled over Monte Carlo trials when trials > 1)",
+            "dk1": "k1 error, forward convention, normalised image coordinates (estimated - true)",
+            "predicted_m": "dome law dk1 D^2 / (4 H)",
+        },
+        "time_s": time.perf_counter() - t0,
+    }
+    blocks = {}
+    for r in results + dome_results:
+        blocks.setdefault(r.scenario.design, (r.scenario.name, r.block))
+    return {"report": report, "results": results, "dome_results": dome_results,
+            "blocks": {name: b for name, b in blocks.values()}}
+
+
+def _json_metrics(m: dict) -> dict:
+    """Metrics with numpy scalars turned into floats (nested)."""
+    def conv(v):
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        if isinstance(v, np.generic):
+            return v.item()
+        if isinstance(v, float) and not np.isfinite(v):
+            return None
+        return v
+    return conv(m)

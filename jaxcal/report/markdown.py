@@ -1,0 +1,175 @@
+"""The human-readable report (Markdown with PNGs) and report.json of a simulation suite,
+plus the simulated block's exports (COLMAP model, GCP/check-point file, truth)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PLOTS = {
+    "flight_plan": "flight_plan.png",
+    "dome_heatmap": "dome_heatmap.png",
+    "checkpoint_rmse": "checkpoint_rmse.png",
+    "intrinsics_error": "intrinsics_error.png",
+    "dome_law": "dome_law.png",
+}
+
+
+def _mm(v, fmt="{:.1f}"):
+    return "-" if v is None else fmt.format(1000 * v)
+
+
+def _f(v, fmt="{:.3f}"):
+    return "-" if v is None else fmt.format(v)
+
+
+def write_plots(out: Path, suite_out: dict) -> dict:
+    """All PNGs of the suite into `out`; returns {key: file name}."""
+    from . import plots
+
+    rep = suite_out["report"]
+    res = suite_out["results"] + suite_out["dome_results"]
+    files = {}
+    plots.plot_flight_plans(suite_out["blocks"], out / PLOTS["flight_plan"])
+    files["flight_plan"] = PLOTS["flight_plan"]
+    plots.plot_dome_heatmaps([{"name": r.metrics["name"], "check_xyz": r.block.check_xyz,
+                               "dz": r.check_errors[:, 2], "dome_amplitude_m": r.metrics["dome_amplitude_m"]}
+                              for r in res], out / PLOTS["dome_heatmap"])
+    files["dome_heatmap"] = PLOTS["dome_heatmap"]
+    sc = rep["scenarios"]
+    if sc:
+        plots.plot_rmse_bars([s["name"] for s in sc], [s["z_rmse_m"] for s in sc], [s["xy_rmse_m"] for s in sc],
+                             out / PLOTS["checkpoint_rmse"], z_sigma_m=[s.get("z_sigma_posterior_m") for s in sc])
+        files["checkpoint_rmse"] = PLOTS["checkpoint_rmse"]
+        plots.plot_intrinsics_table([s["name"] for s in sc], [s["intrinsics_error"] for s in sc],
+                                    out / PLOTS["intrinsics_error"])
+        files["intrinsics_error"] = PLOTS["intrinsics_error"]
+    if rep["dome_law"]:
+        plots.plot_dome_law(rep["dome_law"], out / PLOTS["dome_law"])
+        files["dome_law"] = PLOTS["dome_law"]
+    return files
+
+
+def export_block(out: Path, block, problem) -> dict:
+    """The simulated block: COLMAP text model (true poses and points, noisy observations) via
+    jaxcal.io.colmap, a GCP/check-point file in jaxcal's text format, and truth.json."""
+    files = {}
+    try:
+        from ..io.colmap import write_colmap
+
+        write_colmap(problem, out / "block_colmap", format="txt")
+        files["colmap_model"] = "block_colmap"
+    except Exception as e:  # the model may not be a COLMAP one (e.g. METASHAPE_FRAME)
+        files["colmap_model_error"] = f"{type(e).__name__}: {e}"
+    lines = ["# name  X  Y  Z  sigma_xy  sigma_z  [gcp|check]   (local metres, truth)"]
+    for k, (n, p) in enumerate(zip(block.gcp_names, block.gcp_xyz)):
+        lines.append(f"{n} {p[0]:.4f} {p[1]:.4f} {p[2]:.4f} 0.01 0.02")
+    for k, p in enumerate(block.check_xyz):
+        lines.append(f"CHK{k + 1} {p[0]:.4f} {p[1]:.4f} {p[2]:.4f} 0.01 0.02 check")
+    lines.append("# name  image  u  v   (noisy observations, COLMAP pixel origin)")
+    for g, pi in enumerate(block.gcp_point):
+        sel = np.flatnonzero(problem.obs_point == pi)
+        for o in sel:
+            u, v = problem.obs_pixels[o]
+            lines.append(f"{block.gcp_names[g]} {problem.image_names[problem.obs_image[o]]} {u:.3f} {v:.3f}")
+    for o in range(len(problem.check_obs_image)):
+        u, v = problem.check_obs_pixels[o]
+        lines.append(f"CHK{problem.check_obs_point[o] + 1} {problem.image_names[problem.check_obs_image[o]]} "
+                     f"{u:.3f} {v:.3f}")
+    from ..commands._common import atomic_write_json, atomic_write_text
+
+    atomic_write_text(out / "control_points.txt", "\n".join(lines) + "\n")
+    files["control_points"] = "control_points.txt"
+    atomic_write_json(out / "truth.json", {
+        "model": block.model, "intrinsics": block.intrinsics, "image_names": problem.image_names,
+        "image_group": block.image_group, "centers": block.centers, "quat_wxyz": block.quat_wxyz,
+        "translation": block.translation, "gcp_xyz": block.gcp_xyz, "check_xyz": block.check_xyz,
+        "summary": block.summary()})
+    files["truth"] = "truth.json"
+    return files
+
+
+def markdown(rep: dict, files: dict) -> str:
+    """The Markdown report text."""
+    L = [f"# {rep['title']}", "", rep.get("description", ""), ""]
+    L += ["## Scenarios", "",
+          "| scenario | images (obl.) | Z RMSE mm | XY RMSE mm | mean Z mm | dome mm | dome % H | "
+          "Z sigma mm | corr f-k1 | corr k1-k2 | rms px |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in rep["scenarios"]:
+        L.append(f"| {s['name']} | {s['num_images']} ({s['num_oblique']}) | {_mm(s['z_rmse_m'])} | "
+                 f"{_mm(s['xy_rmse_m'])} | {_mm(s['z_mean_m'])} | {_mm(s['dome_amplitude_m'], '{:+.1f}')} "
+                 f"({s['dome_shape']}) | {_f(s['dome_percent_of_height'], '{:+.4f}')} | "
+                 f"{_mm(s.get('z_sigma_posterior_m'))} | {_f(s['corr_f_k1'])} | {_f(s['corr_k1_k2'])} | "
+                 f"{_f(s['rms_px'])} |")
+    L += ["", "Descriptions:", ""] + [f"- **{s['name']}**: {s['description']}" for s in rep["scenarios"]]
+    mc = [s for s in rep["scenarios"] if "monte_carlo" in s]
+    if mc:
+        L += ["", "Monte Carlo (Z RMSE pooled over trials; scatter = std of each check point's Z error "
+                  "over trials, RMS over points, vs the solver's posterior sigma):", "",
+              "| scenario | trials | Z RMSE mean +- std mm | dome mean +- std mm | Z scatter mm | Z sigma mm |",
+              "|---|---|---|---|---|---|"]
+        for s in mc:
+            m = s["monte_carlo"]
+            L.append(f"| {s['name']} | {m['trials']} | {_mm(m['z_rmse_m']['mean'])} +- {_mm(m['z_rmse_m']['std'])} | "
+                     f"{_mm(m['dome_amplitude_m']['mean'], '{:+.1f}')} +- {_mm(m['dome_amplitude_m']['std'])} | "
+                     f"{_mm(m.get('z_scatter_m'))} | {_mm(s.get('z_sigma_posterior_m'))} |")
+    if rep["dome_law"]:
+        L += ["", "## Dome law", "",
+              "k1 held fixed at k1_true + dk1 (forward convention, normalised coordinates), corner GCPs: "
+              "the fitted centre-to-edge amplitude against dk1 D^2 / (4 H).", "",
+              "| dk1 | D m | H m | predicted mm | measured mm | measured / predicted |", "|---|---|---|---|---|---|"]
+        for e in rep["dome_law"]:
+            L.append(f"| {e['dk1']:+g} | {e['width_m']:g} | {e['height_m']:g} | {_mm(e['predicted_m'], '{:+.1f}')} | "
+                     f"{_mm(e['measured_m'], '{:+.1f}')} | {_f(e['ratio'])} |")
+    f = rep.get("findings", {})
+    if f:
+        L += ["", "## Findings", ""]
+        L += [f"- {k.replace('_', ' ')}: {_f(v) if isinstance(v, float) else v}" for k, v in f.items()]
+    if rep["scenarios"]:
+        params = [p for p in rep["scenarios"][0]["intrinsics_error"]
+                  if any(abs(s["intrinsics_error"].get(p, 0)) > 0 for s in rep["scenarios"])]
+        L += ["", "## Intrinsics error (estimated - true; focal and principal point in px)", "",
+              "| scenario | " + " | ".join(params) + " |", "|---" * (len(params) + 1) + "|"]
+        for s in rep["scenarios"]:
+            L.append(f"| {s['name']} | " + " | ".join(f"{s['intrinsics_error'][p]:.3g}" for p in params) + " |")
+    L += ["", "## Figures", ""]
+    for key, title in (("flight_plan", "Flight plans"), ("dome_heatmap", "Check-point Z error per scenario"),
+                       ("checkpoint_rmse", "Check-point RMSE"), ("intrinsics_error", "Intrinsics error"),
+                       ("dome_law", "Dome law")):
+        if key in files:
+            L += [f"### {title}", "", f"![{title}]({files[key]})", ""]
+    if "colmap_model" in files or "control_points" in files:
+        L += ["## Exported block", ""]
+        for k in ("colmap_model", "control_points", "truth"):
+            if k in files:
+                L.append(f"- {k}: `{files[k]}`")
+        if "colmap_model_error" in files:
+            L.append(f"- COLMAP export skipped: {files['colmap_model_error']}")
+    L += ["", "## Conventions", ""] + [f"- `{k}`: {v}" for k, v in rep.get("conventions", {}).items()]
+    L += ["", f"Run time {rep.get('time_s', 0):.1f} s.", ""]
+    return "\n".join(L)
+
+
+def write_report(out: str | Path, suite_out: dict, *, export: bool = True) -> dict:
+    """report.json, report.md, the PNGs and (export=True) the block exports into `out`."""
+    from ..commands._common import atomic_write_json, atomic_write_text
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = write_plots(out, suite_out)
+    if export and suite_out["results"]:
+        r0 = suite_out["results"][0]
+        from ..sim.block import draw_noise, make_problem
+
+        prob = make_problem(r0.block, r0.scenario.noise, draws=draw_noise(r0.block, r0.scenario.noise, [r0.scenario.seed, 0]),
+                            perturb_init=False)
+        files.update(export_block(out, r0.block, prob))
+    rep = dict(suite_out["report"])
+    rep["files"] = files
+    atomic_write_json(out / "report.json", rep)
+    atomic_write_text(out / "report.md", markdown(rep, files))
+    json.dumps(rep, default=str)
+    return files
