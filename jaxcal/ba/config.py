@@ -47,12 +47,19 @@ class Gauge:
       "controlled": GCPs and/or camera-position priors define the datum (>= 3 non-collinear
           GCPs, or >= 3 non-collinear position priors, or a combination giving 7 DOF);
           a clear error names the missing constraint otherwise.
-      "first_pose_and_scale": free network; the pose of `image` is fixed and the distance
-          between its centre and `scale_image`'s centre kept (7 DOF removed).
-      "inner": free network with inner constraints (minimum-norm over poses and points).
+      "first_pose_and_scale": free network; the pose of `image` is held and the scale fixed by
+          holding the translation component of `scale_image` that a scale change about the
+          first centre moves most (a linear minimal constraint; 7 DOF removed).
+      "inner": free network with inner constraints. Solved with the first pose and scale
+          held (as "first_pose_and_scale"), then moved by the 7-parameter similarity that best
+          maps the adjusted points and centres onto their initial values (the minimum-norm
+          solution to first order). Intrinsic covariance is gauge invariant.
+      "free": no gauge constraint at all; Levenberg-Marquardt damping keeps the steps finite
+          (what Ceres does on BAL files). LM only; covariance is computed with the first pose
+          and scale held.
     """
 
-    kind: Literal["controlled", "first_pose_and_scale", "inner"] = "controlled"
+    kind: Literal["controlled", "first_pose_and_scale", "inner", "free"] = "controlled"
     image: int = 0
     scale_image: int = 1
 
@@ -67,6 +74,10 @@ class Gauge:
     @staticmethod
     def inner() -> "Gauge":
         return Gauge("inner")
+
+    @staticmethod
+    def free(image: int = 0, scale_image: int = 1) -> "Gauge":
+        return Gauge("free", image, scale_image)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +108,12 @@ class SolveOptions:
     outlier_rounds: int = 0
     covariance: bool = True
     verbose: bool = False
+    pcg_max_iterations: int = 500
+    """PCG iteration cap per LM step (linear_solver="pcg")."""
+    pcg_eta: float = 0.1
+    """PCG forcing: stop when |r| <= pcg_eta |b| (Ceres ITERATIVE_SCHUR eta)."""
+    initial_radius: float = 1e4
+    """Initial trust-region radius (Ceres initial_trust_region_radius); lambda = 1/radius."""
 
     def __post_init__(self):
         if self.method not in METHODS:

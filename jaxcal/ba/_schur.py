@@ -1,0 +1,531 @@
+"""The structure-exploiting optimistix solve: Schur-complement descent, Ceres-like trust region.
+
+`SchurLM` is an `optx.AbstractGaussNewton`: optimistix keeps the loop, linearisation,
+accept/reject bookkeeping and RESULTS; our `SchurDescent` builds the block normal equations
+once per accepted step (`query`) and solves the damped reduced camera system for every trial
+(`step`). Pinned to optimistix 0.1.0: `SchurLM.step` reads private `_GaussNewtonState` fields.
+
+Unknowns (a dict y with only the non-empty leaves):
+  intr (n_fc, k)   free intrinsic columns of the free groups
+  rot (n_fi, 3)    angle-axis increments: R = exp(rot) R0 for the free images
+  trans (n_fi, 3)  cam_from_world translations of the free images
+  pts (n_fp, 3)    free points
+Camera-side flat order: [pose slot i: (rot, trans)]*n_fi, then [group slot g: k]*n_fc.
+Every index array lives in `v` (dynamic): the compiled solve holds no big constants.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from optimistix._misc import sum_squares  # pinned optimistix==0.1.0
+
+from ..camera import get_model
+from ..geometry import so3
+from . import residuals as res
+from ._layout import Static
+
+# termination reasons (besides optimistix RESULTS)
+REASON_RUNNING, REASON_FTOL, REASON_GTOL, REASON_XTOL, REASON_RADIUS, REASON_NONFINITE = range(6)
+REASON_NAMES = {
+    REASON_RUNNING: "max_steps",
+    REASON_FTOL: "converged",
+    REASON_GTOL: "converged",
+    REASON_XTOL: "converged",
+    REASON_RADIUS: "converged",
+    REASON_NONFINITE: "nonfinite",
+}
+REASON_MESSAGES = {
+    REASON_RUNNING: "maximum number of steps reached",
+    REASON_FTOL: "relative cost decrease below ftol",
+    REASON_GTOL: "gradient max-norm below gtol",
+    REASON_XTOL: "step and residual change below xtol (optimistix Cauchy test)",
+    REASON_RADIUS: "trust region radius below 1e-32: no further decrease possible",
+    REASON_NONFINITE: "non-finite cost or step",
+}
+MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32  # Ceres LM diagonal clamp
+MAX_RADIUS, MIN_RADIUS = 1e16, 1e-32
+
+
+def _segsum(data, idx, n):
+    return jax.ops.segment_sum(data, idx, num_segments=n + 1)[:n]
+
+
+def unpack(st: Static, y, v):
+    """Full (intrinsics, R (n_img,3,3), t, X) from the free unknowns y and the values v."""
+    intr = v["intrinsics"]
+    if "intr" in y:
+        cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        intr = intr.at[v["free_groups"][:, None], cols[None, :]].set(y["intr"])
+    R = so3.matrix_from_quat(v["quat_wxyz"])
+    t = v["translation"]
+    if "rot" in y:
+        fi = v["free_images"]
+        R = R.at[fi].set(so3.exp(y["rot"]) @ R[fi])
+        t = t.at[fi].set(y["trans"])
+    X = v["points"]
+    if "pts" in y:
+        X = X.at[v["free_points"]].set(y["pts"])
+    return intr, R, t, X
+
+
+def initial_y(st: Static, v):
+    y = {}
+    if st.n_fc and st.k:
+        cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        y["intr"] = v["intrinsics"][v["free_groups"][:, None], cols[None, :]]
+    if st.n_fi:
+        y["rot"] = jnp.zeros((st.n_fi, 3), v["translation"].dtype)
+        y["trans"] = v["translation"][v["free_images"]]
+    if st.n_fp:
+        y["pts"] = v["points"][v["free_points"]]
+    return y
+
+
+def residual_fn(st: Static, y, v):
+    """Residual pytree {obs (N,2), gcp (G,3), pos (n_img,3), intr (n_fc,k)}; cost 0.5 |.|^2."""
+    model = get_model(st.model)
+    intr, R, t, X = unpack(st, y, v)
+    oi, op = v["obs_img"], v["obs_pt"]
+    kern = partial(res.reprojection_residual, model, st.loss, st.loss_scale)
+    out = {"obs": jax.vmap(kern)(intr[v["obs_grp"]], R[oi], t[oi], X[op], v["obs_pixels"],
+                                 v["obs_weight"])}
+    if st.n_gcp:
+        out["gcp"] = (X[v["gcp_point"]] - v["gcp_xyz"]) * v["gcp_weight"]
+    if st.has_pos_prior:
+        out["pos"] = jax.vmap(res.camera_center_residual)(R, t, v["pos_xyz"], v["pos_weight"])
+    if st.has_intr_prior:
+        cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        fg = v["free_groups"]
+        d = intr[fg][:, cols] - v["intr_prior_mean"][fg][:, cols]
+        out["intr"] = jnp.einsum("gij,gj->gi", v["intr_prior_sqrt_info"], d)
+    return out
+
+
+def cost_of(r):
+    return 0.5 * sum_squares(r)
+
+
+# ------------------------------------------------------------------------ normal equations
+
+
+def normal_blocks(st: Static, y, v, pose_mask):
+    """Block normal equations at y (undamped): per-observation Jacobians, point blocks,
+    gradients, the camera diagonal and (Cholesky) the dense camera-camera block U."""
+    model = get_model(st.model)
+    dtype = v["translation"].dtype
+    intr, R, t, X = unpack(st, y, v)
+    n_c, m, k = st.n_c, st.m, st.k
+    Jl = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (st.n_img, 3, 3))
+    if "rot" in y:
+        Jl = Jl.at[v["free_images"]].set(jax.vmap(res.left_jacobian)(y["rot"]))
+    oi, op, cols = v["obs_img"], v["obs_pt"], v["obs_cols"]
+    kern = partial(res.reprojection_jacobian, model, st.loss, st.loss_scale, st.intr_cols)
+    e, Jc, Jp = jax.vmap(kern)(intr[v["obs_grp"]], R[oi], Jl[oi], t[oi], X[op],
+                               v["obs_pixels"], v["obs_weight"])
+    cmask = jnp.concatenate([pose_mask.reshape(-1), jnp.ones(k * st.n_fc, dtype)])
+    cmask_ext = jnp.concatenate([cmask, jnp.zeros(1, dtype)])
+    Jc = Jc * cmask_ext[cols][:, None, :]
+    ofp = v["obs_fp"]
+    n_fp = st.n_fp
+    # points seen by fewer than two weighted rays (and no GCP) are held: not estimable
+    cnt = _segsum(((v["obs_weight"] > 0) & (ofp < n_fp)).astype(dtype), ofp, n_fp)
+    if st.n_gcp:
+        cnt = cnt + _segsum(2.0 * jnp.all(v["gcp_weight"] > 0, axis=1).astype(dtype),
+                            v["gcp_fp"], n_fp)
+    active = cnt >= 2
+    active_ext = jnp.concatenate([active, jnp.zeros(1, bool)])
+    Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
+
+    flat_cols = cols.reshape(-1)
+    gc = _segsum(jnp.einsum("nri,nr->ni", Jc, e).reshape(-1), flat_cols, n_c)
+    diag_c = _segsum(jnp.sum(Jc * Jc, axis=1).reshape(-1), flat_cols, n_c)
+    gp = _segsum(jnp.einsum("nri,nr->ni", Jp, e), ofp, n_fp)
+    V = _segsum(jnp.einsum("nri,nrj->nij", Jp, Jp), ofp, n_fp)
+    if st.n_gcp:
+        wg = v["gcp_weight"]
+        rg = (X[v["gcp_point"]] - v["gcp_xyz"]) * wg
+        gfp = v["gcp_fp"]
+        V = V + _segsum(jax.vmap(jnp.diag)(wg * wg), gfp, n_fp)
+        gp = gp + _segsum(wg * rg, gfp, n_fp)
+    V = jnp.where(active[:, None, None], V, jnp.eye(3, dtype=dtype))
+    gp = jnp.where(active[:, None], gp, 0.0)
+
+    Hpos = jnp.zeros((st.n_fi, 6, 6), dtype)
+    if st.has_pos_prior and st.n_fi:
+        fi = v["free_images"]
+        R0 = so3.matrix_from_quat(v["quat_wxyz"])[fi]
+
+        def pos_res(w, tt, r0, xyz, wt):
+            return res.camera_center_residual(so3.exp(w) @ r0, tt, xyz, wt)
+
+        def pos_jac(w, tt, r0, xyz, wt):
+            J = jax.jacfwd(lambda z: pos_res(z[:3], z[3:], r0, xyz, wt))(jnp.concatenate([w, tt]))
+            return pos_res(w, tt, r0, xyz, wt), J
+
+        ep, Jpos = jax.vmap(pos_jac)(y["rot"], y["trans"], R0, v["pos_xyz"][fi], v["pos_weight"][fi])
+        Jpos = Jpos * pose_mask[:, None, :]
+        Hpos = jnp.einsum("nri,nrj->nij", Jpos, Jpos)
+        gpos = jnp.einsum("nri,nr->ni", Jpos, ep).reshape(-1)
+        gc = gc.at[: 6 * st.n_fi].add(gpos)
+        diag_c = diag_c.at[: 6 * st.n_fi].add(jnp.einsum("nii->ni", Hpos).reshape(-1))
+    Hintr = jnp.zeros((st.n_fc, k, k), dtype)
+    if st.has_intr_prior:
+        L = v["intr_prior_sqrt_info"]
+        cidx = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        fg = v["free_groups"]
+        ei = jnp.einsum("gij,gj->gi", L, intr[fg][:, cidx] - v["intr_prior_mean"][fg][:, cidx])
+        Hintr = jnp.einsum("gri,grj->gij", L, L)
+        gc = gc.at[6 * st.n_fi:].add(jnp.einsum("gri,gr->gi", L, ei).reshape(-1))
+        diag_c = diag_c.at[6 * st.n_fi:].add(jnp.einsum("gii->gi", Hintr).reshape(-1))
+
+    W = jnp.einsum("nri,nrj->nij", Jc, Jp)  # (N, m, 3)
+    blocks = dict(Jc=Jc, Jp=Jp, W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
+                  Hintr=Hintr, active=active)
+    if st.linear_solver == "cholesky":
+        blocks["U"] = _dense_U(st, Jc, cols, Hpos, Hintr)
+    gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
+    if n_fp:
+        gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
+    blocks["gmax"] = gmax
+    return blocks
+
+
+def _dense_U(st, Jc, cols, Hpos, Hintr):
+    n = st.n_c + 1
+    blk = jnp.einsum("nri,nrj->nij", Jc, Jc)
+    idx = (cols[:, :, None] * n + cols[:, None, :]).reshape(-1)
+    U = jax.ops.segment_sum(blk.reshape(-1), idx, num_segments=n * n).reshape(n, n)[:-1, :-1]
+    return U + _block_diag_prior(st, Hpos, Hintr)
+
+
+def _block_diag_prior(st, Hpos, Hintr):
+    dtype = Hpos.dtype
+    out = jnp.zeros((st.n_c, st.n_c), dtype)
+    if st.has_pos_prior and st.n_fi:
+        i = jnp.arange(st.n_fi)[:, None, None] * 6
+        r = i + jnp.arange(6)[None, :, None]
+        c = i + jnp.arange(6)[None, None, :]
+        out = out.at[r, c].add(Hpos)
+    if st.has_intr_prior and st.n_fc:
+        k = st.k
+        g = 6 * st.n_fi + jnp.arange(st.n_fc)[:, None, None] * k
+        out = out.at[g + jnp.arange(k)[None, :, None], g + jnp.arange(k)[None, None, :]].add(Hintr)
+    return out
+
+
+def inv3(A):
+    """Closed-form inverse of a batch of 3x3 matrices."""
+    a, b, c = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
+    d, e, f = A[..., 1, 0], A[..., 1, 1], A[..., 1, 2]
+    g, h, i = A[..., 2, 0], A[..., 2, 1], A[..., 2, 2]
+    co = jnp.stack([
+        jnp.stack([e * i - f * h, c * h - b * i, b * f - c * e], -1),
+        jnp.stack([f * g - d * i, a * i - c * g, c * d - a * f], -1),
+        jnp.stack([d * h - e * g, b * g - a * h, a * e - b * d], -1)], -2)
+    det = a * co[..., 0, 0] + b * co[..., 1, 0] + c * co[..., 2, 0]
+    return co / det[..., None, None]
+
+
+def schur_matrix(st: Static, blocks, v, lam, Vinv):
+    """Dense reduced camera matrix S = U + lam D_c - W V^-1 W^T (+ I on held columns)."""
+    n = st.n_c + 1
+    cols = v["obs_cols"]
+    pa, pb = v["pair_a"], v["pair_b"]
+    W = blocks["W"]
+    Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
+    Vo = Vinv_ext[v["obs_fp"][pa]]
+    B = jnp.einsum("pik,pkl,pjl->pij", W[pa], Vo, W[pb])
+    idx = (cols[pa][:, :, None] * n + cols[pb][:, None, :]).reshape(-1)
+    WVW = jax.ops.segment_sum(B.reshape(-1), idx, num_segments=n * n).reshape(n, n)[:-1, :-1]
+    Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
+    S = blocks["U"] - WVW
+    return S + jnp.diag(lam * Dc + (1.0 - blocks["cmask"]))
+
+
+def schur_step(st: Static, blocks, v, lam):
+    """Solve the damped normal equations by eliminating the points; returns (dc, dp, ok)."""
+    dtype = blocks["gc"].dtype
+    cols, ofp = v["obs_cols"], v["obs_fp"]
+    Jc, Jp = blocks["Jc"], blocks["Jp"]
+    V = blocks["V"]
+    Dp = jnp.clip(jnp.einsum("pii->pi", V), MIN_DIAGONAL, MAX_DIAGONAL)
+    Vd = V + lam * jax.vmap(jnp.diag)(Dp)
+    Vinv = inv3(Vd)
+    zero3 = jnp.zeros((1, 3), dtype)
+    gp = blocks["gp"]
+    q = jnp.einsum("pij,pj->pi", Vinv, gp)
+    q_ext = jnp.concatenate([q, zero3])
+    tmp = jnp.einsum("nrj,nj->nr", Jp, q_ext[ofp])
+    Wq = _segsum(jnp.einsum("nri,nr->ni", Jc, tmp).reshape(-1), cols.reshape(-1), st.n_c)
+    b = -(blocks["gc"] - Wq)
+    if st.n_c == 0:
+        dc = b
+    elif st.linear_solver == "cholesky":
+        S = schur_matrix(st, blocks, v, lam, Vinv)
+        L = jnp.linalg.cholesky(S)
+        dc = jax.scipy.linalg.cho_solve((L, True), b)
+    else:
+        dc = _pcg_solve(st, blocks, v, lam, Vinv, b)
+    dc = dc * blocks["cmask"]
+    dc_ext = jnp.concatenate([dc, jnp.zeros(1, dtype)])
+    u = jnp.einsum("nri,ni->nr", Jc, dc_ext[cols])
+    z = _segsum(jnp.einsum("nrj,nr->nj", Jp, u), ofp, st.n_fp)
+    dp = -jnp.einsum("pij,pj->pi", Vinv, gp + z)
+    dp = jnp.where(blocks["active"][:, None], dp, 0.0)
+    return dc, dp
+
+
+def _pcg_solve(st, blocks, v, lam, Vinv, b):
+    """Implicit-Schur PCG with a Schur-Jacobi preconditioner; stops at |r| <= eta |b|."""
+    dtype = b.dtype
+    cols, ofp = v["obs_cols"], v["obs_fp"]
+    Jc, Jp, W = blocks["Jc"], blocks["Jp"], blocks["W"]
+    n_c, n_fi, n_fc, k, m = st.n_c, st.n_fi, st.n_fc, st.k, st.m
+    Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
+    diag_extra = lam * Dc + (1.0 - blocks["cmask"])
+    Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), dtype)])
+    flat_cols = cols.reshape(-1)
+    Hpos, Hintr = blocks["Hpos"], blocks["Hintr"]
+
+    def matvec(x):
+        xe = jnp.concatenate([x, jnp.zeros(1, dtype)])
+        u = jnp.einsum("nri,ni->nr", Jc, xe[cols])
+        z = _segsum(jnp.einsum("nrj,nr->nj", Jp, u), ofp, st.n_fp)
+        qz = jnp.einsum("pij,pj->pi", Vinv, z)
+        qz_ext = jnp.concatenate([qz, jnp.zeros((1, 3), dtype)])
+        u2 = u - jnp.einsum("nrj,nj->nr", Jp, qz_ext[ofp])
+        out = _segsum(jnp.einsum("nri,nr->ni", Jc, u2).reshape(-1), flat_cols, n_c)
+        out = out + diag_extra * x
+        if st.has_pos_prior and n_fi:
+            out = out.at[: 6 * n_fi].add(
+                jnp.einsum("nij,nj->ni", Hpos, x[: 6 * n_fi].reshape(n_fi, 6)).reshape(-1))
+        if st.has_intr_prior and n_fc:
+            out = out.at[6 * n_fi:].add(
+                jnp.einsum("gij,gj->gi", Hintr, x[6 * n_fi:].reshape(n_fc, k)).reshape(-1))
+        return out
+
+    # Schur-Jacobi: diagonal blocks of S from each observation's own contribution
+    Q = jnp.einsum("nri,nrj->nij", Jc, Jc) - jnp.einsum(
+        "nik,nkl,njl->nij", W, Vinv_ext[ofp], W)
+    de = diag_extra
+    Pp = _segsum(Q[:, :6, :6], v["obs_fi"], n_fi) + Hpos
+    Pp = Pp + jax.vmap(jnp.diag)(de[: 6 * n_fi].reshape(n_fi, 6))
+    Pi = _segsum(Q[:, 6:, 6:], v["obs_fc"], n_fc) + Hintr
+    Pi = Pi + jax.vmap(jnp.diag)(de[6 * n_fi:].reshape(n_fc, k))
+    if st.merged_blocks:
+        gs = v["img_group_slot"]
+        Pc = _segsum(Q[:, :6, 6:], v["obs_fi"], n_fi)
+        M = jnp.concatenate([jnp.concatenate([Pp, Pc], 2),
+                             jnp.concatenate([jnp.swapaxes(Pc, 1, 2), Pi[gs]], 2)], 1)
+        Minv = jnp.linalg.inv(M)
+
+        def precond(r):
+            rp = r[: 6 * n_fi].reshape(n_fi, 6)
+            ri = r[6 * n_fi:].reshape(n_fc, k)[gs]
+            z = jnp.einsum("nij,nj->ni", Minv, jnp.concatenate([rp, ri], 1))
+            zi = jnp.zeros((n_fc, k), dtype).at[gs].set(z[:, 6:])
+            return jnp.concatenate([z[:, :6].reshape(-1), zi.reshape(-1)])
+    else:
+        Ppi = jnp.linalg.inv(Pp)
+        Pii = jnp.linalg.inv(Pi) if n_fc else Pi
+
+        def precond(r):
+            zp = jnp.einsum("nij,nj->ni", Ppi, r[: 6 * n_fi].reshape(n_fi, 6)).reshape(-1)
+            zi = jnp.einsum("gij,gj->gi", Pii, r[6 * n_fi:].reshape(n_fc, k)).reshape(-1)
+            return jnp.concatenate([zp, zi])
+
+    bnorm = jnp.sqrt(b @ b)
+    tol = st.pcg_eta * bnorm
+
+    def cond(c):
+        it, x, r, z, p, rz = c
+        return (it < st.pcg_max_iter) & (jnp.sqrt(r @ r) > tol)
+
+    def body(c):
+        it, x, r, z, p, rz = c
+        Ap = matvec(p)
+        pAp = p @ Ap
+        alpha = jnp.where(pAp > 0, rz / jnp.where(pAp > 0, pAp, 1.0), 0.0)
+        x = x + alpha * p
+        r = jnp.where(pAp > 0, r - alpha * Ap, 0.0)  # breakdown: stop with what we have
+        z = precond(r)
+        rz_new = r @ z
+        beta = rz_new / jnp.where(rz != 0, rz, 1.0)
+        return it + 1, x, r, z, z + beta * p, rz_new
+
+    z0 = precond(b)
+    init = (jnp.array(0), jnp.zeros_like(b), b, z0, z0, b @ z0)
+    _, x, *_ = jax.lax.while_loop(cond, body, init)
+    return x
+
+
+def split_step(st: Static, dc, dp):
+    """Flat camera step + point step -> pytree shaped like y."""
+    out = {}
+    if st.n_fc and st.k:
+        out["intr"] = dc[6 * st.n_fi:].reshape(st.n_fc, st.k)
+    if st.n_fi:
+        pose = dc[: 6 * st.n_fi].reshape(st.n_fi, 6)
+        out["rot"], out["trans"] = pose[:, :3], pose[:, 3:]
+    if st.n_fp:
+        out["pts"] = dp
+    return out
+
+
+# ------------------------------------------------------------------- optimistix components
+
+
+class SchurDescent(optx.AbstractDescent):
+    """Damped Gauss-Newton step through the Schur complement (Marquardt diagonal damping:
+    lambda = 1 / (initial_radius * step_size), D = clip(diag(J^T J), 1e-6, 1e32))."""
+
+    st: Static = eqx.field(static=True)
+    v: dict
+
+    def _query(self, y, reason):
+        b = normal_blocks(self.st, y, self.v, self.v["pose_mask"])
+        b["reason"] = reason
+        return b
+
+    def init(self, y, f_info_struct):
+        struct = eqx.filter_eval_shape(self._query, y, jnp.array(0))
+        return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
+
+    def query(self, y, f_info, state):
+        return self._query(y, state["reason"])
+
+    def step(self, step_size, state):
+        st = self.st
+        if st.method == "gn":
+            lam = jnp.zeros((), state["gc"].dtype)
+        else:
+            lam = 1.0 / (st.initial_radius * step_size)
+        dc, dp = schur_step(st, state, self.v, lam)
+        return split_step(st, dc, dp), optx.RESULTS.successful
+
+
+class CeresTrustRegion(optx.AbstractSearch):
+    """Ceres's LM radius schedule on optimistix's search interface: accept when the gain ratio
+    exceeds 1e-3; on success radius /= max(1/3, 1 - (2 rho - 1)^3), on failure radius /= nu,
+    nu *= 2. `step_size` is radius / initial_radius."""
+
+    min_relative_decrease: float = 1e-3
+    max_step_size: float = 1e12
+
+    def init(self, y, f_info_struct):
+        return (jnp.array(1.0), jnp.array(2.0))
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        step_size, nu = state
+        y_diff = jax.tree_util.tree_map(lambda a, b: a - b, y_eval, y)
+        jd = f_info.jac.mv(y_diff)
+        pred = 0.5 * (sum_squares(jax.tree_util.tree_map(lambda a, b: a + b, jd, f_info.residual))
+                      - sum_squares(f_info.residual))
+        actual = f_eval_info.as_min() - f_info.as_min()
+        ok = jnp.isfinite(actual) & jnp.isfinite(pred) & (pred < 0)
+        ratio = jnp.where(ok, actual / jnp.where(ok, pred, -1.0), -1.0)
+        accept = first_step | (ok & (ratio > self.min_relative_decrease))
+        grow = 1.0 / jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
+        new_step = jnp.where(accept, jnp.minimum(step_size * grow, self.max_step_size),
+                             step_size / nu)
+        new_step = jnp.where(first_step, step_size, new_step)
+        new_nu = jnp.where(accept, 2.0, 2.0 * nu)
+        return new_step, accept, optx.RESULTS.successful, (new_step, new_nu)
+
+
+def _no_verbose(**kwargs):
+    return None
+
+
+def _print_step(step, accepted, cost, cost_trial, step_norm, lam, steps_since):
+    print(f"  step {int(step):4d}  cost {float(cost):.6e}  trial {float(cost_trial):.6e}  "
+          f"|dx| {float(step_norm):.3e}  lambda {float(lam):.3e}  "
+          f"{'accepted' if accepted else 'rejected'}", flush=True)
+
+
+class SchurLM(optx.AbstractGaussNewton):
+    """Levenberg-Marquardt (or Gauss-Newton) with the Schur descent, plus Ceres's stopping
+    rules: relative cost decrease < ftol, gradient max-norm < gtol, minimum radius."""
+
+    rtol: float
+    atol: float
+    norm: Callable
+    descent: SchurDescent
+    search: optx.AbstractSearch
+    verbose: Callable
+    st: Static = eqx.field(static=True)
+
+    def step(self, fn, y, args, options, state, tags):
+        st = self.st
+        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
+        accepted = new_state.num_accepted_steps > state.num_accepted_steps
+        cost_old = cost_of(state.f_info.residual)
+        cost_new = cost_of(new_state.f_info.residual)
+        f_stop = accepted & ~state.first_step & (cost_old - cost_new <= st.ftol * cost_old)
+        g_stop = accepted & (new_state.descent_state["gmax"] <= st.gtol)
+        x_stop = new_state.terminate
+        leaves = jax.tree_util.tree_leaves(new_state.y_eval)
+        trial_finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(a)) for a in leaves]))
+        if st.method == "gn":
+            r_stop = jnp.array(False)
+            nonfinite = ~trial_finite | ~jnp.isfinite(cost_new)
+        else:
+            radius = st.initial_radius * new_state.search_state[0]
+            r_stop = radius < MIN_RADIUS
+            nonfinite = r_stop & ~trial_finite
+            nonfinite = nonfinite | (accepted & ~jnp.isfinite(cost_new))
+        reason = new_state.descent_state["reason"]
+        for flag, code in ((r_stop, REASON_RADIUS), (x_stop, REASON_XTOL), (g_stop, REASON_GTOL),
+                           (f_stop, REASON_FTOL), (nonfinite, REASON_NONFINITE)):
+            reason = jnp.where(flag & (reason == REASON_RUNNING), code, reason)
+        reason = jnp.where(nonfinite, REASON_NONFINITE, reason)
+        terminate = x_stop | f_stop | g_stop | r_stop | nonfinite
+        result = optx.RESULTS.where(nonfinite, optx.RESULTS.nonfinite, new_state.result)
+        ds = dict(new_state.descent_state)
+        ds["reason"] = reason
+        new_state = eqx.tree_at(lambda s: (s.terminate, s.result, s.descent_state), new_state,
+                                (terminate, result, ds))
+        if st.verbose:
+            step_norm = jnp.sqrt(sum(jnp.sum((a - b) ** 2) for a, b in zip(
+                leaves, jax.tree_util.tree_leaves(y_new))))
+            lam = (jnp.zeros(()) if st.method == "gn"
+                   else 1.0 / (st.initial_radius * new_state.search_state[0]))
+            jax.debug.callback(_print_step, state.num_steps, accepted, cost_new,
+                               cost_of(new_state.f_info.residual), step_norm, lam,
+                               new_state.num_steps_since_acceptance, ordered=True)
+        return y_new, new_state, aux
+
+
+def make_solver(st: Static, v):
+    if st.method == "gn":
+        search = optx.LearningRate(1.0)
+    elif st.method == "lm":
+        search = CeresTrustRegion()
+    else:
+        raise ValueError(f"SolveOptions(method={st.method!r}) is not implemented by the Schur "
+                         "solver; use 'lm' or 'gn'.")
+    return SchurLM(rtol=st.xtol, atol=st.xtol, norm=optx.max_norm,
+                   descent=SchurDescent(st=st, v=v), search=search, verbose=_no_verbose, st=st)
+
+
+def run_solve(st: Static, v):
+    """The whole solve for one problem (pure; jit- and vmap-able). Returns a dict."""
+    y0 = initial_y(st, v)
+    fn = lambda y, a: (residual_fn(st, y, a), None)  # noqa: E731
+    cost0 = cost_of(residual_fn(st, y0, v))
+    solver = make_solver(st, v)
+    sol = optx.least_squares(fn, solver, y0, args=v, max_steps=st.max_steps, has_aux=True,
+                             throw=False)
+    y = sol.value
+    cost1 = cost_of(residual_fn(st, y, v))
+    reason = sol.state.descent_state["reason"]
+    return dict(y=y, initial_cost=cost0, final_cost=cost1,
+                num_steps=sol.stats["num_steps"],
+                num_accepted=sol.state.num_accepted_steps,
+                result=sol.result._value, reason=reason)

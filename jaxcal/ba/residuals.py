@@ -1,0 +1,97 @@
+"""Pure residual kernels of the bundle adjustment (one observation at a time; callers vmap).
+
+Conventions
+* Reprojection residual r = (img_from_cam(theta, R X + t) - pixel) / sigma_px (2-vector).
+* Robust losses follow Ceres: cost = 0.5 * rho(s), s = |r|^2, with scale a (sigma-scaled px):
+  trivial rho = s; huber rho = s (s <= a^2), 2 a sqrt(s) - a^2; cauchy rho = a^2 log(1 + s/a^2);
+  soft_l1 rho = 2 a^2 (sqrt(1 + s/a^2) - 1). The solver sees the plain least-squares residual
+  e = sqrt(rho(s)/s) r, whose squared norm is rho(s), so optimistix's 0.5 |e|^2 is exactly the
+  Ceres cost, and its Jacobian is the exact derivative of e (no Triggs approximation).
+* Rotations are solved on an angle-axis increment omega about the starting rotation R0:
+  R = exp(omega) R0, so dR X / d omega = -[R X]_x J_l(omega) (left Jacobian of SO(3)).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..geometry import so3
+
+
+def rho_over_s(loss: str, s, a):
+    """rho(s)/s for the robust loss (1 at s = 0); finite everywhere, smooth where rho is."""
+    if loss == "trivial":
+        return jnp.ones_like(s)
+    a2 = a * a
+    if loss == "huber":
+        s_safe = jnp.maximum(s, a2)  # safe where: untaken branch finite
+        return jnp.where(s <= a2, 1.0, (2 * a * jnp.sqrt(s_safe) - a2) / s_safe)
+    if loss == "cauchy":
+        x = s / a2
+        small = x < 1e-8
+        x_safe = jnp.where(small, 1.0, x)
+        return jnp.where(small, 1.0 - 0.5 * x, jnp.log1p(x_safe) / x_safe)
+    if loss == "soft_l1":
+        return 2.0 / (jnp.sqrt(1.0 + s / a2) + 1.0)
+    raise ValueError(f"Unknown loss {loss!r}; expected trivial, huber, cauchy or soft_l1.")
+
+
+def rho(loss: str, s, a):
+    """The Ceres robust loss rho(s) (cost = 0.5 * rho(s))."""
+    return rho_over_s(loss, s, a) * s
+
+
+def robust_residual(loss: str, a, r):
+    """e = sqrt(rho(|r|^2) / |r|^2) r, so |e|^2 = rho(|r|^2)."""
+    if loss == "trivial":
+        return r
+    return jnp.sqrt(rho_over_s(loss, jnp.sum(r * r), a)) * r
+
+
+def left_jacobian(omega):
+    """Left Jacobian of SO(3) (3, 3): exp(omega + d) ~= exp(J_l d) exp(omega)."""
+    th2 = jnp.sum(omega * omega)
+    small = th2 < 1e-10
+    th2_safe = jnp.where(small, 1.0, th2)
+    th = jnp.sqrt(th2_safe)
+    b = jnp.where(small, 0.5 - th2 / 24, (1 - jnp.cos(th)) / th2_safe)
+    c = jnp.where(small, 1.0 / 6 - th2 / 120, (th - jnp.sin(th)) / (th2_safe * th))
+    K = so3.hat(omega)
+    return jnp.eye(3, dtype=omega.dtype) + b * K + c * (K @ K)
+
+
+def reprojection_residual(model, loss, loss_scale, theta, R, t, X, pixel, weight):
+    """Robustified, weighted reprojection residual e (2,) of one observation."""
+    uv, _ = model.project(theta, R @ X + t)
+    return robust_residual(loss, loss_scale, (uv - pixel) * weight)
+
+
+def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X, pixel, weight):
+    """Residual e (2,) and its blocks: camera side (2, 6 + k) ordered (omega, t, intrinsics
+    `intr_cols`), point (2, 3). Chain rule through the model's jacfwd at the camera point."""
+    pc = R @ X + t
+
+    def proj(th, p):
+        return model.project(th, p)[0]
+
+    uv = proj(theta, pc)
+    J_th, J_pc = jax.jacfwd(proj, argnums=(0, 1))(theta, pc)
+    r = (uv - pixel) * weight
+    if loss == "trivial":
+        e = r
+        A = weight * jnp.eye(2, dtype=r.dtype)
+    else:
+        e = robust_residual(loss, loss_scale, r)
+        A = weight * jax.jacfwd(lambda rr: robust_residual(loss, loss_scale, rr))(r)
+    J_pc = A @ J_pc
+    J_th = A @ J_th[:, jnp.asarray(intr_cols, dtype=int)] if len(intr_cols) else J_th[:, :0]
+    J_w = J_pc @ (-so3.hat(R @ X) @ Jl)
+    J_cam = jnp.concatenate([J_w, J_pc, J_th], axis=1)
+    J_pt = J_pc @ R
+    return e, J_cam, J_pt
+
+
+def camera_center_residual(R, t, prior_xyz, prior_weight):
+    """(C - prior) * weight with C = -R^T t (3,)."""
+    return (-(R.T @ t) - prior_xyz) * prior_weight
