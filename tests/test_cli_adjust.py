@@ -69,7 +69,8 @@ def test_adjust_costs_agree_with_an_independent_numpy_cost(adjusted):
     np.testing.assert_allclose(report["initial_cost"], initial, rtol=1e-9)
     np.testing.assert_allclose(report["final_cost"], final, rtol=1e-9)
     assert final < 0.2 * initial  # noise 0.5 px: ~0.125 px^2 per observation at the optimum
-    np.testing.assert_allclose(report["rms_px"], np.sqrt(2 * final / (2 * 700)), rtol=1e-6)
+    # RMS per observation (2-D point, OpenCV's convention): sqrt(sum |r|^2 / n_obs)
+    np.testing.assert_allclose(report["rms_px"], np.sqrt(2 * final / 700), rtol=1e-6)
 
 
 def test_adjusted_txt_is_readable_by_read_bal(adjusted):
