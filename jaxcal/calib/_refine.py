@@ -207,6 +207,8 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
 
 # ----------------------------------------------------------------------------- BA engine
 
+BA_FTOL = 1e-10  # tighter than the BA default: a calibration is tiny and should match cv2 closely
+
 
 def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pixels, *,
               free=None, weights=None, max_steps: int = 100, covariance: bool = True,
@@ -241,7 +243,7 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
     )
     result = ba.solve(problem, refine=ba.Refine(intrinsics=names, points=False),
                       gauge=ba.Gauge.controlled(),
-                      options=ba.SolveOptions(max_steps=max_steps, covariance=covariance),
+                      options=ba.SolveOptions(max_steps=max_steps, ftol=BA_FTOL, covariance=covariance),
                       throw=False)
     out = result.problem
     params = np.asarray(out.intrinsics[0], np.float64)
@@ -262,7 +264,8 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
         cov[np.ix_(idx, idx)] = corr * np.outer(sig, sig)
     total = time.perf_counter() - t_start
     compile_s = float(getattr(s, "compile_time_s", 0.0) or 0.0)
-    return Refined(params, R, t, res, cov, float(getattr(s, "sigma0", np.nan)),
+    sigma0 = getattr(s, "sigma0", None)
+    return Refined(params, R, t, res, cov, float("nan") if sigma0 is None else float(sigma0),
                    int(getattr(s, "iterations", 0)), str(getattr(s, "termination", "")),
                    float(getattr(s, "solve_time_s", total - compile_s)), compile_s, "ba")
 

@@ -388,7 +388,8 @@ def holdout_validation(result: CalibrationResult, k: int, engine: str = "auto") 
         test = np.zeros(len(used), bool)
         test[j::k] = True
         wts = np.where(test, 1.0 / HOLDOUT_SIGMA_PX, 1.0)
-        fit = _solve(m, used, result.params, R, t, free, engine, weights=wts, covariance=False,
+        # covariance on: the same compiled solve as the main calibration (options are static)
+        fit = _solve(m, used, result.params, R, t, free, engine, weights=wts, covariance=True,
                      size=(result.width, result.height))
         rs = resect(m, fit.params, used, fit.rotation, fit.translation)
         k0 = 0
