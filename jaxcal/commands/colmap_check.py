@@ -222,7 +222,7 @@ def _centres(quat, trans):
 def gauge_null_vector(quat, trans, points, image1):
     """Camera-side and point derivatives of a scale change about image1's centre:
     dt_i/ds = t_i + R_i C_1, dX/ds = X - C_1, rotations and intrinsics unchanged."""
-    C, R = _centres(quat, trans)
+    C, R = _centres(np.asarray(quat), np.asarray(trans))
     c1 = C[image1]
     return trans + np.einsum("kij,j->ki", R, c1), points - c1
 
@@ -302,7 +302,7 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     qs.append(_q("RMS reprojection error sqrt(mean |r|^2) (px)", rms_j, rms_c, _rel(rms_j, rms_c),
                  TOLERANCES["rms"], "each from its own final state: jaxcal projection vs pycolmap img_from_cam"))
     qs.append(_q("mean reprojection error mean |r| (px)", mean_j, mean_c, _rel(mean_j, mean_c),
-                 TOLERANCES["rms"], "COLMAP's reported statistic"))
+                 TOLERANCES["rms"], "over observations"))
 
     intr_c, quat_c, trans_c, pts_c = _state_from_rec(rec_c, problem)
     free_cols = [jm.index(n) for n in refine.intrinsics]
@@ -344,7 +344,8 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
             "colmap_termination": str(cs.termination_type), "colmap_message": cs.message,
             "colmap_covariance_time_s": t_cov_c, "sim3_scale": s, "pycolmap_version": pycolmap.__version__}
     if covariance and cov_c is not None:
-        qs += _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, axis, info)
+        qs += _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, axis, info,
+                                  (s, R, t))
     elif covariance:
         qs.append(_q("covariance", None, None, float("nan"), TOLERANCES["covariance"],
                      "pycolmap.estimate_ba_covariance returned None"))
@@ -364,7 +365,7 @@ def _angle(R) -> float:
         float(np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2)
 
 
-def _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, axis, info):
+def _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, axis, info, sim3):
     """Intrinsic and pose covariance diagonals, both in COLMAP's convention: unscaled (J^T J)^-1
     (a-priori sigma 1 px, no sigma0^2 factor), rotation as Ceres' quaternion-manifold tangent
     (left increment of half the angle), order (rotation, t), and COLMAP's gauge (jaxcal's
@@ -373,9 +374,25 @@ def _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, a
     cc = result.camera_covariance()
     cov_j, scale, pose_slots, intr_slots = _camera_cov_layout(result, cc)
     info["jaxcal_covariance_scale"] = scale
-    # gauge: jaxcal holds t_{i2}[a_j], COLMAP holds t_{i2}[axis]; move jaxcal's to COLMAP's.
+    # 1. map jaxcal's solution and covariance by the alignment X' = s Q X + T onto COLMAP's:
+    #    R_i' = R_i Q^T keeps left increments (omega' = omega); t_i' = s t_i - R_i' T, so
+    #    dt_i' = s dt_i + [R_i Q^T T]_x domega_i.
+    s, Q, T = sim3
+    from ..geometry import so3
+
+    Rj = np.asarray(so3.matrix_from_quat(adj.quat_wxyz))
+    Rn = Rj @ Q.T
+    tn = s * adj.translation - np.einsum("kij,j->ki", Rn, T)
+    J = np.eye(cov_j.shape[0])
+    for i, sl in pose_slots.items():
+        a = Rn[i] @ T
+        J[np.ix_(sl[3:6], sl[3:6])] = s * np.eye(3)
+        J[np.ix_(sl[3:6], sl[:3])] = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    cov_j = J @ cov_j @ J.T
+    # 2. gauge: jaxcal holds t_{i2}[a_j], COLMAP holds t_{i2}[axis]; move jaxcal's to COLMAP's
+    #    along the scale null vector at the aligned state.
     if pose_slots.get(i2) is not None:
-        dt, _ = gauge_null_vector(adj.quat_wxyz, adj.translation, adj.points, i1)
+        dt, _ = gauge_null_vector(so3.quat_from_matrix(Rn), tn, adj.points, i1)
         n = np.zeros(cov_j.shape[0])
         for i, sl in pose_slots.items():
             n[sl[3:6]] = dt[i]
