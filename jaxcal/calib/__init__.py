@@ -11,3 +11,4 @@ from .calibrate import calibrate_checkerboard as calibrate_checkerboard
 from .calibrate import calibrate_views as calibrate_views
 from .calibrate import scale_to_resolution as scale_to_resolution
 from .calibrate import PIXEL_ORIGIN as PIXEL_ORIGIN
+from . import zhang as zhang

@@ -56,6 +56,10 @@ def ba_available() -> bool:
 # ----------------------------------------------------------------------------- projections
 
 
+def _bucket(n: int, step: int) -> int:
+    return max(step, -(-n // step) * step)
+
+
 @functools.partial(jax.jit, static_argnums=0)
 def _project(model, params, rotation, translation, points, obs_image):
     pc = jnp.einsum("nij,nj->ni", rotation[obs_image], points) + translation[obs_image]
@@ -65,10 +69,22 @@ def _project(model, params, rotation, translation, points, obs_image):
 
 def project_views(model, params, rotation, translation, points, obs_image):
     """Pixels (n_obs, 2) and validity of board `points` (n_obs, 3) seen from poses
-    cam_from_board (`rotation` (n_img, 3, 3), `translation` (n_img, 3))."""
-    uv, valid = _project(get_model(model), jnp.asarray(params), jnp.asarray(rotation),
-                         jnp.asarray(translation), jnp.asarray(points), jnp.asarray(obs_image))
-    return np.asarray(uv), np.asarray(valid)
+    cam_from_board (`rotation` (n_img, 3, 3), `translation` (n_img, 3)). Inputs are padded to
+    shared sizes (views: multiple of 16, observations: of 1024) to limit recompilation."""
+    n_img, n = len(rotation), len(points)
+    P, M = _bucket(n_img, 16), _bucket(n, 1024)
+    R = np.tile(np.eye(3), (P, 1, 1))
+    R[:n_img] = rotation
+    t = np.zeros((P, 3))
+    t[:, 2] = 1.0
+    t[:n_img] = translation
+    pts = np.zeros((M, 3))
+    pts[:n] = points
+    oi = np.zeros(M, np.int32)
+    oi[:n] = obs_image
+    uv, valid = _project(get_model(model), jnp.asarray(params, jnp.float64), jnp.asarray(R),
+                         jnp.asarray(t), jnp.asarray(pts), jnp.asarray(oi))
+    return np.asarray(uv)[:n], np.asarray(valid)[:n]
 
 
 _unproject_jit = jax.jit(cam_from_img, static_argnums=0)
@@ -92,8 +108,8 @@ def unproject(model, params, pixels) -> np.ndarray:
 
 
 def _residual_fn(model):
-    def f(free_vals, dtheta, dt, base, free_idx, R0, t0, points, obs_image, obs, w):
-        params = base.at[free_idx].set(base[free_idx] + free_vals)
+    def f(dparams, dtheta, dt, base, R0, t0, points, obs_image, obs, w):
+        params = base + dparams
         R = so3.exp(dtheta) @ R0  # left increment about the current rotation
         t = t0 + dt
         pc = jnp.einsum("nij,nj->ni", R[obs_image], points) + t[obs_image]
@@ -104,12 +120,13 @@ def _residual_fn(model):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _linearize(model, base, free_idx, R0, t0, points, obs_image, obs, w):
+def _linearize(model, base, R0, t0, points, obs_image, obs, w):
+    # Jacobian over every intrinsic (free columns are picked on the host), so that the
+    # compilation depends only on the padded shapes, not on which parameters are fixed.
     f = _residual_fn(model)
     n_img = R0.shape[0]
-    z = (jnp.zeros(free_idx.shape, base.dtype), jnp.zeros((n_img, 3), base.dtype),
-         jnp.zeros((n_img, 3), base.dtype))
-    args = (base, free_idx, R0, t0, points, obs_image, obs, w)
+    z = (jnp.zeros_like(base), jnp.zeros((n_img, 3), base.dtype), jnp.zeros((n_img, 3), base.dtype))
+    args = (base, R0, t0, points, obs_image, obs, w)
     r = f(*z, *args)
     Ji, Jr, Jt = jax.jacfwd(f, argnums=(0, 1, 2))(*z, *args)
     m = r.shape[0]
@@ -119,8 +136,8 @@ def _linearize(model, base, free_idx, R0, t0, points, obs_image, obs, w):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _cost_at(model, step_i, step_r, step_t, base, free_idx, R0, t0, points, obs_image, obs, w):
-    r = _residual_fn(model)(step_i, step_r, step_t, base, free_idx, R0, t0, points, obs_image, obs, w)
+def _cost_at(model, step_i, step_r, step_t, base, R0, t0, points, obs_image, obs, w):
+    r = _residual_fn(model)(step_i, step_r, step_t, base, R0, t0, points, obs_image, obs, w)
     return jnp.sum(r * r)
 
 
@@ -129,29 +146,41 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
     """Dense LM over free intrinsics and all poses (board points fixed).
 
     free: boolean mask (num_params,) of intrinsics to refine (None: all). weights: (n_obs,)
-    residual weights (1 / sigma_px; None: 1).
+    residual weights (1 / sigma_px; None: 1). Views are padded to a multiple of 16 and
+    observations to a multiple of 1024 (zero weight), so sessions of similar size share one
+    compilation.
     """
     model = get_model(model)
     t_start = time.perf_counter()
-    base = jnp.asarray(params0, jnp.float64)
     free = np.ones(model.num_params, bool) if free is None else np.asarray(free, bool)
-    free_idx = jnp.asarray(np.flatnonzero(free), jnp.int32)
-    R = jnp.asarray(rotation0, jnp.float64)
-    t = jnp.asarray(translation0, jnp.float64)
-    n_img = R.shape[0]
-    pts = jnp.asarray(points, jnp.float64)
-    oi = jnp.asarray(obs_image, jnp.int32)
-    obs = jnp.asarray(obs_pixels, jnp.float64)
-    w = jnp.ones(len(obs)) if weights is None else jnp.asarray(weights, jnp.float64)
+    n_img, n_obs = len(rotation0), len(obs_pixels)
+    P, M = _bucket(n_img, 16), _bucket(n_obs, 1024)
+    Rp = np.tile(np.eye(3), (P, 1, 1))
+    Rp[:n_img] = rotation0
+    tp = np.zeros((P, 3))
+    tp[:, 2] = 1.0
+    tp[:n_img] = translation0
+    pts = np.zeros((M, 3))
+    pts[:n_obs] = points
+    oi = np.zeros(M, np.int32)
+    oi[:n_obs] = obs_image
+    obs = np.zeros((M, 2))
+    obs[:n_obs] = obs_pixels
+    w = np.zeros(M)
+    w[:n_obs] = 1.0 if weights is None else np.asarray(weights, np.float64)
+    base = jnp.asarray(params0, jnp.float64)
+    R, t = jnp.asarray(Rp), jnp.asarray(tp)
+    pts, oi, obs, w = (jnp.asarray(a) for a in (pts, oi, obs, w))
+    # columns actually estimated: free intrinsics and the poses of real views
+    cols = np.concatenate([free, np.repeat(np.arange(P) < n_img, 6)])
     n_free_i = int(free.sum())
     lam = 1e-4
     termination, it = "max_steps", 0
-    compile_time = None
-    r, J = _linearize(model, base, free_idx, R, t, pts, oi, obs, w)
+    r, J = _linearize(model, base, R, t, pts, oi, obs, w)
     cost = float(jnp.sum(r * r))
     compile_time = time.perf_counter() - t_start
     for it in range(1, max_steps + 1):
-        Jn, rn = np.asarray(J), np.asarray(r)
+        Jn, rn = np.asarray(J)[:, cols], np.asarray(r)
         A = Jn.T @ Jn
         g = Jn.T @ rn
         D = np.clip(np.diag(A), 1e-12, None)
@@ -162,45 +191,47 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
-            di = dx[:n_free_i]
-            dp = dx[n_free_i:].reshape(n_img, 6)
+            full = np.zeros(len(cols))
+            full[cols] = dx
+            di = full[: model.num_params]
+            dp = full[model.num_params :].reshape(P, 6)
             new_cost = float(_cost_at(model, jnp.asarray(di), jnp.asarray(dp[:, :3]),
-                                      jnp.asarray(dp[:, 3:]), base, free_idx, R, t, pts, oi, obs, w))
+                                      jnp.asarray(dp[:, 3:]), base, R, t, pts, oi, obs, w))
             predicted = -(g @ dx) * 2 - dx @ A @ dx
             if np.isfinite(new_cost) and new_cost < cost:
                 accepted = True
                 break
             lam *= 10
         if not accepted:
-            termination = "converged" if cost < np.inf else "diverged"
+            termination = "converged"
             break
-        base = base.at[free_idx].add(jnp.asarray(di))
+        base = base + jnp.asarray(di)
         R = so3.exp(jnp.asarray(dp[:, :3])) @ R
         t = t + jnp.asarray(dp[:, 3:])
         rel = (cost - new_cost) / max(cost, np.finfo(np.float64).tiny)
         ratio = (cost - new_cost) / max(predicted, np.finfo(np.float64).tiny)
         lam = max(lam * (0.3 if ratio > 0.75 else 1.0), 1e-12)
         cost = new_cost
-        r, J = _linearize(model, base, free_idx, R, t, pts, oi, obs, w)
+        r, J = _linearize(model, base, R, t, pts, oi, obs, w)
         if rel < 1e-14 or np.max(np.abs(dx)) < 1e-13:
             termination = "converged"
             break
     params = np.asarray(base)
-    Rn, tn = np.asarray(R), np.asarray(t)
-    uv, _ = project_views(model, params, Rn, tn, pts, oi)
-    res = uv - np.asarray(obs)
+    Rn, tn = np.asarray(R)[:n_img], np.asarray(t)[:n_img]
+    uv, _ = project_views(model, params, Rn, tn, np.asarray(points), np.asarray(obs_image))
+    res = uv - np.asarray(obs_pixels)
     cov, sigma0 = None, float("nan")
-    n_res = 2 * len(obs)
+    n_res = 2 * n_obs
     n_par = n_free_i + 6 * n_img
     if n_res > n_par:
         rn = np.asarray(r)
         sigma0 = float(np.sqrt(rn @ rn / (n_res - n_par)))
     if covariance and n_res > n_par:
-        Jn = np.asarray(J)
-        full = np.linalg.pinv(Jn.T @ Jn) * sigma0**2
+        Jn = np.asarray(J)[:, cols]
+        full_cov = np.linalg.pinv(Jn.T @ Jn) * sigma0**2
         cov = np.zeros((model.num_params, model.num_params))
         idx = np.flatnonzero(free)
-        cov[np.ix_(idx, idx)] = full[:n_free_i, :n_free_i]
+        cov[np.ix_(idx, idx)] = full_cov[:n_free_i, :n_free_i]
     return Refined(params, Rn, tn, res, cov, sigma0, it, termination,
                    time.perf_counter() - t_start - compile_time, compile_time, "dense")
 
