@@ -13,7 +13,7 @@ comparable stopping (relative cost decrease 1e-6 on an accepted step, at most 10
 * scipy: `least_squares(method="trf", jac_sparsity=..., x_scale="jac")` with 2-point finite
   differences, the SciPy-cookbook way, ftol 1e-6, max 100 iterations, killed after a time cap.
 
-Each solver runs in its own subprocess; it reports its own peak RSS (ru_maxrss) and, as a
+Each solver runs in its own subprocess; it reports its own peak RSS (VmHWM) and, as a
 check independent of every solver's bookkeeping, the final cost recomputed with one numpy
 Snavely implementation. Problems: the real Ladybug-49 file (../shared/data/bal; its 10 points
 that lie behind all their cameras are dropped for every solver, see `jaxcal.io.read_bal`) and
@@ -50,6 +50,15 @@ ARRAY_KEYS = ("cameras", "points", "camera_index", "point_index", "pixels")
 
 
 def _peak_rss_mb() -> float:
+    """Peak RSS of this process (MiB). VmHWM, not ru_maxrss: ru_maxrss survives exec, so a
+    worker would inherit the driver's peak from before the fork."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
@@ -64,6 +73,11 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("JAXCAL_BENCH_CACHE")
+    if cache:  # persistent compilation cache, to time a second process's (cached) compile
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     import jaxcal.ba as ba
     from jaxcal.io.bal import bal_arrays_from_problem, problem_from_bal_arrays
 
@@ -281,11 +295,12 @@ def load_problems(names, tmp: Path) -> list[tuple[str, Path, dict]]:
     return out
 
 
-def run_one(solver, npz, tmp, timeout_s, repeats, linear_solver) -> dict:
-    out_json = tmp / f"{npz.stem}-{solver}.json"
+def run_one(solver, npz, tmp, timeout_s, repeats, linear_solver, tag="") -> dict:
+    out_json = tmp / f"{npz.stem}-{solver}{tag}.json"
     cmd = [sys.executable, "-m", "benchmarks.bal", "--worker", solver, str(npz), str(out_json),
            "--repeats", str(repeats), "--linear-solver", linear_solver]
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               JAXCAL_BENCH_CACHE=str(tmp / "jax-cache"))
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, cwd=ROOT, env=env, timeout=timeout_s, capture_output=True, text=True)
@@ -312,9 +327,16 @@ def add_ratios(rows: list[dict]) -> None:
         r["peak_rss_ratio_vs_ceres"] = _ratio(r["peak_rss_mb"], c["peak_rss_mb"])
 
 
+def _compile(r) -> str:
+    if r["solver"] != "jaxcal":
+        return "—"
+    cached = r.get("compile_s_cached")
+    return f"{r['compile_s']:.1f}" + (f" ({cached:.1f})" if cached is not None else "")
+
+
 def markdown_table(rows: list[dict]) -> str:
-    head = ("| problem (cams / pts / obs) | solver | final cost | vs Ceres (rel) | iters | compile s | solve s "
-            "| solve / Ceres | peak RSS MB | RSS / Ceres | termination |")
+    head = ("| problem (cams / pts / obs) | solver | final cost | vs Ceres (rel) | iters | compile s (cached) "
+            "| solve s | solve / Ceres | peak RSS MB | RSS / Ceres | termination |")
     lines = [head, "|" + "---|" * 11]
     f = lambda v, fmt: "—" if v is None else format(v, fmt)  # noqa: E731
     for r in rows:
@@ -324,7 +346,7 @@ def markdown_table(rows: list[dict]) -> str:
             lines.append(f"| {size} | {r['solver']} | {why} |" + " |" * 9)
             continue
         lines.append(f"| {size} | {r['solver']} | {r['final_cost']:.8g} | {f(r.get('final_cost_rel_vs_ceres'), '+.1e')} "
-                     f"| {r['iterations']} | {r['compile_s']:.2f} | {r['solve_s']:.2f} "
+                     f"| {r['iterations']} | {_compile(r)} | {r['solve_s']:.2f} "
                      f"| {f(r.get('solve_time_ratio_vs_ceres'), '.2f')} | {r['peak_rss_mb']:.0f} "
                      f"| {f(r.get('peak_rss_ratio_vs_ceres'), '.2f')} | {r['termination']} |")
     return "\n".join(lines)
@@ -339,6 +361,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-timeout", type=float, default=600.0, help="wall-clock cap for scipy (s)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock cap for jaxcal/Ceres (s)")
     ap.add_argument("--linear-solver", default="auto", choices=("auto", "cholesky", "pcg"))
+    ap.add_argument("--no-cached-run", action="store_true",
+                    help="skip the second jaxcal process that times a cached compile")
     ap.add_argument("--label", default=None, help="results file name suffix (default quick/full)")
     ap.add_argument("--worker", nargs=3, metavar=("SOLVER", "NPZ", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -355,6 +379,12 @@ def main(argv=None) -> int:
                 timeout = args.scipy_timeout if solver == "scipy" else args.timeout
                 print(f"[bal] {name}: {solver} ...", file=sys.stderr, flush=True)
                 r = run_one(solver, npz, tmp, timeout, args.repeats, args.linear_solver)
+                if solver == "jaxcal" and r["status"] == "ok" and not args.no_cached_run:
+                    # a second process with the persistent compilation cache filled by the first
+                    r2 = run_one(solver, npz, tmp, timeout, 1, args.linear_solver, tag="-cached")
+                    if r2["status"] == "ok":
+                        r["compile_s_cached"] = r2["compile_s"]
+                        r["solve_s_second_process"] = r2["solve_s"]
                 r.update(problem=name, solver=solver, **info)
                 if r["status"] != "ok":
                     print(f"[bal] {name}: {solver} {r['status']}: {r.get('stderr_tail', '')}", file=sys.stderr)
@@ -368,7 +398,7 @@ def main(argv=None) -> int:
             "host": platform.node(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "loadavg_start": os.getloadavg(), "ftol": FTOL, "max_iterations": MAX_ITERATIONS,
             "units": {"final_cost": "px^2 (0.5 sum r^2, recomputed by one numpy Snavely projection)",
-                      "solve_s": "s, lower is better", "compile_s": "s", "peak_rss_mb": "MiB (ru_maxrss of the solver process)"}}
+                      "solve_s": "s, lower is better", "compile_s": "s", "peak_rss_mb": "MiB (VmHWM of the solver process: data, imports and solve)"}}
     out = RESULTS / f"bal-{label}.json"
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2, default=str) + "\n")
     print(table)
