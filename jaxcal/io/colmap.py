@@ -676,12 +676,10 @@ def _add_new_points(pycolmap, rec, problem, obs, pts, image_ids, start):
     tracks: dict[int, list] = {}
     for k in sel:
         iid = int(image_ids[problem.obs_image[k]])
-        im = rec.images[iid]
-        p2 = list(im.points2D)
-        p2.append(pycolmap.Point2D(obs[k]))
-        im.points2D = pycolmap.Point2DList(p2)
+        pts2d = rec.images[iid].points2D  # a reference: append extends the image in place
+        pts2d.append(pycolmap.Point2D(obs[k]))
         tracks.setdefault(int(problem.obs_point[k]), []).append(
-            pycolmap.TrackElement(iid, len(p2) - 1))
+            pycolmap.TrackElement(iid, len(pts2d) - 1))
     for j in range(start, problem.num_points):
         rec.add_point3D(pts[j], pycolmap.Track(tracks.get(j, [])), np.array([255, 0, 0], np.uint8))
 

@@ -98,3 +98,45 @@ def test_cli_refuses_a_non_empty_out_and_reports_bad_models_in_one_line(tmp_path
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error" in ln]
     assert len(err) == 1 and "missing" in err[0] and "does not exist" in err[0]
     assert err[0].startswith("jaxcal colmap-check: error:")
+
+
+@pytest.mark.colmap
+def test_extras_model_change_and_gcps_write_a_new_colmap_model(tmp_path):
+    from jaxcal.commands.colmap_check import extras
+
+    opts = pycolmap.SyntheticDatasetOptions(
+        num_rigs=1, num_cameras_per_rig=1, num_frames_per_rig=6, num_points3D=80,
+        camera_model_id=pycolmap.CameraModelId.SIMPLE_RADIAL, camera_params=[900.0, 512.0, 384.0, 0.02],
+        camera_width=1024, camera_height=768)
+    pycolmap.set_random_seed(5)
+    truth = pycolmap.synthesize_dataset(opts)
+    rec = pycolmap.Reconstruction(truth)
+    pycolmap.synthesize_noise(pycolmap.SyntheticNoiseOptions(point2D_stddev=0.3), rec)
+    src = tmp_path / "src"
+    src.mkdir()
+    rec.write_binary(str(src))
+    # GCPs: five true points moved to UTM-like coordinates; their observations from the images
+    shift = np.array([500000.0, 4000000.0, 200.0])
+    lines, names = [], []
+    for k, pid in enumerate(sorted(truth.points3D)[:5]):
+        name = f"P{k}"
+        names.append(name)
+        x, y, z = (float(c) for c in truth.points3D[pid].xyz + shift)
+        lines.append(f"{name} {x!r} {y!r} {z!r} 0.001")
+        for el in rec.points3D[pid].track.elements:
+            im = rec.images[el.image_id]
+            u, v = (float(c) for c in im.points2D[el.point2D_idx].xy)
+            lines.append(f"{name} {im.name} {u!r} {v!r}")
+    gcp = tmp_path / "gcp.txt"
+    gcp.write_text("\n".join(lines) + "\n")
+    rep = extras(src, tmp_path / "extras", gcp=str(gcp), check=["P4"], model_change="OPENCV",
+                 progress=lambda m: None)
+    out = pycolmap.Reconstruction(str(tmp_path / "extras" / "model"))
+    assert {c.model.name for c in out.cameras.values()} == {"OPENCV"}
+    assert out.num_points3D() == rec.num_points3D() + 4  # the 4 GCPs are new points
+    assert rep["termination"] == "converged"
+    chk = rep["check_points"]
+    assert chk is not None
+    # the check point is reconstructed in the georeferenced frame near its true position
+    # (0.3 px noise at f = 900 px and ~5 units range: a few mm; a wrong datum gives >> 0.1)
+    assert chk["names"] == ["P4"] and chk["rmse_3d"] < 0.05
