@@ -19,13 +19,13 @@ Conventions (all models):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from ._registry import CameraModel, get_model
 
@@ -95,6 +95,11 @@ def img_from_cam(model_name, params, points_cam):
         raise ValueError(f"img_from_cam: points_cam must have shape (..., 3), got {points_cam.shape}.")
     _check_finite(params, f"img_from_cam({model.name!r}) params", model.param_names)
 
+    return _img_from_cam_impl(model, params, points_cam)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _img_from_cam_impl(model, params, points_cam):
     def one(p, x):
         finite = jnp.all(jnp.isfinite(x))
         x = jnp.where(finite, x, jnp.array([0.0, 0.0, 1.0], x.dtype))  # keep the output finite
@@ -122,6 +127,11 @@ def cam_from_img(model_name, params, pixels):
         raise ValueError(f"cam_from_img: pixels must have shape (..., 2), got {pixels.shape}.")
     _check_finite(params, f"cam_from_img({model.name!r}) params", model.param_names)
     _check_finite(pixels, f"cam_from_img({model.name!r}) pixels")
+    return _cam_from_img_impl(model, params, pixels)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _cam_from_img_impl(model, params, pixels):
     return _broadcast_call(model.unproject, params, pixels, 2)
 
 
@@ -152,6 +162,11 @@ def cam_ray_from_img(model_name, params, pixels):
     if pixels.shape[-1:] != (2,):
         raise ValueError(f"cam_ray_from_img: pixels must have shape (..., 2), got {pixels.shape}.")
     _check_finite(params, f"cam_ray_from_img({model.name!r}) params", model.param_names)
+    return _cam_ray_from_img_impl(model, params, pixels)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _cam_ray_from_img_impl(model, params, pixels):
     ray_fn = _default_cam_ray(model)
 
     def one(p, uv):
@@ -240,49 +255,61 @@ def theta_over_r(x, y, z):
 # ----------------------------------------------------------------------------- building blocks
 
 
-def _bounded_newton(fn, target, x0, args, num_steps: int):
-    """COLMAP-style trust-region Newton (step <= max(0.1 |x|, 0.1)): a safe start for
-    `invert_2d` when the plain Newton from x0 would overshoot past a fold."""
+def _solve_2x2(J, r):
+    """J^-1 r for a 2x2 J by Cramer's rule; r itself where J is singular (stays finite)."""
+    det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+    ok = jnp.abs(det) > jnp.finfo(J.dtype).tiny
+    det_safe = jnp.where(ok, det, 1.0)
+    x = jnp.stack([J[1, 1] * r[0] - J[0, 1] * r[1], J[0, 0] * r[1] - J[1, 0] * r[0]]) / det_safe
+    return jnp.where(ok, x, r)
 
-    def body(_, x):
-        r = fn(x, *args) - target
-        J = jax.jacfwd(lambda y: fn(y, *args))(x)
-        det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-        ok = jnp.abs(det) > jnp.finfo(x.dtype).tiny
-        det_safe = jnp.where(ok, det, 1.0)
-        step = jnp.stack([J[1, 1] * r[0] - J[0, 1] * r[1], J[0, 0] * r[1] - J[1, 0] * r[0]]) / det_safe
-        step = jnp.where(ok, step, r)
+
+def _bounded_newton(f, x0, max_steps: int):
+    """Newton on f(x) = 0 with COLMAP's trust region (|step| <= max(0.1 |x|, 0.1)), stopping
+    once the step is below 4 eps (1 + |x|) or after `max_steps`. Finite by construction."""
+    eps = jnp.finfo(x0.dtype).eps
+
+    def step(x):
+        r, J = f(x), jax.jacfwd(f)(x)
+        d = _solve_2x2(J, r)
         radius2 = jnp.maximum(0.01 * jnp.sum(x * x), 0.01)
-        n2 = jnp.sum(step * step)
-        step = step * jnp.where(n2 > radius2, jnp.sqrt(radius2 / jnp.where(n2 > 0, n2, 1.0)), 1.0)
-        x_new = x - step
-        return jnp.where(jnp.all(jnp.isfinite(x_new)), x_new, x)
+        n2 = jnp.sum(d * d)
+        d = d * jnp.where(n2 > radius2, jnp.sqrt(radius2 / jnp.where(n2 > 0, n2, 1.0)), 1.0)
+        x_new = x - d
+        ok = jnp.all(jnp.isfinite(x_new))
+        return jnp.where(ok, x_new, x), jnp.where(ok, n2, 0.0)
 
-    return jax.lax.fori_loop(0, num_steps, body, x0)
+    def cond(state):
+        i, x, n2 = state
+        return (i < max_steps) & (n2 > (4 * eps) ** 2 * (1 + jnp.sum(x * x)))
+
+    def body(state):
+        i, x, _ = state
+        x_new, n2 = step(x)
+        return i + 1, x_new, n2
+
+    _, x, _ = jax.lax.while_loop(cond, body, (0, x0, jnp.asarray(jnp.inf, x0.dtype)))
+    return x
 
 
-def invert_2d(fn: Callable, target, x0, *args, warm_steps: int = 6):
-    """Solve fn(x, *args) == target for x (2-vector) by Newton; differentiable by IFT.
+def invert_2d(fn: Callable, target, x0, *args, max_steps: int = 50):
+    """Solve fn(x, *args) == target for x (2-vector) by bounded Newton; differentiable by IFT.
 
-    A few bounded (trust-region) Newton steps from x0, held out of the gradient, give the
-    start for `optx.root_find(Newton)`, whose implicit adjoint supplies the derivatives. The
-    iteration count is bounded and the result is finite even when Newton stalls.
+    The solve is a trust-region Newton (as COLMAP's IterativeUndistortion) inside
+    `jax.lax.custom_root`, so derivatives with respect to `target` and `args` come from the
+    implicit function theorem (dx = -J^-1 dfn), not from unrolling the loop. The iteration count
+    is bounded and the result is finite even when Newton stalls. jit- and vmap-able.
     """
-    def residual(x, a):
-        return fn(x, *a) - target
+    def residual(x):
+        return fn(x, *args) - target
 
-    dtype = jnp.asarray(target).dtype
-    tol = 10 * jnp.finfo(dtype).eps
-    start = x0
-    if warm_steps:
-        start = jax.lax.stop_gradient(
-            _bounded_newton(fn, jax.lax.stop_gradient(target), x0, jax.lax.stop_gradient(args),
-                            warm_steps)
-        )
-    sol = optx.root_find(
-        residual, optx.Newton(rtol=tol, atol=tol), start, args=args, max_steps=64, throw=False
-    )
-    return jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, start)
+    def solve(f, x_init):
+        return _bounded_newton(f, x_init, max_steps)
+
+    def tangent_solve(g, y):
+        return _solve_2x2(jax.jacfwd(g)(y), y)
+
+    return jax.lax.custom_root(residual, x0, solve, tangent_solve)
 
 
 def _focal_pair(params, n_f: int):

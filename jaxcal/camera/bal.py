@@ -30,6 +30,13 @@ def _unproject(params, uv):
     return invert_2d(lambda xy, extra: _distort(extra, xy), xy_d, xy_d, params[1:])
 
 
+def _cam_ray(params, uv):
+    """Unit ray (p, -1) / |(p, -1)|: BAL cameras look down -z."""
+    p = _unproject(params, uv)
+    v = jnp.concatenate([p, -jnp.ones_like(p[:1])])
+    return v / jnp.sqrt(jnp.sum(v * v))
+
+
 BAL = register_model(
     CameraModel(
         name="BAL",
@@ -40,5 +47,7 @@ BAL = register_model(
         principal_point_names=(),
         doc=__doc__,
         initial=lambda w, h, f: [f, 0.0, 0.0],
+        source="BAL",
+        cam_ray=_cam_ray,
     )
 )
