@@ -260,6 +260,10 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
                                                               "model_dir": str(Path(model_dir).resolve()),
                                                               "format": fmt}})
     jm = get_model(problem.model)
+    if problem.meta["colmap"]["multi_sensor"]:
+        raise ValueError(f"{model_dir}: the model has multi-sensor rigs; COLMAP adjusts them with shared "
+                         f"frame poses while jaxcal adjusts every image independently (until rig "
+                         f"support lands), so the two are not comparable. Use a single-sensor model.")
     progress(f"{problem.model}: {problem.num_cameras} cameras, {problem.num_images} images, "
              f"{problem.num_points} points, {problem.num_observations} observations")
 
@@ -508,7 +512,7 @@ def extras(model_dir, out_dir, *, gcp=None, check=(), model=None, model_change=N
     out_dir/report.json; returns the report."""
     from .. import ba
     from ..io.colmap import load_reconstruction, read_colmap, write_colmap
-    from ..io.gcp import attach_control, read_gcp_file, read_odm_gcp_list
+    from ..io.gcp import attach_control, read_control_file
 
     out = Path(out_dir)
     rec0, fmt = load_reconstruction(model_dir)
@@ -517,9 +521,7 @@ def extras(model_dir, out_dir, *, gcp=None, check=(), model=None, model_change=N
                                                               "model_dir": str(Path(model_dir).resolve())}})
     gauge = ba.Gauge.first_pose_and_scale(0, 1)
     if gcp:
-        first = Path(gcp).read_text(encoding="utf-8").lstrip().splitlines()[0] if Path(gcp).is_file() else ""
-        is_odm = bool(first) and not first.split()[0].upper() == "CRS" and len(first.split()) < 5
-        cp = read_odm_gcp_list(gcp) if is_odm else read_gcp_file(gcp)
+        cp = read_control_file(gcp)
         if check:
             cp = cp.as_check(set(check))
         problem = attach_control(problem, cp)

@@ -708,7 +708,7 @@ def _build_new(pycolmap, problem, intr, obs, quat, trans, pts):
     keypoints = meta.get("keypoints")
     obs_idx = meta.get("obs_point2D_idx")
     use_kp = (keypoints is not None and obs_idx is not None and len(obs_idx) == problem.num_observations
-              and len(keypoints) == n_img and problem.meta.get("pixel_origin", "colmap") == "colmap")
+              and len(keypoints) == n_img)
     idx_per_obs = np.zeros(problem.num_observations, np.int64)
     for i in range(n_img):
         sel = np.flatnonzero(problem.obs_image == i)

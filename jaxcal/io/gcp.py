@@ -196,6 +196,23 @@ def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z
                          np.asarray(obs_px, np.float64).reshape(-1, 2), crs, enu)
 
 
+def read_control_file(path: str | os.PathLike, **kwargs) -> ControlPoints:
+    """Read either format, told apart by the first data line: a jaxcal point line (name X Y Z
+    sigma ...) or ``CRS ...`` -> `read_gcp_file`; anything else (a coordinate-system line) ->
+    `read_odm_gcp_list`. Keyword arguments go to the chosen reader."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, None, "GCP file does not exist")
+    first = ""
+    for raw in path.read_text(encoding="utf-8").splitlines():
+        first = raw.split("#", 1)[0].strip()
+        if first:
+            break
+    tok = first.split()
+    jaxcal_fmt = bool(tok) and (tok[0].upper() == "CRS" or (len(tok) in (5, 6, 7) and _is_number_row(" ".join(tok[1:4]))))
+    return (read_gcp_file if jaxcal_fmt else read_odm_gcp_list)(path, **kwargs)
+
+
 def _is_number_row(s: str) -> bool:
     tok = s.split()
     try:

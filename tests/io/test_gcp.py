@@ -146,3 +146,16 @@ def test_attach_control_georeferences_triangulates_and_makes_coordinates_local(t
     np.testing.assert_allclose(np.asarray(uv), q.obs_pixels, atol=1e-6)
     assert len(q.check_obs_image) == 4 and np.all(q.check_obs_point == 0)
     q.validate()
+
+
+@needs_odm
+def test_read_control_file_tells_the_two_formats_apart(tmp_path):
+    from jaxcal.io.gcp import read_control_file
+
+    f = tmp_path / "mine.txt"
+    f.write_text("# points\nG1 1 2 3 0.1\nG1 a.jpg 1 2\n")
+    assert read_control_file(f).crs is None
+    cp = read_control_file(ODM / "odm_tests" / "gcp_utm_north_valid.txt")
+    assert cp.crs == "WGS84 UTM 16N"
+    cp = read_control_file(ODM / "odm_tests" / "gcp_latlon_valid.txt")
+    assert cp.enu_origin_llh is not None
