@@ -283,3 +283,14 @@ def test_corrupt_count_header_is_reported_not_allocated(cup_copy):
     (cup_copy / "points3D.bin").write_bytes(bytes(data))
     with pytest.raises(FormatError, match="points3D.bin.*header claims"):
         read_colmap(cup_copy)
+
+
+def test_write_adds_the_local_origin_back(tmp_path):
+    p = read_colmap(CUP)
+    origin = np.array([441000.0, 4564000.0, 300.0])
+    R = np.asarray(so3.matrix_from_quat(p.quat_wxyz))
+    local = p.replace(points=p.points - origin, translation=p.translation + R @ origin, origin=origin)
+    write_colmap(local, tmp_path / "geo", "bin")
+    q = read_colmap(tmp_path / "geo")
+    np.testing.assert_allclose(q.points, p.points, rtol=0, atol=1e-9 * np.abs(origin).max())
+    np.testing.assert_allclose(q.translation, p.translation, rtol=0, atol=1e-9 * np.abs(origin).max())
