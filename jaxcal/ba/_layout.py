@@ -34,6 +34,7 @@ class Static:
     n_fp: int  # free points
     n_gcp: int
     n_pairs: int
+    n_ip: int  # image pairs (a <= b) sharing a free point
     has_pos_prior: bool
     has_intr_prior: bool
     merged_blocks: bool  # each free intrinsic group belongs to exactly one free image
@@ -256,9 +257,15 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
     if linear_solver == "auto":
         linear_solver = "cholesky" if n_c <= AUTO_CHOLESKY_MAX else "pcg"
     if linear_solver == "cholesky" or options.covariance:
-        pair_a, pair_b = _track_pairs(obs_fp, n_fp, obs_fi)
+        pair_a, pair_b, pair_ip, ip_a, ip_b = _track_pairs(obs_fp, n_fp, obs_img)
     else:
-        pair_a = pair_b = np.zeros(0, np.int64)
+        pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
+    img_slot = slot_i
+    img_grp_slot = slot_g[image_camera]
+    img_cols = np.concatenate([
+        np.where(img_slot[:, None] < n_fi, 6 * img_slot[:, None] + np.arange(6), n_c),
+        np.where(img_grp_slot[:, None] < n_fc, 6 * n_fi + k * img_grp_slot[:, None] + np.arange(k),
+                 n_c)], axis=1).astype(np.int32)
 
     merged = False
     if n_fc == n_fi and n_fi > 0:
@@ -275,7 +282,9 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
         obs_fc=obs_fc.astype(np.int32), obs_fp=obs_fp.astype(np.int32), obs_cols=obs_cols,
         free_groups=free_groups.astype(np.int32), free_images=free_images.astype(np.int32),
         free_points=free_points.astype(np.int32), pair_a=pair_a.astype(np.int32),
-        pair_b=pair_b.astype(np.int32), img_group_slot=img_group_slot.astype(np.int32),
+        pair_b=pair_b.astype(np.int32), pair_ip=pair_ip.astype(np.int32),
+        ip_a=ip_a.astype(np.int32), ip_b=ip_b.astype(np.int32), img_cols=img_cols,
+        img_group_slot=img_group_slot.astype(np.int32),
     )
     if problem.gcp_point is not None and len(problem.gcp_point):
         n_gcp = len(problem.gcp_point)
@@ -288,7 +297,7 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
     static = Static(
         model=problem.model, num_params=model.num_params, intr_cols=cols, n_cam=n_cam,
         n_img=n_img, n_pt=n_pt, n_obs=n_obs, n_fc=n_fc, n_fi=n_fi, n_fp=n_fp, n_gcp=n_gcp,
-        n_pairs=len(pair_a), has_pos_prior=has_pos, has_intr_prior=has_intr_prior,
+        n_pairs=len(pair_a), n_ip=len(ip_a), has_pos_prior=has_pos, has_intr_prior=has_intr_prior,
         merged_blocks=merged, method=options.method, loss=options.loss,
         loss_scale=float(options.loss_scale_px), max_steps=int(options.max_steps),
         ftol=float(options.ftol), xtol=float(options.xtol), gtol=float(options.gtol),
@@ -302,14 +311,16 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
                   dof_removed)
 
 
-def _track_pairs(obs_fp, n_fp, obs_fi):
-    """All ordered pairs (a, b), a and b observations of the same free point, sorted by
-    (image slot a, image slot b) so the Schur assembly can reduce per image pair."""
+def _track_pairs(obs_fp, n_fp, obs_img):
+    """Pairs (a, b) of observations of the same free point with image(a) <= image(b)
+    (both orders when the images are equal), sorted by image pair; plus the unique image
+    pairs: returns pair_a, pair_b, pair_ip (index into the image pairs), ip_a, ip_b."""
     ok = np.flatnonzero(obs_fp < n_fp)
     order = ok[np.argsort(obs_fp[ok], kind="stable")]
     pts = obs_fp[order]
+    z = np.zeros(0, np.int64)
     if len(order) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return z, z, z, z, z
     _, start, count = np.unique(pts, return_index=True, return_counts=True)
     sq = count * count
     total = int(sq.sum())
@@ -318,8 +329,13 @@ def _track_pairs(obs_fp, n_fp, obs_fi):
     L = count[seg]
     a = order[start[seg] + within // L]
     b = order[start[seg] + within % L]
-    o = np.lexsort((obs_fi[b], obs_fi[a]))
-    return a[o], b[o]
+    keep = obs_img[a] <= obs_img[b]
+    a, b = a[keep], b[keep]
+    o = np.lexsort((obs_img[b], obs_img[a]))
+    a, b = a[o], b[o]
+    key = obs_img[a].astype(np.int64) * (int(obs_img.max()) + 1) + obs_img[b]
+    uniq, first, pair_ip = np.unique(key, return_index=True, return_inverse=True)
+    return a, b, pair_ip.reshape(-1), obs_img[a[first]], obs_img[b[first]]
 
 
 def _quat_to_matrix_np(q):

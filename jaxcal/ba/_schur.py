@@ -56,6 +56,13 @@ def _segsum(data, idx, n):
     return jax.ops.segment_sum(data, idx, num_segments=n + 1)[:n]
 
 
+def _to_flat(st: Static, v, per_obs):
+    """Sum per-observation camera-side rows (N, m) into the flat camera vector (n_c,):
+    first per image (row segment sum, fast), then a small scatter through img_cols."""
+    per_img = jax.ops.segment_sum(per_obs, v["obs_img"], num_segments=st.n_img)
+    return _segsum(per_img.reshape(-1), v["img_cols"].reshape(-1), st.n_c)
+
+
 def unpack(st: Static, y, v):
     """Full (intrinsics, R (n_img,3,3), t, X) from the free unknowns y and the values v."""
     intr = v["intrinsics"]
@@ -142,9 +149,8 @@ def normal_blocks(st: Static, y, v, pose_mask):
     active_ext = jnp.concatenate([active, jnp.zeros(1, bool)])
     Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
 
-    flat_cols = cols.reshape(-1)
-    gc = _segsum(jnp.einsum("nri,nr->ni", Jc, e).reshape(-1), flat_cols, n_c)
-    diag_c = _segsum(jnp.sum(Jc * Jc, axis=1).reshape(-1), flat_cols, n_c)
+    gc = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, e))
+    diag_c = _to_flat(st, v, jnp.sum(Jc * Jc, axis=1))
     gp = _segsum(jnp.einsum("nri,nr->ni", Jp, e), ofp, n_fp)
     V = _segsum(jnp.einsum("nri,nrj->nij", Jp, Jp), ofp, n_fp)
     if st.n_gcp:
@@ -188,7 +194,8 @@ def normal_blocks(st: Static, y, v, pose_mask):
     blocks = dict(Jc=Jc, Jp=Jp, W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
                   Hintr=Hintr, active=active)
     if st.linear_solver == "cholesky":
-        blocks["U"] = _dense_U(st, Jc, cols, Hpos, Hintr)
+        blocks["U_img"] = jax.ops.segment_sum(jnp.einsum("nri,nrj->nij", Jc, Jc), oi,
+                                              num_segments=st.n_img)
     gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
     if n_fp:
         gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
@@ -196,12 +203,12 @@ def normal_blocks(st: Static, y, v, pose_mask):
     return blocks
 
 
-def _dense_U(st, Jc, cols, Hpos, Hintr):
+def _scatter_blocks(st, blocks_, rows, cols):
+    """Dense (n_c, n_c) from (n, m, m) blocks placed at flat rows (n, m) x cols (n, m)."""
     n = st.n_c + 1
-    blk = jnp.einsum("nri,nrj->nij", Jc, Jc)
-    idx = (cols[:, :, None] * n + cols[:, None, :]).reshape(-1)
-    U = jax.ops.segment_sum(blk.reshape(-1), idx, num_segments=n * n).reshape(n, n)[:-1, :-1]
-    return U + _block_diag_prior(st, Hpos, Hintr)
+    idx = (rows[:, :, None] * n + cols[:, None, :]).reshape(-1)
+    out = jax.ops.segment_sum(blocks_.reshape(-1), idx, num_segments=n * n)
+    return out.reshape(n, n)[:-1, :-1]
 
 
 def _block_diag_prior(st, Hpos, Hintr):
@@ -233,18 +240,26 @@ def inv3(A):
 
 
 def schur_matrix(st: Static, blocks, v, lam, Vinv):
-    """Dense reduced camera matrix S = U + lam D_c - W V^-1 W^T (+ I on held columns)."""
-    n = st.n_c + 1
-    cols = v["obs_cols"]
-    pa, pb = v["pair_a"], v["pair_b"]
+    """Dense reduced camera matrix S = U + lam D_c - W V^-1 W^T (+ I on held columns).
+
+    Camera-pair-level assembly: per track pair (a, b) with image(a) <= image(b) the block
+    Z_a W_b^T (Z = W V^-1, per observation), summed per image pair by a sorted segment sum,
+    then one small scatter of the image-pair blocks (and their transposes) into S."""
     W = blocks["W"]
+    ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
-    Vo = Vinv_ext[v["obs_fp"][pa]]
-    B = jnp.einsum("pik,pkl,pjl->pij", W[pa], Vo, W[pb])
-    idx = (cols[pa][:, :, None] * n + cols[pb][:, None, :]).reshape(-1)
-    WVW = jax.ops.segment_sum(B.reshape(-1), idx, num_segments=n * n).reshape(n, n)[:-1, :-1]
+    Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
+    Za, Wb = Z[v["pair_a"]], W[v["pair_b"]]
+    B = sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
+    Bip = jax.ops.segment_sum(B, v["pair_ip"], num_segments=st.n_ip, indices_are_sorted=True)
+    ic = v["img_cols"]
+    ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
+    off = (v["ip_a"] != v["ip_b"])[:, None, None]
+    S = _scatter_blocks(st, jnp.concatenate([blocks["U_img"], -Bip,
+                                             -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)]),
+                        jnp.concatenate([ic, ca, cb]), jnp.concatenate([ic, cb, ca]))
+    S = S + _block_diag_prior(st, blocks["Hpos"], blocks["Hintr"])
     Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
-    S = blocks["U"] - WVW
     return S + jnp.diag(lam * Dc + (1.0 - blocks["cmask"]))
 
 
@@ -262,7 +277,7 @@ def schur_step(st: Static, blocks, v, lam):
     q = jnp.einsum("pij,pj->pi", Vinv, gp)
     q_ext = jnp.concatenate([q, zero3])
     tmp = jnp.einsum("nrj,nj->nr", Jp, q_ext[ofp])
-    Wq = _segsum(jnp.einsum("nri,nr->ni", Jc, tmp).reshape(-1), cols.reshape(-1), st.n_c)
+    Wq = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, tmp))
     b = -(blocks["gc"] - Wq)
     if st.n_c == 0:
         dc = b
@@ -290,7 +305,6 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
     Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
     diag_extra = lam * Dc + (1.0 - blocks["cmask"])
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), dtype)])
-    flat_cols = cols.reshape(-1)
     Hpos, Hintr = blocks["Hpos"], blocks["Hintr"]
 
     def matvec(x):
@@ -300,7 +314,7 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
         qz = jnp.einsum("pij,pj->pi", Vinv, z)
         qz_ext = jnp.concatenate([qz, jnp.zeros((1, 3), dtype)])
         u2 = u - jnp.einsum("nrj,nj->nr", Jp, qz_ext[ofp])
-        out = _segsum(jnp.einsum("nri,nr->ni", Jc, u2).reshape(-1), flat_cols, n_c)
+        out = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, u2))
         out = out + diag_extra * x
         if st.has_pos_prior and n_fi:
             out = out.at[: 6 * n_fi].add(

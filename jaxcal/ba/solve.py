@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from functools import partial
 import warnings
 
 import jax
@@ -432,14 +433,22 @@ def _apply(layout: Layout, cur: BundleProblem, orig: BundleProblem, out) -> Bund
     return cur.replace(intrinsics=intr, quat_wxyz=q, translation=t, points=X)
 
 
+@partial(jax.jit, static_argnums=0)
+def _project_jit(model_name, intr, quat, t, X, obs_cam, obs_img, obs_pt):
+    model = get_model(model_name)
+    R = so3.matrix_from_quat(quat / jnp.linalg.norm(quat, axis=1, keepdims=True))
+    pc = jnp.einsum("nij,nj->ni", R[obs_img], X[obs_pt]) + t[obs_img]
+    return jax.vmap(model.project)(intr[obs_cam], pc)
+
+
 def _project_all(problem: BundleProblem):
-    model = get_model(problem.model)
-    intr = jnp.asarray(problem.intrinsics)[problem.image_camera[problem.obs_image]]
-    R = so3.matrix_from_quat(jnp.asarray(problem.quat_wxyz) / np.linalg.norm(
-        problem.quat_wxyz, axis=1, keepdims=True))
-    pc = jnp.einsum("nij,nj->ni", R[problem.obs_image], jnp.asarray(problem.points)[
-        problem.obs_point]) + jnp.asarray(problem.translation)[problem.obs_image]
-    uv, valid = jax.vmap(model.project)(intr, pc)
+    """Pixels (n_obs, 2) and valid flags of every observation at the problem's state."""
+    uv, valid = _project_jit(problem.model, jnp.asarray(problem.intrinsics, jnp.float64),
+                             jnp.asarray(problem.quat_wxyz, jnp.float64),
+                             jnp.asarray(problem.translation, jnp.float64),
+                             jnp.asarray(problem.points, jnp.float64),
+                             jnp.asarray(np.asarray(problem.image_camera)[problem.obs_image]),
+                             jnp.asarray(problem.obs_image), jnp.asarray(problem.obs_point))
     return np.asarray(uv), np.asarray(valid)
 
 
@@ -457,8 +466,11 @@ def _sigma0_plain(layout, cur, inlier):
 def _similarity_to_initial(cur: BundleProblem, orig: BundleProblem, layout: Layout):
     """Inner constraints: the similarity X' = s Q X + T that maps the adjusted points and
     centres onto the initial ones in least squares (Umeyama), applied to points and poses."""
+    from ._layout import _quat_to_matrix_np
+
     def centres(p):
-        R = np.asarray(so3.matrix_from_quat(jnp.asarray(p.quat_wxyz)))
+        q = np.asarray(p.quat_wxyz, float)
+        R = _quat_to_matrix_np(q / np.linalg.norm(q, axis=1, keepdims=True))
         return -np.einsum("nji,nj->ni", R, np.asarray(p.translation))
     A = np.concatenate([np.asarray(cur.points), centres(cur)])
     B = np.concatenate([np.asarray(orig.points), centres(orig)])
@@ -471,10 +483,11 @@ def _similarity_to_initial(cur: BundleProblem, orig: BundleProblem, layout: Layo
     s = np.trace(np.diag(S) @ D) / (np.sum(A0 * A0) / len(A))
     T = mb - s * Q @ ma
     X = s * np.asarray(cur.points) @ Q.T + T
-    R = np.asarray(so3.matrix_from_quat(jnp.asarray(cur.quat_wxyz)))
+    q = np.asarray(cur.quat_wxyz, float)
+    R = _quat_to_matrix_np(q / np.linalg.norm(q, axis=1, keepdims=True))
     Rn = R @ Q.T
     tn = s * np.asarray(cur.translation) - np.einsum("nij,j->ni", Rn, T)
-    qn = np.asarray(so3.quat_from_matrix(jnp.asarray(Rn)))
+    qn = np.asarray(jax.jit(so3.quat_from_matrix)(jnp.asarray(Rn)))
     return cur.replace(points=X, quat_wxyz=qn, translation=tn)
 
 
@@ -541,12 +554,13 @@ def _intrinsics_report(layout, cur, C, pd):
 def _check_points(cur: BundleProblem):
     from ..geometry.triangulate import triangulate
     img = np.asarray(cur.check_obs_image)
-    params = jnp.asarray(cur.intrinsics)[np.asarray(cur.image_camera)[img]]
+    params = jnp.asarray(np.asarray(cur.intrinsics, float)[np.asarray(cur.image_camera)[img]])
     q = np.asarray(cur.quat_wxyz)[img]
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     n_chk = len(cur.check_xyz)
-    tri = triangulate(cur.model, params, jnp.asarray(q), jnp.asarray(cur.translation)[img],
-                      jnp.asarray(cur.check_obs_pixels), jnp.asarray(cur.check_obs_point), n_chk)
+    tri = triangulate(cur.model, params, jnp.asarray(q), jnp.asarray(np.asarray(cur.translation, float)[img]),
+                      jnp.asarray(cur.check_obs_pixels, jnp.float64),
+                      jnp.asarray(cur.check_obs_point), n_chk)
     X = np.asarray(tri["points"])
     ok = np.asarray(tri["valid"])
     resid = X - np.asarray(cur.check_xyz)

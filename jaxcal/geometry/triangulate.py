@@ -7,6 +7,8 @@ vmapped pass. Poses are cam_from_world: p_cam = R X + t, centre C = -R^T t.
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 
@@ -59,6 +61,7 @@ def camera_rays(model_name, params, pixels):
     return jnp.where(ok[:, None], fwd, bwd)
 
 
+@partial(jax.jit, static_argnames=("model_name", "num_points", "iterations"))
 def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, num_points,
                 sigma_px=None, iterations: int = 10):
     """Linear + refined multi-view triangulation.

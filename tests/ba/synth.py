@@ -49,7 +49,8 @@ def make_block(seed=0, n_img=8, n_pt=120, noise_px=0.5, model="RADIAL", intrinsi
     import jax.numpy as jnp
     from jaxcal.camera import img_from_cam
     pc = np.einsum("nij,nj->ni", Rs[img], pts[pt]) + ts[img]
-    uv, valid = img_from_cam(model, jnp.asarray(intr[0]), jnp.asarray(pc))
+    import jax
+    uv, valid = jax.jit(img_from_cam, static_argnums=0)(model, jnp.asarray(intr[0]), jnp.asarray(pc))
     uv = np.asarray(uv)
     assert np.all(np.asarray(valid))
     obs = uv + noise_px * rng.standard_normal(uv.shape)
@@ -71,8 +72,9 @@ def make_block(seed=0, n_img=8, n_pt=120, noise_px=0.5, model="RADIAL", intrinsi
     if not perturb:
         return truth, truth
     from jaxcal.geometry import so3
-    dq = np.asarray(so3.quat_from_axis_angle(jnp.asarray(0.01 * rng.standard_normal((n_img, 3)))))
-    q0 = np.asarray(so3.quat_multiply(jnp.asarray(dq), jnp.asarray(q)))
+    from scipy.spatial.transform import Rotation
+    dR = Rotation.from_rotvec(0.01 * rng.standard_normal((n_img, 3))).as_matrix()
+    q0 = _quat_from_R(dR @ Rs)
     intr0 = intr.copy()
     intr0[0, 0] *= 1.03
     if model != "BAL":
