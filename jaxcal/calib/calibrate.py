@@ -22,7 +22,7 @@ from .._x64 import require_x64
 from ..camera import get_model
 from . import zhang
 from ._refine import Refined, project_views, refine, unproject
-from .checkerboard import Board, Detection, detect_images
+from .checkerboard import Board, Detection, _touches_edge, detect_images
 
 PIXEL_ORIGIN = "opencv"
 PIXEL_ORIGIN_NOTE = ("OpenCV convention: the centre of the top-left pixel is (0, 0). For COLMAP "
@@ -280,7 +280,8 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
             obj = board.object_points()[v.point_ids]
         found.append(ViewResult(v.image, np.asarray(v.pixels, np.float64), np.asarray(v.point_ids),
                                 np.asarray(obj, np.float64), np.zeros((0, 2)), np.eye(3), np.zeros(3),
-                                np.nan, touches_edge=bool(getattr(v, "touches_edge", False))))
+                                np.nan, touches_edge=bool(getattr(v, "touches_edge", False)) or
+                                _touches_edge(np.asarray(v.pixels), width, height, 0.02 * min(width, height))))
     names = list(image_names) if image_names is not None else [v.image for v in views]
     if len(found) < 3:
         hint = ("check --inner-corners (OpenCV counts inner corners, e.g. 9x6 for a 10x7-square "
