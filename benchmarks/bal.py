@@ -94,7 +94,8 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
         s = result.summary
         runs.append({"wall_s": wall, "compile_s": float(s.compile_time_s), "solve_s": float(s.solve_time_s),
                      "iterations": int(s.iterations), "termination": str(s.termination),
-                     "solver_final_cost": float(s.final_cost), "solver_initial_cost": float(s.initial_cost)})
+                     "solver_final_cost": float(s.final_cost), "solver_initial_cost": float(s.initial_cost),
+                     "linear_solver_used": str(getattr(s, "linear_solver", linear_solver))})
     final = bal_arrays_from_problem(result.problem)
     best = min(runs, key=lambda r: r["solve_s"])
     return {**best, "compile_s": runs[0]["compile_s"], "compile_s_cached": runs[-1]["compile_s"] if repeats > 1 else None,

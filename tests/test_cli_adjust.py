@@ -162,3 +162,22 @@ def test_calibration_fixed_and_prior_set_intrinsics_and_prior_of_every_group(tmp
     with pytest.raises(Exception, match="calibrated for 1x1 px"):
         bad = dict(calib, width=1, height=1)
         apply_calibration(problem, bad, "fixed")
+
+
+def test_adjust_colmap_model_with_fixed_calibration_keeps_it_exactly(tmp_path):
+    from jaxcal.camera import shift_pixel_origin
+    from jaxcal.io.colmap import read_colmap
+
+    problem = read_colmap(DATA / "colmap" / "cup")
+    calib_path = _cup_calibration(tmp_path, problem)
+    calib = json.loads(calib_path.read_text())
+    out = tmp_path / "out"
+    rc = cli(["adjust", str(DATA / "colmap" / "cup"), "--out", str(out), "--calibration", str(calib_path),
+              "--calibration-mode", "fixed", "--max-iterations", "5", "--no-covariance", "--quiet"])
+    assert rc == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["settings"]["calibration"]["mode"] == "fixed" and report["settings"]["refine_intrinsics"] == []
+    adjusted = read_colmap(out / "adjusted")
+    want = shift_pixel_origin(problem.model, np.array(list(calib["params"].values())), 0.5)  # OpenCV -> COLMAP
+    np.testing.assert_array_equal(adjusted.intrinsics, np.tile(want, (problem.num_cameras, 1)))
+    assert report["final_cost"] < report["initial_cost"]
