@@ -347,7 +347,13 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
             "colmap_iterations": int(cs.num_successful_steps + cs.num_unsuccessful_steps),
             "colmap_termination": str(cs.termination_type), "colmap_message": cs.message,
             "colmap_covariance_time_s": t_cov_c, "sim3_scale": s, "pycolmap_version": pycolmap.__version__}
-    if covariance and cov_c is not None:
+    if covariance and loss != "trivial":
+        info["not_compared"] = {"covariance": (
+            f"loss {loss}: Ceres (and so estimate_ba_covariance) linearises the robustified residual "
+            f"with Triggs' corrector, jaxcal with the exact Jacobian of sqrt(rho(s)/s) r; the two "
+            f"Gauss-Newton covariances differ by construction (they coincide for the trivial loss), "
+            f"so the covariance is compared only with --loss trivial.")}
+    elif covariance and cov_c is not None:
         qs += _compare_covariance(result, cov_c, problem, adj, rec_c, free_cols, i1, i2, axis, info,
                                   (s, R, t))
     elif covariance:
@@ -486,6 +492,8 @@ def _markdown(report) -> str:
     for q in report["quantities"]:
         lines.append(f"| {q['name']} | {_fmt(q['jaxcal'])} | {_fmt(q['colmap'])} | {q['difference']:.3g} | "
                      f"{q['tolerance']:.3g} | {'yes' if q['pass'] else '**NO**'} | {q.get('note', '')} |")
+    for k, why in info.get("not_compared", {}).items():
+        lines += ["", f"Not compared: {k}: {why}"]
     lines += ["", "Conventions: costs are Ceres' 0.5 * sum rho(|r|^2) in px^2 with 1 px a-priori sigma; "
               "covariances are COLMAP's unscaled (J^T J)^-1 (jaxcal's divided by its variance factor), "
               "in COLMAP's gauge; poses and points are compared after a similarity alignment.", ""]
