@@ -16,7 +16,10 @@ comparable stopping (relative cost decrease 1e-6 on an accepted step, at most 10
 Each solver runs in its own subprocess; it reports its own peak RSS (VmHWM) and, as a
 check independent of every solver's bookkeeping, the final cost recomputed with one numpy
 Snavely implementation. Problems: the real Ladybug-49 file (../shared/data/bal; its 10 points
-that lie behind all their cameras are dropped for every solver, see `jaxcal.io.read_bal`) and
+that lie behind all their cameras are dropped for every solver, see `jaxcal.io.read_bal`:
+the Snavely formula is blind to P -> -P, but COLMAP's cost zeroes residuals behind the
+camera and jaxcal's BAL model marks them invalid, so only the dropped problem has one cost
+for all three; its initial cost is 850802.09 px^2 against the cookbook's 850912.46) and
 the synthetic problems of benchmarks/synthetic_bal.py. `--quick`: Ladybug + synthetic-50.
 Results go to benchmarks/results/bal-<label>.json and a Markdown table on stdout.
 """
@@ -395,7 +398,7 @@ def main(argv=None) -> int:
     label = args.label or ("quick" if args.quick else "full")
     RESULTS.mkdir(exist_ok=True)
     meta = {"benchmark": "bal", "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": "python -m benchmarks.bal " + " ".join(argv if argv is not None else sys.argv[1:]),
+            "command": "python -m benchmarks --only bal " + " ".join(argv if argv is not None else sys.argv[1:]),
             "host": platform.node(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "loadavg_start": os.getloadavg(), "ftol": FTOL, "max_iterations": MAX_ITERATIONS,
             "units": {"final_cost": "px^2 (0.5 sum r^2, recomputed by one numpy Snavely projection)",

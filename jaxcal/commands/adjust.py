@@ -292,7 +292,8 @@ def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, optio
         "input": {"path": str(path), "format": kind, "model": problem.model, "notes": notes},
         "settings": {"refine_intrinsics": refine_intrinsics, "gauge": gauge.kind, "loss": options.loss,
                      "loss_scale_px": options.loss_scale_px, "max_iterations": options.max_steps,
-                     "linear_solver": options.linear_solver,
+                     "linear_solver": str(getattr(s, "linear_solver", options.linear_solver)),
+                     "linear_solver_requested": options.linear_solver,
                      "calibration": None if calib is None else {"path": calib["_path"], "mode": mode}},
         "solver": full,
     }
