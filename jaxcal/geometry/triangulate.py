@@ -61,7 +61,7 @@ def camera_rays(model_name, params, pixels):
     return jnp.where(ok[:, None], fwd, bwd)
 
 
-@partial(jax.jit, static_argnames=("model_name", "num_points", "iterations"))
+@partial(jax.jit, static_argnames=("model_name", "num_points"))
 def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, num_points,
                 sigma_px=None, iterations: int = 10):
     """Linear + refined multi-view triangulation.
@@ -88,7 +88,7 @@ def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, n
     def res(x, p, r, t, uv, wk):
         return (model.project(p, r @ x + t)[0] - uv) * wk
 
-    def gn(X, _):
+    def gn(_, X):
         Xo = X[point_idx]
         e = jax.vmap(res)(Xo, params, R, translation, pixels, w)
         J = jax.vmap(jax.jacfwd(res))(Xo, params, R, translation, pixels, w)
@@ -101,9 +101,9 @@ def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, n
         c0 = _segsum(jnp.sum(e * e, -1), point_idx, num_points)
         c1 = _segsum(jnp.sum(en * en, -1), point_idx, num_points)
         good = jnp.isfinite(c1) & (c1 <= c0)
-        return jnp.where(good[:, None], Xn, X), None
+        return jnp.where(good[:, None], Xn, X)
 
-    X, _ = jax.lax.scan(gn, X, None, length=iterations)
+    X = jax.lax.fori_loop(0, iterations, gn, X)
     e = jax.vmap(res)(X[point_idx], params, R, translation, pixels, jnp.ones_like(w))
     n = _segsum(jnp.ones_like(w), point_idx, num_points)
     rms = jnp.sqrt(_segsum(jnp.sum(e * e, -1), point_idx, num_points) / jnp.maximum(n, 1))
