@@ -219,18 +219,15 @@ def _scipy_residuals(x, n_cam, n_pt, ci, pi, px):
 
 
 def _scipy_sparsity(n_cam, n_pt, ci, pi):
-    from scipy.sparse import lil_matrix
+    """Jacobian sparsity (2 n_obs, 9 n_cam + 3 n_pt): the cookbook's pattern, built as COO."""
+    from scipy.sparse import coo_matrix
 
-    m, n = 2 * len(ci), 9 * n_cam + 3 * n_pt
-    A = lil_matrix((m, n), dtype=int)
-    i = np.arange(len(ci))
-    for s in range(9):
-        A[2 * i, ci * 9 + s] = 1
-        A[2 * i + 1, ci * 9 + s] = 1
-    for s in range(3):
-        A[2 * i, n_cam * 9 + pi * 3 + s] = 1
-        A[2 * i + 1, n_cam * 9 + pi * 3 + s] = 1
-    return A
+    n_obs = len(ci)
+    rows = np.repeat(np.arange(2 * n_obs), 12)
+    cols_obs = np.concatenate([ci[:, None] * 9 + np.arange(9), 9 * n_cam + pi[:, None] * 3 + np.arange(3)], axis=1)
+    cols = np.repeat(cols_obs, 2, axis=0).ravel()
+    A = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(2 * n_obs, 9 * n_cam + 3 * n_pt))
+    return A.tocsr()
 
 
 def run_scipy(arrays: dict, repeats: int) -> dict:
