@@ -93,3 +93,17 @@ def test_scale_to_resolution_matches_projection_at_the_new_resolution():
     uv2, _ = project_views("OPENCV", half, eye, np.zeros((1, 3)), pts, np.zeros(3, np.int64))
     # pixel corners scale: (u + 0.5) s - 0.5 in OpenCV's pixel-centre convention
     np.testing.assert_allclose(uv2, (uv + 0.5) * 0.5 - 0.5, atol=1e-9)
+
+
+def test_implausible_k1_and_off_centre_principal_point_are_warned_about(result_ba):
+    import dataclasses
+
+    from jaxcal.calib.calibrate import diagnose
+
+    p = result_ba.params.copy()
+    p[result_ba.param_names.index("k1")] = -1.4
+    p[result_ba.param_names.index("cx")] = 430.0
+    text = " ".join(diagnose(dataclasses.replace(result_ba, params=p)))
+    assert "|k1| = 1.4 > 1" in text
+    assert "principal point (430.0" in text
+    assert not any("k1" in w or "principal point" in w for w in result_ba.warnings)
