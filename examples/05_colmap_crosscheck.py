@@ -59,16 +59,23 @@ def main(argv=None) -> int:
     width = max(len(q["name"]) for q in report["quantities"])
     print(f"{'quantity':{width}s}  {'jaxcal':>16s}  {'COLMAP':>16s}  {'difference':>10s}  {'tol':>7s}  pass")
     for q in report["quantities"]:
-        j, c = q["jaxcal"], q["colmap"]
-        j = j[0] if isinstance(j, list) else j
-        c = c[0] if isinstance(c, list) else c
-        print(f"{q['name']:{width}s}  {j:16.10g}  {c:16.10g}  {q['difference']:10.2e}  "
+        j, c, d = (_first(q[k]) for k in ("jaxcal", "colmap", "difference"))
+        print(f"{q['name']:{width}s}  {_g(j, '16.10g')}  {_g(c, '16.10g')}  {_g(d, '10.2e')}  "
               f"{q['tolerance']:7.0e}  {'yes' if q['pass'] else 'NO'}")
     info = report["info"]
     print(f"{'ALL PASS' if report['all_pass'] else 'SOME FAIL'}: jaxcal {report['jaxcal_time_s']:.3f} s "
           f"({info['jaxcal_iterations']} it, + {info['jaxcal_compile_time_s']:.1f} s compile), COLMAP "
           f"{report['colmap_time_s']:.3f} s ({info['colmap_iterations']} it); tables and model in {out}")
     return 0 if report["all_pass"] else 1
+
+
+def _first(v):
+    return v[0] if isinstance(v, list) else v  # covariance rows: the first diagonal entry
+
+
+def _g(v, spec: str) -> str:
+    width = int(spec.split(".")[0])
+    return f"{'-':>{width}s}" if v is None else format(v, spec)
 
 
 if __name__ == "__main__":

@@ -151,8 +151,10 @@ def _rel(a, b) -> float:
 
 def _q(name, jax_val, colmap_val, diff, tol, note=""):
     ok = bool(np.isfinite(diff) and diff <= tol)
+    # strict JSON: a difference that could not be computed is null (and fails), never NaN
     return {"name": name, "jaxcal": _jsonable(jax_val), "colmap": _jsonable(colmap_val),
-            "difference": float(diff), "tolerance": float(tol), "pass": ok, "note": note}
+            "difference": float(diff) if np.isfinite(diff) else None, "tolerance": float(tol),
+            "pass": ok, "note": note}
 
 
 def _jsonable(v):
@@ -490,7 +492,7 @@ def _markdown(report) -> str:
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for q in report["quantities"]:
-        lines.append(f"| {q['name']} | {_fmt(q['jaxcal'])} | {_fmt(q['colmap'])} | {q['difference']:.3g} | "
+        lines.append(f"| {q['name']} | {_fmt(q['jaxcal'])} | {_fmt(q['colmap'])} | {_fmt3(q['difference'])} | "
                      f"{q['tolerance']:.3g} | {'yes' if q['pass'] else '**NO**'} | {q.get('note', '')} |")
     for k, why in info.get("not_compared", {}).items():
         lines += ["", f"Not compared: {k}: {why}"]
@@ -498,6 +500,10 @@ def _markdown(report) -> str:
               "covariances are COLMAP's unscaled (J^T J)^-1 (jaxcal's divided by its variance factor), "
               "in COLMAP's gauge; poses and points are compared after a similarity alignment.", ""]
     return "\n".join(lines)
+
+
+def _fmt3(v) -> str:
+    return "-" if v is None else f"{v:.3g}"
 
 
 def _fmt(v) -> str:
