@@ -5,7 +5,9 @@ see jaxcal.io.exif), pycolmap SIFT extraction (one shared camera, --max-size cap
 used for detection; keypoints stay in full-resolution pixels), matching (exhaustive up to
 --exhaustive-max images, else spatial on EXIF GPS when every image has it, else sequential),
 incremental mapping, then a jaxcal self-calibrating adjustment of the largest model (all
-intrinsics of the camera model refined, free network: Gauge.first_pose_and_scale).
+intrinsics of the camera model refined, Cauchy loss 2 px): with EXIF GPS in every image the
+camera positions become priors (--gps-sigma, default 5 m / 10 m) in a local east-north-up frame
+and the datum is Gauge.controlled(); otherwise a free network (Gauge.first_pose_and_scale).
 
 Writes DIR/database.db, DIR/sparse/ (COLMAP's models), DIR/model/ (jaxcal-adjusted, binary)
 and DIR/sfm.json (images registered, points, observations, RMS before/after, stage times).
@@ -41,6 +43,10 @@ def register(sub) -> None:
                    help="auto matcher: exhaustive up to N images (default 40)")
     p.add_argument("--threads", type=int, default=-1, metavar="N", help="threads for pycolmap (default all)")
     p.add_argument("--no-adjust", action="store_true", help="stop after COLMAP's mapping")
+    p.add_argument("--gps-sigma", type=float, nargs=2, default=(5.0, 10.0), metavar=("XY", "Z"),
+                   help="EXIF GPS camera-position prior sigmas in m (default 5 10); the adjusted "
+                        "model is then in a local east-north-up frame (metres)")
+    p.add_argument("--no-gps", action="store_true", help="ignore EXIF GPS in the adjustment (free network)")
     p.set_defaults(func=run)
 
 
@@ -53,7 +59,8 @@ def run(args) -> int:
     try:
         report = sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
                      camera_model=args.camera_model, matcher=args.matcher,
-                     exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust)
+                     exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
+                     gps_sigma=None if args.no_gps else tuple(args.gps_sigma))
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(f"sfm: {report['images_registered']}/{report['images_total']} images, {report['points']} points, "
@@ -64,7 +71,8 @@ def run(args) -> int:
 
 
 def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="SIMPLE_RADIAL",
-        matcher="auto", exhaustive_max=40, threads=-1, adjust=True, progress=_progress) -> dict:
+        matcher="auto", exhaustive_max=40, threads=-1, adjust=True, gps_sigma=(5.0, 10.0),
+        progress=_progress) -> dict:
     """Run the pipeline of the module docstring; returns the sfm.json dict."""
     import pycolmap
 
@@ -158,7 +166,21 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
 
         t0 = time.perf_counter()
         problem = read_colmap(sparse / str(best_key))
-        result = ba.solve(problem, refine=ba.Refine(intrinsics="all"), gauge=ba.Gauge.first_pose_and_scale(0, 1),
+        gauge = ba.Gauge.first_pose_and_scale(0, 1)
+        by_name = dict(zip(names, priors))
+        if gps_sigma is not None and has_gps:
+            from ..io.gcp import attach_position_priors
+
+            pri = [by_name[n] for n in problem.image_names]
+            problem = attach_position_priors(problem, [p.lat_deg for p in pri], [p.lon_deg for p in pri],
+                                             [p.alt_m for p in pri], sigma_xy_m=gps_sigma[0],
+                                             sigma_z_m=gps_sigma[1])
+            gauge = ba.Gauge.controlled()
+            report["georeferenced"] = {"frame": "local ENU (m), WGS84 tangent plane",
+                                       "origin_lat_lon_h": problem.meta["control"]["enu_origin_llh"],
+                                       "gps_sigma_m": list(gps_sigma)}
+        progress(f"jaxcal self-calibrating adjustment ({problem.model}, all intrinsics, gauge {gauge.kind}) ...")
+        result = ba.solve(problem, refine=ba.Refine(intrinsics="all"), gauge=gauge,
                           options=ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100), throw=False)
         write_colmap(result.problem, out / "model", "bin", reference=sparse / str(best_key))
         times["jaxcal_adjust"] = time.perf_counter() - t0
@@ -166,6 +188,9 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
         report.update({"rms_px_jaxcal": float(s.rms_px), "jaxcal_summary": s.brief(),
                        "jaxcal_intrinsics": dict(zip(_param_names(problem.model), map(float, result.problem.intrinsics[0]))),
                        "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination)})
+        if result.intrinsics_report:
+            g = result.intrinsics_report[0]
+            report["jaxcal_intrinsics_sigma"] = dict(zip(g["names"], map(float, g["sigma"])))
         progress(f"jaxcal: {s.brief()}")
     times["total"] = time.perf_counter() - t_all
     report["time_s"] = times

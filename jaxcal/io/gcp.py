@@ -392,3 +392,43 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
                        "enu_origin_llh": control.enu_origin_llh}
     changes["meta"] = meta
     return problem.replace(**changes)
+
+
+def attach_position_priors(problem, lat_deg, lon_deg, alt_m, *, sigma_xy_m: float = 5.0,
+                           sigma_z_m: float = 10.0):
+    """Camera-position priors from GNSS (e.g. EXIF GPS), one (lat, lon, alt) per image (NaN = none).
+
+    The positions become a local east-north-up frame in metres (WGS84 tangent plane at the first
+    image with GNSS); the problem is first moved onto it by the similarity (Umeyama) from its
+    projection centres to the GNSS positions (>= 3 non-collinear needed), so that a
+    Gauge.controlled() solve starts near the datum. Sets position_prior_xyz / _sigma (inf where
+    an image has no GNSS) and meta["control"]["enu_origin_llh"]. Returns the new BundleProblem.
+    """
+    from ..geometry import so3
+
+    lla = np.stack([np.asarray(lon_deg, float), np.asarray(lat_deg, float), np.asarray(alt_m, float)], -1)
+    if lla.shape != (problem.num_images, 3):
+        raise ValueError(f"attach_position_priors: expected {problem.num_images} positions (one per "
+                         f"image), got {lla.shape[0]}.")
+    ok = np.all(np.isfinite(lla), 1)
+    if ok.sum() < 3:
+        raise ValueError(f"attach_position_priors: {ok.sum()} images have GNSS positions; >= 3 are "
+                         f"needed to define the datum.")
+    enu = np.full((problem.num_images, 3), np.nan)
+    first = int(np.flatnonzero(ok)[0])
+    enu_ok, origin_llh = _enu_from_lonlat(np.concatenate([lla[first:first + 1], lla[ok]]))
+    enu[ok] = enu_ok[1:]
+    R = np.asarray(so3.matrix_from_quat(problem.quat_wxyz))
+    centres = -np.einsum("kji,kj->ki", R, np.asarray(problem.translation))
+    spread = np.linalg.svd(enu[ok] - enu[ok].mean(0), compute_uv=False)
+    if spread[1] < 1e-3 * max(spread[0], 1e-12):
+        raise ValueError("attach_position_priors: the GNSS positions are collinear; they cannot fix "
+                         "the rotation about that line. Add GCPs.")
+    s, Rs, t = umeyama(centres[ok], enu[ok])
+    moved = transform_problem(problem, s, Rs, t)
+    sigma = np.where(ok[:, None], np.array([sigma_xy_m, sigma_xy_m, sigma_z_m]), np.inf)
+    meta = dict(moved.meta)
+    meta["control"] = {**meta.get("control", {}), "enu_origin_llh": origin_llh,
+                       "position_priors": int(ok.sum())}
+    return moved.replace(position_prior_xyz=np.where(ok[:, None], enu, 0.0), position_prior_sigma=sigma,
+                         meta=meta)

@@ -159,3 +159,26 @@ def test_read_control_file_tells_the_two_formats_apart(tmp_path):
     assert cp.crs == "WGS84 UTM 16N"
     cp = read_control_file(ODM / "odm_tests" / "gcp_latlon_valid.txt")
     assert cp.enu_origin_llh is not None
+
+
+def test_position_priors_from_gnss_georeference_the_problem_in_local_enu():
+    from jaxcal.io.gcp import attach_position_priors
+
+    p = _toy_problem(np.random.default_rng(3))
+    # GNSS: the model's centres scaled by 4 and rotated 30 deg about up, as small lat/lon offsets
+    ang = np.radians(30.0)
+    Rz = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]])
+    C = -p.translation  # identity rotations
+    enu = 4.0 * (C - C[0]) @ Rz.T
+    lat0, lon0 = 46.84, -91.99
+    lat = lat0 + np.degrees(enu[:, 1] / 6367449.0)
+    lon = lon0 + np.degrees(enu[:, 0] / (6388838.0 * np.cos(np.radians(lat0))))
+    q = attach_position_priors(p, lat, lon, 198.0 + enu[:, 2], sigma_xy_m=2.0, sigma_z_m=4.0)
+    np.testing.assert_allclose(q.position_prior_xyz, enu, atol=0.05)  # small-offset approximation
+    Rq = np.asarray(so3.matrix_from_quat(q.quat_wxyz))
+    Cq = -np.einsum("kji,kj->ki", Rq, q.translation)
+    # moved onto the priors, up to the mm-level inconsistency of the small-offset lat/lon above
+    np.testing.assert_allclose(Cq, q.position_prior_xyz, atol=5e-3)
+    np.testing.assert_array_equal(q.position_prior_sigma[0], [2.0, 2.0, 4.0])
+    assert q.meta["control"]["enu_origin_llh"][0] == pytest.approx(lat0)
+    q.validate()
