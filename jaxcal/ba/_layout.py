@@ -16,6 +16,7 @@ from .config import Gauge, Refine, SolveOptions
 
 # Matrices up to this many camera-side unknowns use dense Cholesky under linear_solver="auto".
 AUTO_CHOLESKY_MAX = 3000
+PAIR_CHUNK = 2048  # track pairs per scan step of the dense Schur assembly (fits in cache)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,6 +261,13 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
         pair_a, pair_b, pair_ip, ip_a, ip_b = _track_pairs(obs_fp, n_fp, obs_img)
     else:
         pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
+    n_ip = len(ip_a)
+    n_pairs = len(pair_a)
+    # pad the pair list to whole chunks (dump image pair n_ip) for the cache-sized scan
+    pad = (-len(pair_a)) % PAIR_CHUNK if len(pair_a) else 0
+    pair_a = np.concatenate([pair_a, np.zeros(pad, np.int64)])
+    pair_b = np.concatenate([pair_b, np.zeros(pad, np.int64)])
+    pair_ip = np.concatenate([pair_ip, np.full(pad, n_ip, np.int64)])
     img_slot = slot_i
     img_grp_slot = slot_g[image_camera]
     img_cols = np.concatenate([
@@ -297,7 +305,7 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
     static = Static(
         model=problem.model, num_params=model.num_params, intr_cols=cols, n_cam=n_cam,
         n_img=n_img, n_pt=n_pt, n_obs=n_obs, n_fc=n_fc, n_fi=n_fi, n_fp=n_fp, n_gcp=n_gcp,
-        n_pairs=len(pair_a), n_ip=len(ip_a), has_pos_prior=has_pos, has_intr_prior=has_intr_prior,
+        n_pairs=n_pairs, n_ip=n_ip, has_pos_prior=has_pos, has_intr_prior=has_intr_prior,
         merged_blocks=merged, method=options.method, loss=options.loss,
         loss_scale=float(options.loss_scale_px), max_steps=int(options.max_steps),
         ftol=float(options.ftol), xtol=float(options.xtol), gtol=float(options.gtol),

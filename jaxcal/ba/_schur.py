@@ -28,7 +28,7 @@ from optimistix._misc import sum_squares  # pinned optimistix==0.1.0
 from ..camera import get_model
 from ..geometry import so3
 from . import residuals as res
-from ._layout import Static
+from ._layout import PAIR_CHUNK, Static
 
 # termination reasons (besides optimistix RESULTS)
 REASON_RUNNING, REASON_FTOL, REASON_GTOL, REASON_XTOL, REASON_RADIUS, REASON_NONFINITE = range(6)
@@ -249,9 +249,18 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv):
     ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
     Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
-    Za, Wb = Z[v["pair_a"]], W[v["pair_b"]]
-    B = sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
-    Bip = jax.ops.segment_sum(B, v["pair_ip"], num_segments=st.n_ip, indices_are_sorted=True)
+    m = st.m
+
+    def chunk(acc, x):
+        a, b, i = x
+        Za, Wb = Z[a], W[b]
+        B = sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
+        return acc + jax.ops.segment_sum(B, i, num_segments=st.n_ip + 1,
+                                         indices_are_sorted=True), None
+
+    xs = tuple(v[k].reshape(-1, PAIR_CHUNK) for k in ("pair_a", "pair_b", "pair_ip"))
+    Bip, _ = jax.lax.scan(chunk, jnp.zeros((st.n_ip + 1, m, m), W.dtype), xs)
+    Bip = Bip[:-1]
     ic = v["img_cols"]
     ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
     off = (v["ip_a"] != v["ip_b"])[:, None, None]
@@ -457,10 +466,9 @@ def _no_verbose(**kwargs):
     return None
 
 
-def _print_step(step, accepted, cost, cost_trial, step_norm, lam, steps_since):
-    print(f"  step {int(step):4d}  cost {float(cost):.6e}  trial {float(cost_trial):.6e}  "
-          f"|dx| {float(step_norm):.3e}  lambda {float(lam):.3e}  "
-          f"{'accepted' if accepted else 'rejected'}", flush=True)
+def _print_step(step, accepted, cost, step_norm, lam):
+    print(f"  iter {int(step):4d}  cost {float(cost):.6e}  {'accepted' if accepted else 'rejected'}"
+          f"  |next step| {float(step_norm):.3e}  lambda {float(lam):.3e}", flush=True)
 
 
 class SchurLM(optx.AbstractGaussNewton):
@@ -510,9 +518,8 @@ class SchurLM(optx.AbstractGaussNewton):
                 leaves, jax.tree_util.tree_leaves(y_new))))
             lam = (jnp.zeros(()) if st.method == "gn"
                    else 1.0 / (st.initial_radius * new_state.search_state[0]))
-            jax.debug.callback(_print_step, state.num_steps, accepted, cost_new,
-                               cost_of(new_state.f_info.residual), step_norm, lam,
-                               new_state.num_steps_since_acceptance, ordered=True)
+            jax.debug.callback(_print_step, state.num_steps, accepted, cost_new, step_norm, lam,
+                               ordered=True)
         return y_new, new_state, aux
 
 
