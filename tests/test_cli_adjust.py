@@ -90,6 +90,17 @@ def test_adjust_refuses_to_overwrite_without_flag(adjusted, capsys):
     assert (out / "report.json").read_bytes() == before
 
 
+def test_adjust_with_overwrite_replaces_the_outputs(adjusted, tmp_path):
+    _, out = adjusted
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    (again / "report.json").write_text("{}")
+    rc = cli(["adjust", str(BLOCK), "--out", str(again), "--max-iterations", "50", "--quiet", "--overwrite"])
+    assert rc == 0
+    assert json.loads((again / "report.json").read_text())["final_cost"] == json.loads(
+        (out / "report.json").read_text())["final_cost"]
+
+
 def _bad_bal(tmp_path):
     lines = BLOCK.read_text().splitlines()
     lines[3] = "0 1 2.5"
