@@ -336,6 +336,24 @@ def _project(model, params, R_cw, t_cw, X):
     return np.asarray(uv), np.asarray(valid), pc[..., 2]
 
 
+def in_frame(cam: "CameraSpec", uv, valid, depth, X_cam_xy_over_z=None, margin_px: float = 0.0):
+    """Inside the image (with margin), in front of the camera and within the lens' field of
+    view: the undistorted ray must lie within 1.15 x the frame's half-diagonal, since a
+    polynomial distortion folds far off-axis points back into the frame."""
+    ok = ((uv[..., 0] >= margin_px) & (uv[..., 0] <= cam.width_px - margin_px)
+          & (uv[..., 1] >= margin_px) & (uv[..., 1] <= cam.height_px - margin_px) & valid & (depth > 0))
+    if X_cam_xy_over_z is not None:
+        r_max = 0.5 * np.hypot(cam.width_px, cam.height_px) / cam.focal_px
+        ok &= np.hypot(X_cam_xy_over_z[..., 0], X_cam_xy_over_z[..., 1]) <= 1.15 * r_max
+    return ok
+
+
+def _normalized(R_cw, t_cw, X):
+    pc = np.einsum("iab,pb->ipa", R_cw, X) + t_cw[:, None, :]
+    z = np.where(np.abs(pc[..., 2]) > 1e-9, pc[..., 2], 1e-9)
+    return pc[..., :2] / z[..., None]
+
+
 def _footprints(cam: CameraSpec, params, R_wc, centres, z_ground) -> np.ndarray:
     """Ground corners (n, 4, 2) of each image by intersecting pinhole corner rays with z_ground."""
     f, cx, cy = cam.focal_px, params_value(cam, "cx"), params_value(cam, "cy")
@@ -389,10 +407,7 @@ def simulate_block(design: BlockDesign = BlockDesign()) -> SimBlock:
 
     def visible(X):
         uv, valid, depth = _project(design.camera.model, params, R_cw, t_cw, X)
-        m = design.margin_px
-        inside = ((uv[..., 0] >= m) & (uv[..., 0] <= cam.width_px - m) & (uv[..., 1] >= m)
-                  & (uv[..., 1] <= cam.height_px - m) & valid & (depth > 0))
-        return uv, inside
+        return uv, in_frame(cam, uv, valid, depth, _normalized(R_cw, t_cw, X), design.margin_px)
 
     uv_t, vis_t = visible(tie)
     vis_t &= rng.uniform(size=vis_t.shape) < design.detect_prob

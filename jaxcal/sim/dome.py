@@ -72,6 +72,7 @@ class Scenario:
     use_gcp: bool = True
     trials: int = 1
     seed: int = 0
+    shared_structure: bool = True
 
     def __post_init__(self):
         if self.calibration not in MODES:
@@ -127,32 +128,61 @@ def _nominal_intrinsics(block: SimBlock) -> np.ndarray:
     return m.initial_params(cam.width_px, cam.height_px, cam.focal_mm / cam.pixel_pitch_mm)
 
 
+# Sigmas of the intrinsic priors that let every scenario of a block share one compiled solve
+# (the prior's presence and the free set shape the compiled problem, its values do not):
+# an uninformative prior for self-calibration and a tight one for "held fixed".
+_WEAK_SIGMA = {"focal": 1e4, "pp": 1e4, "other": 10.0}
+_TIGHT_SIGMA = {"focal": 1e-6, "pp": 1e-6, "other": 1e-10}
+
+
+def _prior_diag(model, sig: dict) -> np.ndarray:
+    from ..camera import get_model
+
+    m = get_model(model)
+    return np.array([sig["focal"] if n in m.focal_names else sig["pp"] if n in m.principal_point_names
+                     else sig["other"] for n in m.param_names])
+
+
 def scenario_inputs(sc: Scenario, block: SimBlock, precal: PreCalibration | None):
-    """(initial/fixed intrinsics, intrinsic prior or None) for the scenario's mode."""
+    """(initial intrinsics, intrinsic prior (mean, cov), free names) for the scenario's mode.
+
+    With `sc.shared_structure` (default) every mode refines the same parameters under an
+    intrinsic prior, so all scenarios of one block share one compiled solve: "self" gets an
+    uninformative prior (sigma 1e4 px / 10), the "held fixed" modes a tight one (1e-6 px /
+    1e-10), which holds them to within ~1e-6 px of the given values. Otherwise fixed modes
+    refine nothing and "self" has no prior.
+    """
     from ..camera import get_model
 
     m = get_model(sc.model)
     truth = block.intrinsics
     if sc.calibration == "self":
-        return _nominal_intrinsics(block), None
-    if sc.calibration == "truth_fixed":
-        return truth.copy(), None
-    if sc.calibration == "dk1_fixed":
+        p = _nominal_intrinsics(block)
+    elif sc.calibration == "truth_fixed":
+        p = truth.copy()
+    elif sc.calibration == "dk1_fixed":
         p = truth.copy()
         p[m.index("k1")] += sc.dk1
-        return p, None
-    if precal is None:
-        raise ValueError(f"Scenario {sc.name!r} ({sc.calibration}) needs a pre-calibration.")
-    pc = precal.with_focal_error(sc.precal_focal_error, sc.model) if sc.precal_focal_error else precal
-    if sc.calibration == "precal_fixed":
-        return pc.params.copy(), None
-    cov = pc.cov_full * sc.prior_scale**2
-    # parameters free now but not estimated in the lab get a weak prior (keeps cov invertible)
-    for n in sc.free_names():
-        i = m.index(n)
-        if cov[i, i] <= 0:
-            cov[i, i] = (1e3 if n in m.focal_names + m.principal_point_names else 1.0) ** 2
-    return pc.params.copy(), (pc.params.copy(), cov)
+    else:
+        if precal is None:
+            raise ValueError(f"Scenario {sc.name!r} ({sc.calibration}) needs a pre-calibration.")
+        pc = precal.with_focal_error(sc.precal_focal_error, sc.model) if sc.precal_focal_error else precal
+        p = pc.params.copy()
+    free = sc.refine if sc.refine is not None else default_refine(sc.model)
+    fixed_mode = sc.calibration in ("precal_fixed", "dk1_fixed", "truth_fixed")
+    if sc.calibration == "precal_prior":
+        cov = pc.cov_full * sc.prior_scale**2
+        # parameters free now but not estimated in the lab get a weak prior (keeps cov invertible)
+        weak = _prior_diag(sc.model, _WEAK_SIGMA)
+        for n in free:
+            i = m.index(n)
+            if cov[i, i] <= 0:
+                cov[i, i] = weak[i] ** 2
+        return p, (p.copy(), cov), free
+    if not sc.shared_structure:
+        return p, None, (() if fixed_mode else free)
+    sig = _prior_diag(sc.model, _TIGHT_SIGMA if fixed_mode else _WEAK_SIGMA)
+    return p, (p.copy(), np.diag(sig**2)), free
 
 
 def evaluate(block: SimBlock, intrinsics, check_xyz_est) -> tuple[dict, np.ndarray]:
@@ -203,12 +233,14 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     block = get_block(sc.design)
-    intr0, prior = scenario_inputs(sc, block, precal)
-    names = sc.free_names()
+    intr0, prior, names = scenario_inputs(sc, block, precal)
+    estimated = sc.calibration in ("self", "precal_prior")
     draws0 = draw_noise(block, sc.noise, [sc.seed, 0])
     problem = make_problem(block, sc.noise, draws=draws0, intrinsics=intr0, intrinsic_prior=prior,
                            gcp=sc.use_gcp)
+    t1 = time.perf_counter()
     out = solve_problem(problem, names, point_cov_idx=block.check_twin_point)
+    t_solve = time.perf_counter() - t1
     tri = checkpoint_triangulator(block)
     import jax.numpy as jnp
 
@@ -224,12 +256,16 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         position_sigma_m=sc.noise.position_sigma_m, width_m=sc.design.width_m,
         height_m=sc.design.height_m, rms_px=out.rms_px, termination=out.termination,
         iterations=out.iterations, sigma0=out.sigma0,
-        corr_f_k1=_corr(out.cov_names, out.intrinsic_cov, fn, "k1"),
-        corr_k1_k2=_corr(out.cov_names, out.intrinsic_cov, "k1", "k2"),
-        corr_k1_k3=_corr(out.cov_names, out.intrinsic_cov, "k1", "k3"),
-        corr_cx_p1=_corr(out.cov_names, out.intrinsic_cov, "cx", "p1"),
+        compile_time_s=float(getattr(out.result.summary, "compile_time_s", np.nan)),
+        solve_time_s=out.solve_time_s,
+        corr_f_k1=_corr(out.cov_names, out.intrinsic_cov, fn, "k1") if estimated else None,
+        corr_k1_k2=_corr(out.cov_names, out.intrinsic_cov, "k1", "k2") if estimated else None,
+        corr_k1_k3=_corr(out.cov_names, out.intrinsic_cov, "k1", "k3") if estimated else None,
+        corr_cx_p1=_corr(out.cov_names, out.intrinsic_cov, "cx", "p1") if estimated else None,
+        corr_f_cx=_corr(out.cov_names, out.intrinsic_cov, fn, "cx") if estimated else None,
+        corr_k2_k3=_corr(out.cov_names, out.intrinsic_cov, "k2", "k3") if estimated else None,
         intrinsics_sigma=({n: float(np.sqrt(out.intrinsic_cov[i, i])) for i, n in enumerate(out.cov_names)}
-                          if len(out.cov_names) else {}),
+                          if len(out.cov_names) and estimated else {}),
         dk1=sc.dk1 if sc.calibration == "dk1_fixed" else None,
     )
     if out.point_cov is not None and len(out.point_cov):
@@ -248,6 +284,7 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         met["z_rmse_m"] = mc["summary"]["z_rmse_m"]["pooled"]
         met["xy_rmse_m"] = mc["summary"]["xy_rmse_m"]["pooled"]
     met["time_s"] = time.perf_counter() - t0
+    met["solve_call_s"] = t_solve
     say(f"  {sc.name}: Z RMSE {1000 * met['z_rmse_m']:.1f} mm, dome {1000 * met['dome_amplitude_m']:+.1f} mm "
         f"({met['dome_shape']}), {met['time_s']:.1f} s")
     return ScenarioResult(scenario=sc, metrics=met, check_errors=err, block=block,
@@ -255,9 +292,15 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
 
 
 def precalibrate(design: BlockDesign, refine: tuple[str, ...] | None = None,
-                 session: CheckerboardSession = CheckerboardSession()) -> PreCalibration:
-    """The lab pre-calibration of the design's camera (simulated checkerboard session)."""
+                 session: CheckerboardSession = CheckerboardSession(), *,
+                 use_cache: bool = True) -> PreCalibration:
+    """The lab pre-calibration of the design's camera (simulated checkerboard session,
+    calibrated with jaxcal; the stored result of that same computation when available)."""
+    from .precal import cached_precalibration
+
     names = refine if refine is not None else default_refine(design.camera.model)
+    if use_cache:
+        return cached_precalibration(design.camera, names, session)
     return simulate_precalibration(design.camera, names, session)
 
 
@@ -299,7 +342,7 @@ def demo_suite(quick: bool = False) -> Suite:
                        check_per_side=6)
     weak = NoiseSpec(sigma_px=0.5, position_sigma_m=3.0)
     rtk = NoiseSpec(sigma_px=0.5, position_sigma_m=0.025)
-    trials = 1 if quick else 6
+    trials = 1
     obl = base.replace(oblique_every=4, oblique_tilt_deg=30.0)
     cross = base.replace(cross_strips=2)
     S = Scenario
@@ -317,15 +360,15 @@ def demo_suite(quick: bool = False) -> Suite:
         S("precal_fixed_f_drift_rtk", "pre-cal fixed, f +0.4 %, RTK positions", base, rtk,
           "precal_fixed", precal_focal_error=0.004, trials=trials),
     )
-    flat = BlockDesign(width_m=200.0, length_m=200.0, height_m=100.0, num_tie_points=700,
-                       gcp_layout="corners")
+    # dome law on the same block and control (k1 + dk1 held fixed): shares the compiled solve
+    # of the pre-calibration-fixed scenarios
     dk1 = 0.005
-    law = [S(f"dk1_{s:+g}_D200_H100", "k1 + dk1 held fixed, corner GCPs", flat, NoiseSpec(sigma_px=0.5),
-             "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
+    law = [S(f"dk1_{s:+g}", "true camera with k1 + dk1 held fixed", base, weak, "dk1_fixed", dk1=s)
+           for s in (dk1, -dk1)]
     if not quick:
-        flat2 = flat.replace(width_m=150.0, length_m=150.0, height_m=60.0)
-        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, corner GCPs", flat2,
-                  NoiseSpec(sigma_px=0.5), "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
+        other = base.replace(width_m=150.0, length_m=150.0, height_m=60.0, terrain=Terrain())
+        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, second geometry", other, weak,
+                  "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
     return Suite("jaxcal dome-effect demo", scen, tuple(law),
                  description="Self-calibration of a nadir UAV block vs pre-calibration, obliques, "
                              "cross strips and RTK camera positions, and the dk1 dome law.")
@@ -358,9 +401,39 @@ def findings(scen: dict, law: list) -> dict:
     return f
 
 
-def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict:
+def _run_jobs(jobs, say, workers: int):
+    """Run scenarios; those on the same block run in order (they share one compiled solve),
+    different blocks in up to `workers` threads (XLA compiles release the GIL)."""
+    n = len(jobs)
+    groups: dict = {}
+    for k, job in enumerate(jobs):
+        groups.setdefault(job[0].design, []).append(k)
+    out = [None] * n
+
+    def run_group(ks):
+        for k in ks:
+            sc, pc, mc, what = jobs[k]
+            say(f"[{k + 1}/{n}] {sc.name}: {what}")
+            out[k] = run_scenario(sc, precal=pc, progress=say, monte_carlo=mc)
+
+    if workers <= 1 or len(groups) == 1:
+        for ks in groups.values():
+            run_group(ks)
+        return out
+    for d in groups:  # simulate blocks up front (numpy work, not worth threading)
+        get_block(d)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers) as ex:
+        for f in [ex.submit(run_group, ks) for ks in sorted(groups.values(), key=len, reverse=True)]:
+            f.result()
+    return out
+
+
+def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers: int = 2) -> dict:
     """Run every scenario of `suite`; returns {"report": JSON-able dict, "results": [...],
-    "dome_results": [...], "blocks": {...}}. `trials` overrides each scenario's trial count."""
+    "dome_results": [...], "blocks": {...}}. `trials` overrides each scenario's trial count;
+    `workers` threads run scenarios of different blocks concurrently."""
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     scen = list(suite.scenarios)
@@ -372,14 +445,10 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict
         say(f"pre-calibration: simulated checkerboard session ({suite.session.num_images} images)")
         precal = precalibrate(base.design, base.refine, suite.session)
         say(f"  lab calibration rms {precal.rms_px:.3f} px")
-    n = len(scen) + len(suite.dome_law)
-    results, dome_results = [], []
-    for i, sc in enumerate(scen):
-        say(f"[{i + 1}/{n}] {sc.name}: {sc.description}")
-        results.append(run_scenario(sc, precal=precal, progress=say))
-    for j, sc in enumerate(suite.dome_law):
-        say(f"[{len(scen) + j + 1}/{n}] {sc.name}: dome law, dk1 = {sc.dk1:+g}")
-        dome_results.append(run_scenario(sc, progress=say, monte_carlo=False))
+    jobs = [(sc, precal, True, f"{sc.description}") for sc in scen]
+    jobs += [(sc, None, False, f"dome law, dk1 = {sc.dk1:+g}") for sc in suite.dome_law]
+    done = _run_jobs(jobs, say, workers)
+    results, dome_results = done[:len(scen)], done[len(scen):]
     law = [dome_law_entry(r) for r in dome_results]
     by_name = {r.metrics["name"]: r.metrics for r in results}
     report = {

@@ -28,14 +28,7 @@ def _get(out, *names):
 
 def final_state(out) -> dict:
     """intrinsics, quat_wxyz, translation, points of a core output (batched or not)."""
-    vals = out
-    for key in ("values", "final", "state", "y"):
-        try:
-            vals = _get(out, key)
-            break
-        except KeyError:
-            continue
-    return {k: np.asarray(_get(vals, k)) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
+    return {k: np.asarray(_get(out, k)) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
 
 
 def trial_problems(block, sc, intr0, prior, n_trials: int):

@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 
-from .block import CameraSpec, _project, _rodrigues
+from .block import CameraSpec, _normalized, _project, _rodrigues, in_frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,8 +80,7 @@ def session_problem(camera: CameraSpec, session: CheckerboardSession = Checkerbo
         t_list.append(t)
     R_cw, t_cw = np.array(R_list), np.array(t_list)
     uv, valid, depth = _project(camera.model, params, R_cw, t_cw, board)
-    inside = ((uv[..., 0] >= 0) & (uv[..., 0] <= camera.width_px) & (uv[..., 1] >= 0)
-              & (uv[..., 1] <= camera.height_px) & valid & (depth > 0))
+    inside = in_frame(camera, uv, valid, depth, _normalized(R_cw, t_cw, board), 5.0)
     ii, pp = np.nonzero(inside)
     from ..geometry import so3
 
@@ -115,3 +114,54 @@ def simulate_precalibration(camera: CameraSpec, refine_names: tuple[str, ...],
     full[np.ix_(idx, idx)] = out.intrinsic_cov
     return PreCalibration(params=out.intrinsics, names=tuple(out.cov_names), cov=out.intrinsic_cov,
                           cov_full=full, rms_px=out.rms_px, num_images=problem.num_images)
+
+
+_CACHE_FILE = "precalibration_cache.json"
+
+
+def _cache_key(camera: CameraSpec, refine_names, session: CheckerboardSession) -> str:
+    import hashlib
+
+    text = repr((camera, tuple(refine_names), session))
+    return hashlib.sha1(text.encode()).hexdigest()
+
+
+def _cache_path():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parent.parent / "data" / _CACHE_FILE
+
+
+def cached_precalibration(camera: CameraSpec, refine_names: tuple[str, ...],
+                          session: CheckerboardSession = CheckerboardSession()) -> PreCalibration:
+    """`simulate_precalibration`, or its stored result (jaxcal/data/precalibration_cache.json,
+    written by `store_precalibration` from the same computation) when camera, refined names
+    and session match exactly. Saves the lab session's compile in the demo."""
+    import json
+
+    key = _cache_key(camera, refine_names, session)
+    path = _cache_path()
+    if path.is_file():
+        entry = json.loads(path.read_text()).get(key)
+        if entry is not None:
+            return PreCalibration(params=np.array(entry["params"]), names=tuple(entry["names"]),
+                                  cov=np.array(entry["cov"]), cov_full=np.array(entry["cov_full"]),
+                                  rms_px=float(entry["rms_px"]), num_images=int(entry["num_images"]))
+    return simulate_precalibration(camera, refine_names, session)
+
+
+def store_precalibration(camera: CameraSpec, refine_names: tuple[str, ...],
+                         session: CheckerboardSession = CheckerboardSession()) -> PreCalibration:
+    """Compute the pre-calibration and store it in the cache file (maintainers only)."""
+    import json
+
+    pc = simulate_precalibration(camera, refine_names, session)
+    path = _cache_path()
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data[_cache_key(camera, refine_names, session)] = {
+        "camera": repr(camera), "session": repr(session), "params": pc.params.tolist(),
+        "names": list(pc.names), "cov": pc.cov.tolist(), "cov_full": pc.cov_full.tolist(),
+        "rms_px": pc.rms_px, "num_images": pc.num_images}
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    return pc
