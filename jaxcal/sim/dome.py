@@ -14,6 +14,7 @@ Calibration modes (all solved by `jaxcal.ba` under `Gauge.controlled()`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -73,6 +74,7 @@ class Scenario:
     trials: int = 1
     seed: int = 0
     shared_structure: bool = True
+    mc_method: str = "vmap"
 
     def __post_init__(self):
         if self.calibration not in MODES:
@@ -277,7 +279,7 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         from .montecarlo import run_trials
 
         say(f"  {sc.name}: Monte Carlo, {sc.trials} trials")
-        mc = run_trials(block, sc, intr0, prior, names, sc.trials, triangulate=tri)
+        mc = run_trials(block, sc, intr0, prior, names, sc.trials, triangulate=tri, method=sc.mc_method)
         trial_metrics = mc["trials"]
         met["monte_carlo"] = mc["summary"]
         # pooled over trials: the expected accuracy of this configuration
@@ -342,10 +344,10 @@ def demo_suite(quick: bool = False) -> Suite:
                        check_per_side=6)
     weak = NoiseSpec(sigma_px=0.5, position_sigma_m=3.0)
     rtk = NoiseSpec(sigma_px=0.5, position_sigma_m=0.025)
-    trials = 1
+    trials = 1 if quick else 3
     obl = base.replace(oblique_every=4, oblique_tilt_deg=30.0)
     cross = base.replace(cross_strips=2)
-    S = Scenario
+    S = functools.partial(Scenario, mc_method="loop")  # trials reuse the compiled single solve
     scen = (
         S("nadir_selfcal", "nadir block, self-calibration, corner GCPs + GNSS", base, weak, "self", trials=trials),
         S("precal_fixed", "nadir block, lab pre-calibration held fixed", base, weak, "precal_fixed", trials=trials),
@@ -379,25 +381,37 @@ def _ratio(a, b):
 
 
 def findings(scen: dict, law: list) -> dict:
-    """The comparisons users ask for, from scenario metrics keyed by name (None if absent)."""
+    """The comparisons users ask for, from scenario metrics keyed by name (None if absent).
+
+    "z_rmse" ratios use the realised check-point RMSE (pooled over trials); "z_sigma" ratios
+    the solver's posterior sigma of check-point heights (the expected RMSE, free of the luck
+    of one noise draw).
+    """
     def get(name, key):
         return scen.get(name, {}).get(key)
 
-    f = {
-        "z_rmse_ratio_nadir_selfcal_over_obliques": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_obliques", "z_rmse_m")),
-        "z_rmse_ratio_nadir_selfcal_over_rtk": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_rtk", "z_rmse_m")),
-        "z_rmse_ratio_nadir_selfcal_over_cross_strips": _ratio(get("nadir_selfcal", "z_rmse_m"), get("selfcal_cross_strips", "z_rmse_m")),
-        "z_rmse_ratio_nadir_selfcal_over_precal_fixed": _ratio(get("nadir_selfcal", "z_rmse_m"), get("precal_fixed", "z_rmse_m")),
-        "z_rmse_ratio_precal_drift_over_obliques": _ratio(get("precal_fixed_f_drift", "z_rmse_m"), get("selfcal_obliques", "z_rmse_m")),
-        "z_rmse_ratio_precal_drift_rtk_over_obliques_rtk": _ratio(get("precal_fixed_f_drift_rtk", "z_rmse_m"), get("selfcal_obliques_rtk", "z_rmse_m")),
-        "corr_f_k1_nadir_selfcal": get("nadir_selfcal", "corr_f_k1"),
-        "corr_f_k1_selfcal_obliques": get("selfcal_obliques", "corr_f_k1"),
-        "corr_k1_k2_nadir_selfcal": get("nadir_selfcal", "corr_k1_k2"),
-        "corr_k1_k2_selfcal_obliques": get("selfcal_obliques", "corr_k1_k2"),
+    pairs = {
+        "nadir_selfcal_over_obliques": ("nadir_selfcal", "selfcal_obliques"),
+        "nadir_selfcal_over_rtk": ("nadir_selfcal", "selfcal_rtk"),
+        "nadir_selfcal_over_cross_strips": ("nadir_selfcal", "selfcal_cross_strips"),
+        "nadir_selfcal_over_precal_fixed": ("nadir_selfcal", "precal_fixed"),
+        "nadir_selfcal_over_precal_prior": ("nadir_selfcal", "precal_prior"),
+        "precal_drift_over_obliques": ("precal_fixed_f_drift", "selfcal_obliques"),
+        "precal_drift_rtk_over_obliques_rtk": ("precal_fixed_f_drift_rtk", "selfcal_obliques_rtk"),
     }
+    f = {}
+    for k, (a, b) in pairs.items():
+        f[f"z_rmse_ratio_{k}"] = _ratio(get(a, "z_rmse_m"), get(b, "z_rmse_m"))
+    for k, (a, b) in pairs.items():
+        if "drift" not in k:  # a biased (drifted) calibration has no honest posterior sigma
+            f[f"z_sigma_ratio_{k}"] = _ratio(get(a, "z_sigma_posterior_m"), get(b, "z_sigma_posterior_m"))
+    for n in ("nadir_selfcal", "selfcal_obliques", "selfcal_cross_strips", "selfcal_rtk"):
+        for c in ("corr_f_k1", "corr_k1_k2", "corr_k2_k3"):
+            f[f"{c}_{n}"] = get(n, c)
+    f = {k: v for k, v in f.items() if v is not None}
     if law:
         f["dome_law_max_relative_deviation"] = float(max(abs(e["measured_m"] / e["predicted_m"] - 1) for e in law))
-        f["dome_law_sign_flips"] = bool(all(np.sign(e["measured_m"]) == np.sign(e["dk1"]) for e in law))
+        f["dome_law_sign_follows_dk1"] = bool(all(np.sign(e["measured_m"]) == np.sign(e["dk1"]) for e in law))
     return f
 
 

@@ -58,31 +58,35 @@ def stack_values(core, problems):
     return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *vals)
 
 
-def solve_trials(problems, names):
-    """Final states (dict of (n, ...) arrays) of all problems: vmapped core when available,
-    else a Python loop over ba.solve. Returns (states, info)."""
+def solve_trials(problems, names, method: str = "vmap"):
+    """Final states (dict of (n, ...) arrays) of all problems. method "vmap": one compiled,
+    vmapped `ba.make_core` solve of all trials; "loop": a Python loop over `ba.solve` (reuses
+    the compiled solve of a single problem, so it needs no extra compile). Returns (states, info)."""
     import jax
 
     from .. import ba
 
+    if method not in ("vmap", "loop"):
+        raise ValueError(f"Monte Carlo method must be 'vmap' or 'loop', got {method!r}.")
     t0 = time.perf_counter()
-    if hasattr(ba, "make_core"):
+    if method == "vmap" and hasattr(ba, "make_core"):
         core, batched = make_batched_core(problems[0], names)
         vals = stack_values(core, problems)
         out = jax.block_until_ready(batched(vals))
         states = final_state(out)
         states["intrinsics"] = states["intrinsics"].reshape(len(problems), -1, states["intrinsics"].shape[-1])[:, 0]
         method = "vmap"
-    else:  # pragma: no cover - solver without make_core
+    else:
         from ._solve import solve_problem
 
-        outs = [solve_problem(p, names, covariance=False) for p in problems]
+        outs = [solve_problem(p, names) for p in problems]
         states = {k: np.stack([getattr(o, k) for o in outs]) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
         method = "loop"
     return states, {"method": method, "time_s": time.perf_counter() - t0}
 
 
-def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=None) -> dict:
+def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=None,
+               method: str = "vmap") -> dict:
     """Per-trial metrics and their summary (mean, std, pooled RMS) plus the empirical scatter
     of check-point height errors (std over trials, RMS over check points)."""
     import jax
@@ -91,7 +95,7 @@ def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=Non
     from .dome import checkpoint_triangulator, evaluate
 
     problems = trial_problems(block, sc, intr0, prior, n_trials)
-    states, info = solve_trials(problems, names)
+    states, info = solve_trials(problems, names, method)
     tri = triangulate or checkpoint_triangulator(block)
     pix = np.stack([p.check_obs_pixels for p in problems])
     X = np.asarray(jax.vmap(tri)(jnp.asarray(states["intrinsics"]), jnp.asarray(states["quat_wxyz"]),
@@ -112,6 +116,10 @@ def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=Non
                                if n_trials > 1 else None)
     ie = {n: np.array([t["intrinsics_error"][n] for t in trials]) for n in trials[0]["intrinsics_error"]}
     summary["intrinsics_error_rms"] = {n: float(np.sqrt(np.mean(v**2))) for n, v in ie.items()}
+    k1 = np.array([t["intrinsics_error"].get("k1", np.nan) for t in trials])
+    dome = np.array([t["dome_amplitude_m"] for t in trials])
+    summary["corr_k1_error_dome"] = (float(np.corrcoef(k1, dome)[0, 1])
+                                     if n_trials > 2 and np.std(k1) > 0 and np.std(dome) > 0 else None)
     summary["trials"] = n_trials
     summary["method"] = info["method"]
     summary["solve_time_s"] = info["time_s"]
