@@ -142,13 +142,13 @@ def _solve_pnp(object_points, image_points, K) -> tuple[np.ndarray, np.ndarray]:
     return R, tvec.ravel()
 
 
-def _normalized(model, params, pixels) -> tuple[np.ndarray, np.ndarray]:
+def _normalized(model, params, pixels, min_z: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """Points on the z = 1 plane and a mask of rays well in front (for PnP on wide lenses)."""
     m = get_model(model)
     ray = unproject(m, params, pixels)
     if ray.shape[-1] == 2:
         return ray, np.ones(len(ray), bool)
-    ok = ray[:, 2] > 0.3  # within ~72 degrees of the axis: PnP on the plane stays conditioned
+    ok = ray[:, 2] > min_z  # 0.3: within ~72 degrees of the axis, PnP on the plane stays conditioned
     z = np.where(ok, ray[:, 2], 1.0)
     return ray[:, :2] / z[:, None], ok
 
@@ -190,7 +190,10 @@ def initialise(model, views, width: int, height: int):
         try:
             K = zhang.intrinsics_from_homographies(Hs)
             fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-            plausible = (0 < cx < width and 0 < cy < height and 0.5 < fx / fy < 2)
+            # Few or weakly tilted views make the full form unstable (the principal point
+            # wanders); then start as cv2.initCameraMatrix2D does, from the image centre.
+            plausible = (abs(cx - cx0) < 0.15 * width and abs(cy - cy0) < 0.15 * height
+                         and 0.9 < fx / fy < 1.1)
         except ValueError:
             plausible = False
         if not plausible:
@@ -200,6 +203,8 @@ def initialise(model, views, width: int, height: int):
     Rs, ts = [], []
     for v in views:
         xy, ok = _normalized(m, params, v.pixels)
+        if ok.sum() < 6:  # board far off axis (fisheye): accept rays down to ~87 degrees
+            xy, ok = _normalized(m, params, v.pixels, min_z=0.05)
         R, t = _solve_pnp(v.object_points[ok], xy[ok], np.eye(3))
         Rs.append(R)
         ts.append(t)
@@ -270,6 +275,7 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
     free = _free_mask(m, fix)
     log = log or (lambda s: None)
     found = []
+    skipped: dict[str, str] = {}
     for v in views:
         if not getattr(v, "found", True):
             continue
@@ -278,6 +284,11 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
             if board is None:
                 raise ValueError("calibrate_views needs object_points on each view or a board.")
             obj = board.object_points()[v.point_ids]
+        obj = np.asarray(obj, np.float64)
+        if len(obj) < 6 or np.linalg.matrix_rank(obj[:, :2] - obj[:, :2].mean(0), tol=1e-9) < 2:
+            log(f"{v.image}: {len(obj)} board points, too few or all on one line, skipped")
+            skipped[v.image] = "too few or collinear board points, skipped"
+            continue
         found.append(ViewResult(v.image, np.asarray(v.pixels, np.float64), np.asarray(v.point_ids),
                                 np.asarray(obj, np.float64), np.zeros((0, 2)), np.eye(3), np.zeros(3),
                                 np.nan, touches_edge=bool(getattr(v, "touches_edge", False)) or
@@ -328,7 +339,7 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
         result.validation["holdout"] = holdout_validation(result, holdout, engine)
     if board is not None:
         result.validation["straightness"] = line_straightness(result, board)
-    result.per_image = _per_image(result, names)
+    result.per_image = _per_image(result, names, skipped)
     result.warnings = diagnose(result)
     for w in result.warnings:
         log("warning: " + w)
@@ -345,7 +356,7 @@ def _store(views, res: Refined) -> None:
         k += n
 
 
-def _per_image(result: CalibrationResult, names) -> list[dict]:
+def _per_image(result: CalibrationResult, names, skipped=None) -> list[dict]:
     by_name = {v.image: v for v in result.views}
     out = []
     for name in names:
@@ -353,7 +364,7 @@ def _per_image(result: CalibrationResult, names) -> list[dict]:
         if v is None:
             out.append({"image": name, "rms_px": None, "used": False, "found": False,
                         "outlier": False, "num_points": 0, "touches_edge": False,
-                        "note": "pattern not found, skipped"})
+                        "note": (skipped or {}).get(name, "pattern not found, skipped")})
             continue
         note = "outlier (RMS > 2x median)" if v.outlier else ""
         if v.outlier and not v.used:
