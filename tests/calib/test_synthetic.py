@@ -107,3 +107,21 @@ def test_implausible_k1_and_off_centre_principal_point_are_warned_about(result_b
     assert "|k1| = 1.4 > 1" in text
     assert "principal point (430.0" in text
     assert not any("k1" in w or "principal point" in w for w in result_ba.warnings)
+
+
+def test_partial_charuco_views_calibrate_to_the_truth():
+    board = Board("charuco", 4, 6, 0.04, 0.02, "DICT_6X6_250")
+    truth = TRUE * np.array([1, 1, 1, 1, 1, 1, 0, 0])  # no decentering: p1, p2 held at 0 below
+    views = simulate_session("OPENCV", truth, 640, 480, board, num_views=10, noise_px=0.2, seed=4,
+                             fill=(0.3, 0.5))
+    rng = np.random.default_rng(0)
+    for v in views:  # each view keeps a random subset of its corners, as occluded ChArUco boards do
+        keep = np.sort(rng.choice(24, size=rng.integers(10, 25), replace=False))
+        v.pixels, v.point_ids, v.object_points = v.pixels[keep], v.point_ids[keep], None
+    res = calibrate_views(views, 640, 480, model="OPENCV", engine="dense", board=board,
+                          fix=("p1", "p2"))
+    assert [p["num_points"] for p in res.per_image] == [len(v.point_ids) for v in views]
+    free = res.sigma > 0
+    assert free.sum() == 6
+    z = (res.params[free] - truth[free]) / res.sigma[free]
+    assert np.all(np.abs(z) < 3), z
