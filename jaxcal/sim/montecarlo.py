@@ -38,24 +38,34 @@ def trial_problems(block, sc, intr0, prior, n_trials: int):
             for k in range(n_trials)]
 
 
-def make_batched_core(problem, names, covariance: bool = False):
-    """(core, jit(vmap(core))) for problems shaped like `problem`."""
-    import jax
-
+def make_core(problem, names, covariance: bool = False):
+    """`ba.make_core` for problems shaped like `problem` (Gauge.controlled())."""
     from .. import ba
     from ._solve import default_options, make_refine
 
-    core = ba.make_core(problem, make_refine(names), ba.Gauge.controlled(),
+    return ba.make_core(problem, make_refine(names), ba.Gauge.controlled(),
                         default_options(covariance=covariance))
-    return core, jax.jit(jax.vmap(core))
 
 
-def stack_values(core, problems):
-    import jax
+def batch_values(core, problems):
+    """(values, in_axes): the core inputs of all trials, batched (leading axis) only where
+    they differ between trials (noise, initial values); index arrays stay unbatched."""
     import jax.numpy as jnp
 
     vals = [core.values(p) for p in problems]
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *vals)
+    first = vals[0]
+    vary = tuple(k for k in first
+                 if any(not np.array_equal(np.asarray(first[k]), np.asarray(v[k])) for v in vals[1:]))
+    batched = {k: (jnp.stack([jnp.asarray(v[k]) for v in vals]) if k in vary else first[k]) for k in first}
+    in_axes = {k: (0 if k in vary else None) for k in first}
+    return batched, in_axes
+
+
+def vmapped(core, in_axes):
+    """jit(vmap(core)) over the batched keys of `in_axes`."""
+    import jax
+
+    return jax.jit(jax.vmap(core, in_axes=(in_axes,)))
 
 
 def solve_trials(problems, names, method: str = "vmap"):
@@ -70,9 +80,9 @@ def solve_trials(problems, names, method: str = "vmap"):
         raise ValueError(f"Monte Carlo method must be 'vmap' or 'loop', got {method!r}.")
     t0 = time.perf_counter()
     if method == "vmap" and hasattr(ba, "make_core"):
-        core, batched = make_batched_core(problems[0], names)
-        vals = stack_values(core, problems)
-        out = jax.block_until_ready(batched(vals))
+        core = make_core(problems[0], names)
+        vals, in_axes = batch_values(core, problems)
+        out = jax.block_until_ready(vmapped(core, in_axes)(vals))
         states = final_state(out)
         states["intrinsics"] = states["intrinsics"].reshape(len(problems), -1, states["intrinsics"].shape[-1])[:, 0]
         method = "vmap"
