@@ -426,8 +426,11 @@ def _apply(layout: Layout, cur: BundleProblem, orig: BundleProblem, out) -> Bund
         intr[np.ix_(fg, cols)] = out["intrinsics"][np.ix_(fg, cols)]
     q = np.array(orig.quat_wxyz, dtype=np.float64, copy=True)
     t = np.array(orig.translation, dtype=np.float64, copy=True)
-    q[fi] = out["quat_wxyz"][fi]
-    t[fi] = out["translation"][fi]
+    if len(fi):
+        # a rotation increment of exactly zero (gauge-held pose) keeps the input quaternion
+        moved = fi[~np.all(np.asarray(out["y"]["rot"]) == 0, axis=1)]
+        q[moved] = out["quat_wxyz"][moved]
+        t[fi] = out["translation"][fi]
     X = np.array(orig.points, dtype=np.float64, copy=True)
     X[fp] = out["points"][fp]
     return cur.replace(intrinsics=intr, quat_wxyz=q, translation=t, points=X)

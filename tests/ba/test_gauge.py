@@ -1,0 +1,64 @@
+"""Datum definitions: free-network gauges (first pose + scale, inner constraints) and
+camera-position priors as the controlled datum."""
+
+import numpy as np
+import pytest
+
+import jaxcal.ba as ba
+from jaxcal.ba._layout import _quat_to_matrix_np
+from tests.ba.synth import make_block
+
+
+def _centres(p):
+    q = p.quat_wxyz / np.linalg.norm(p.quat_wxyz, axis=1, keepdims=True)
+    return -np.einsum("nji,nj->ni", _quat_to_matrix_np(q), p.translation)
+
+
+@pytest.fixture(scope="module")
+def free_block():
+    truth, start = make_block(seed=2, n_img=8, n_pt=90, noise_px=0.5)
+    return truth, start
+
+
+def test_inner_and_first_pose_gauges_give_the_same_gauge_invariant_solution(free_block):
+    truth, start = free_block
+    fp = ba.solve(start, refine=ba.Refine(), gauge=ba.Gauge.first_pose_and_scale(0, 1))
+    inner = ba.solve(start, refine=ba.Refine(), gauge=ba.Gauge.inner())
+    assert np.isclose(fp.summary.final_cost, inner.summary.final_cost, rtol=1e-7)
+    sig = np.asarray(fp.intrinsics_report[0]["sigma"])
+    diff = fp.problem.intrinsics[0] - inner.problem.intrinsics[0]
+    assert np.all(np.abs(diff) < 0.02 * sig)
+    np.testing.assert_allclose(inner.intrinsics_report[0]["sigma"], sig, rtol=1e-3)
+    # first pose held exactly, scale held by one translation component of image 1
+    assert np.array_equal(fp.problem.quat_wxyz[0], start.quat_wxyz[0])
+    assert np.array_equal(fp.problem.translation[0], start.translation[0])
+    assert np.sum(fp.problem.translation[1] == start.translation[1]) == 1
+    # inner: the adjusted points + centres have no similarity offset from the start
+    A = np.concatenate([inner.problem.points, _centres(inner.problem)])
+    B = np.concatenate([start.points, _centres(start)])
+    np.testing.assert_allclose(A.mean(0), B.mean(0), atol=1e-6)
+    A0, B0 = A - A.mean(0), B - B.mean(0)
+    assert abs(np.sum(A0 * A0) / np.sum(A0 * B0) - 1) < 1e-6  # scale
+    M = B0.T @ A0
+    np.testing.assert_allclose(M - M.T, 0, atol=1e-6 * np.abs(M).max())  # no rotation offset
+    # reprojection is invariant under the similarity
+    assert abs(inner.summary.rms_px - fp.summary.rms_px) < 1e-6
+
+
+def test_camera_position_priors_define_the_datum(free_block):
+    truth, start = free_block
+    rng = np.random.default_rng(4)
+    C = _centres(truth)
+    priors = start.replace(position_prior_xyz=C + 0.02 * rng.standard_normal(C.shape),
+                           position_prior_sigma=np.full(C.shape, 0.02))
+    res = ba.solve(priors, refine=ba.Refine(), gauge=ba.Gauge.controlled(),
+                   options=ba.SolveOptions(covariance=False))
+    err = _centres(res.problem) - C
+    assert np.sqrt(np.mean(err ** 2)) < 0.03
+    # the prior terms are part of the reported Ceres cost
+    assert res.summary.final_cost > 0
+    # two collinear priors leave rotation about their line and more free
+    few = start.replace(position_prior_xyz=C, position_prior_sigma=np.where(
+        np.arange(len(C))[:, None] < 2, 0.02, np.inf) * np.ones(C.shape))
+    with pytest.raises(ValueError, match="datum is undefined"):
+        ba.solve(few, refine=ba.Refine(), gauge=ba.Gauge.controlled())
