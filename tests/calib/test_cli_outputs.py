@@ -199,3 +199,30 @@ def test_bad_inner_corner_syntax_is_a_clear_error(tmp_path, capsys, sample_paths
     rc = main(["calibrate", str(sample_paths[0]), "--inner-corners", "nine", "--out", str(tmp_path / "o")])
     assert rc == 2
     assert "COLSxROWS" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_jaxcal_adjust_runs_with_the_calibration_fixed_and_as_prior(cli_run, tmp_path):
+    pycolmap = pytest.importorskip("pycolmap")
+    from jaxcal.cli import main
+
+    _, out, _, _ = cli_run
+    d = json.loads((out / "calibration.json").read_text())
+    opts = pycolmap.SyntheticDatasetOptions(
+        num_rigs=1, num_cameras_per_rig=1, num_frames_per_rig=5, num_points3D=60,
+        camera_model_id=pycolmap.CameraModelId.OPENCV, camera_width=640, camera_height=480,
+        camera_params=list(d["params_colmap_origin"].values()))
+    pycolmap.set_random_seed(1)
+    rec = pycolmap.synthesize_dataset(opts)
+    pycolmap.synthesize_noise(pycolmap.SyntheticNoiseOptions(point2D_stddev=0.5), rec)
+    model = tmp_path / "model"
+    model.mkdir()
+    rec.write_text(str(model))
+    for mode in ("fixed", "prior"):
+        rc = main(["adjust", str(model), "--calibration", str(out / "calibration.json"),
+                   "--calibration-mode", mode, "--out", str(tmp_path / mode), "--quiet"])
+        assert rc == 0
+    fixed = pycolmap.Reconstruction(str(tmp_path / "fixed" / "adjusted"))
+    cam = next(iter(fixed.cameras.values()))
+    # held fixed, in COLMAP's pixel origin (OpenCV's + 0.5 px)
+    np.testing.assert_allclose(cam.params, list(d["params_colmap_origin"].values()), rtol=1e-12)
