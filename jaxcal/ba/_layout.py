@@ -263,11 +263,6 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
         pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
     n_ip = len(ip_a)
     n_pairs = len(pair_a)
-    # pad the pair list to whole chunks (dump image pair n_ip) for the cache-sized scan
-    pad = (-len(pair_a)) % PAIR_CHUNK if len(pair_a) else 0
-    pair_a = np.concatenate([pair_a, np.zeros(pad, np.int64)])
-    pair_b = np.concatenate([pair_b, np.zeros(pad, np.int64)])
-    pair_ip = np.concatenate([pair_ip, np.full(pad, n_ip, np.int64)])
     img_slot = slot_i
     img_grp_slot = slot_g[image_camera]
     img_cols = np.concatenate([
@@ -292,6 +287,7 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
         free_points=free_points.astype(np.int32), pair_a=pair_a.astype(np.int32),
         pair_b=pair_b.astype(np.int32), pair_ip=pair_ip.astype(np.int32),
         ip_a=ip_a.astype(np.int32), ip_b=ip_b.astype(np.int32), img_cols=img_cols,
+        img_fi=slot_i.astype(np.int32), img_fc=slot_g[image_camera].astype(np.int32),
         img_group_slot=img_group_slot.astype(np.int32),
     )
     if problem.gcp_point is not None and len(problem.gcp_point):

@@ -56,6 +56,27 @@ def _segsum(data, idx, n):
     return jax.ops.segment_sum(data, idx, num_segments=n + 1)[:n]
 
 
+def scan_segment_sum(fn, idx, seg, num_segments, chunk=2048, sorted_=False):
+    """sum_k fn(idx[k]) into segments seg[k], in cache-sized chunks (lax.scan), so the
+    per-item blocks are never materialised all at once. idx: tuple of int arrays (gathered by
+    fn), seg: int array; padded in-graph to whole chunks with a dump segment."""
+    n = seg.shape[0]
+    pad = (-n) % chunk
+    idx = tuple(jnp.pad(i, (0, pad)) for i in idx)
+    seg = jnp.pad(seg, (0, pad), constant_values=num_segments)
+    xs = tuple(i.reshape(-1, chunk) for i in idx) + (seg.reshape(-1, chunk),)
+    struct = jax.eval_shape(fn, *(i[:chunk] for i in idx))
+
+    def body(acc, x):
+        *ii, sg = x
+        return acc + jax.ops.segment_sum(fn(*ii), sg, num_segments=num_segments + 1,
+                                         indices_are_sorted=sorted_), None
+
+    acc0 = jnp.zeros((num_segments + 1,) + struct.shape[1:], struct.dtype)
+    acc, _ = jax.lax.scan(body, acc0, xs)
+    return acc[:-1]
+
+
 def _to_flat(st: Static, v, per_obs):
     """Sum per-observation camera-side rows (N, m) into the flat camera vector (n_c,):
     first per image (row segment sum, fast), then a small scatter through img_cols."""
@@ -194,8 +215,11 @@ def normal_blocks(st: Static, y, v, pose_mask):
     blocks = dict(Jc=Jc, Jp=Jp, W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
                   Hintr=Hintr, active=active)
     if st.linear_solver == "cholesky":
-        blocks["U_img"] = jax.ops.segment_sum(jnp.einsum("nri,nrj->nij", Jc, Jc), oi,
-                                              num_segments=st.n_img)
+        def gram(i):
+            J = Jc[i]
+            return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
+
+        blocks["U_img"] = scan_segment_sum(gram, (jnp.arange(st.n_obs),), oi, st.n_img)
     gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
     if n_fp:
         gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
@@ -249,18 +273,12 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv):
     ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
     Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
-    m = st.m
-
-    def chunk(acc, x):
-        a, b, i = x
+    def pair_block(a, b):
         Za, Wb = Z[a], W[b]
-        B = sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
-        return acc + jax.ops.segment_sum(B, i, num_segments=st.n_ip + 1,
-                                         indices_are_sorted=True), None
+        return sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
 
-    xs = tuple(v[k].reshape(-1, PAIR_CHUNK) for k in ("pair_a", "pair_b", "pair_ip"))
-    Bip, _ = jax.lax.scan(chunk, jnp.zeros((st.n_ip + 1, m, m), W.dtype), xs)
-    Bip = Bip[:-1]
+    Bip = scan_segment_sum(pair_block, (v["pair_a"], v["pair_b"]), v["pair_ip"], st.n_ip,
+                           chunk=PAIR_CHUNK, sorted_=True)
     ic = v["img_cols"]
     ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
     off = (v["ip_a"] != v["ip_b"])[:, None, None]
@@ -334,16 +352,25 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
         return out
 
     # Schur-Jacobi: diagonal blocks of S from each observation's own contribution
-    Q = jnp.einsum("nri,nrj->nij", Jc, Jc) - jnp.einsum(
-        "nik,nkl,njl->nij", W, Vinv_ext[ofp], W)
+    Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
+
+    def self_block(i):
+        J, Zi, Wi = Jc[i], Z[i], W[i]
+        return (J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
+                - sum(Zi[:, :, None, j] * Wi[:, None, :, j] for j in range(3)))
+
+    obs = (jnp.arange(st.n_obs),)
+    Q_img = scan_segment_sum(self_block, obs, v["obs_img"], st.n_img)
     de = diag_extra
-    Pp = _segsum(Q[:, :6, :6], v["obs_fi"], n_fi) + Hpos
+    # per image -> per free pose / free group (fixed images fall into the dump slots)
+    img_fi = v["img_fi"]
+    Pp = _segsum(Q_img[:, :6, :6], img_fi, n_fi) + Hpos
     Pp = Pp + jax.vmap(jnp.diag)(de[: 6 * n_fi].reshape(n_fi, 6))
-    Pi = _segsum(Q[:, 6:, 6:], v["obs_fc"], n_fc) + Hintr
+    Pi = _segsum(Q_img[:, 6:, 6:], v["img_fc"], n_fc) + Hintr
     Pi = Pi + jax.vmap(jnp.diag)(de[6 * n_fi:].reshape(n_fc, k))
     if st.merged_blocks:
         gs = v["img_group_slot"]
-        Pc = _segsum(Q[:, :6, 6:], v["obs_fi"], n_fi)
+        Pc = _segsum(Q_img[:, :6, 6:], img_fi, n_fi)
         M = jnp.concatenate([jnp.concatenate([Pp, Pc], 2),
                              jnp.concatenate([jnp.swapaxes(Pc, 1, 2), Pi[gs]], 2)], 1)
         Minv = jnp.linalg.inv(M)
