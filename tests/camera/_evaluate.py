@@ -38,6 +38,7 @@ def _pixels(model):
     return grid
 
 
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 FD_POINTS = (0, 7, 15)
 FD_STEP = 1e-7
 
@@ -137,8 +138,10 @@ def evaluate_model(name):
     axis_pts = np.stack([axis, axis + np.array([1e-9, -1e-9, 0.0])])  # on the axis, theta -> 0
     wide = np.array([np.sin(np.deg2rad(100)), 0.0, np.cos(np.deg2rad(100))])
     ref_pts, ref_pix, n_ref = _ref_inputs(name)
-    out = _compiled(model.name)(params, pts, pix, _bad_points(model), params_fd, points_fd,
-                                axis_pts, wide, ref_pts, ref_pix)
+    args = (params, pts, pix, _bad_points(model), params_fd, points_fd, axis_pts, wide,
+            ref_pts, ref_pix)
+    # Tiny inputs: LLVM -O0 compiles ~30 % faster and the run time does not matter here.
+    out = _compiled(model.name).lower(*args).compile(compiler_options=FAST_COMPILE)(*args)
     out = {k: jax.tree_util.tree_map(np.asarray, v) for k, v in out.items()}
     out.update(p_steps=p_steps, x_steps=x_steps, axis=axis, n_ref=n_ref)
     return model, params, pts, pix, out

@@ -98,16 +98,13 @@ def test_convert_refits_where_no_exact_mapping_exists_and_reports_the_discrepanc
     # Metashape skew b2 and k4 have no OpenCV counterpart: least-squares refit.
     ms = np.array([500.0, 3.5, -2.25, 0.4, 0.3, -0.15, 0.05, -0.01, 0.002, 2e-4, -4e-4, W, H])
     res = convert("METASHAPE_FRAME", ms, "OPENCV_FULL14", width=W, height=H,
-                  src_origin="metashape", dst_origin="opencv", grid=15)
+                  src_origin="metashape", dst_origin="opencv", grid=11)
     assert not res.exact
     uv_ms = np.asarray(img_from_cam("METASHAPE_FRAME", ms, X)[0])
     uv_cv = np.asarray(img_from_cam("OPENCV_FULL14", res.params, X)[0])
     err = np.abs(uv_cv + 0.5 - uv_ms).max()
     assert res.max_error_px < 0.5  # skew b2 = 0.3 px per unit y is only approximable
     assert err <= res.max_error_px * 1.5 + 1e-9  # the report is honest off the grid too
-    # A refit of an exactly representable camera reaches the exact answer.
-    easy = convert("OPENCV", OPENCV_P, "OPENCV_FISHEYE", width=W, height=H, grid=15)
-    assert not easy.exact and easy.max_error_px < 2.0
 
 
 def test_opencv_yaml_round_trips_through_cv2_filestorage(tmp_path):

@@ -90,20 +90,23 @@ def test_exp_derivative_at_zero_is_the_hat_operator():
 
 def test_gradients_are_finite_at_angle_zero_and_pi():
     axis = np.array([0.0, 0.6, 0.8])
+    ws = jnp.asarray(np.stack([np.zeros(3), 1e-9 * axis, (np.pi - 1e-7) * axis, np.pi * axis]))
     f_exp = lambda w: jnp.sum(so3.exp(w) * jnp.arange(9.0).reshape(3, 3))  # noqa: E731
     f_rot = lambda w: jnp.sum(so3.rotate(w, jnp.array([1.0, 2.0, 3.0])))  # noqa: E731
     f_q = lambda w: jnp.sum(so3.quat_from_axis_angle(w) * jnp.arange(4.0))  # noqa: E731
     f_log = lambda w: jnp.sum(so3.log(so3.exp(w)) * jnp.array([1.0, -2.0, 0.5]))  # noqa: E731
-    for w in (np.zeros(3), 1e-9 * axis, (np.pi - 1e-7) * axis, np.pi * axis):
-        for f in (f_exp, f_rot, f_q, f_log):
-            g = np.asarray(jax.grad(f)(jnp.asarray(w)))
-            assert np.isfinite(g).all(), (f, w)
+
+    @jax.jit
+    def all_grads(ws, qs):
+        g = [jax.vmap(jax.grad(f))(ws) for f in (f_exp, f_rot, f_q, f_log)]
+        g.append(jax.vmap(jax.jacfwd(so3.axis_angle_from_quat))(qs))
+        g.append(jax.vmap(jax.jacrev(so3.quat_from_matrix))(so3.matrix_from_quat(qs)))
+        return g
+
     # identity quaternion and a half-turn quaternion (w = 0)
-    for q in (np.array([1.0, 0, 0, 0]), np.array([0.0, 0, 0.6, 0.8])):
-        g = np.asarray(jax.jacfwd(so3.axis_angle_from_quat)(jnp.asarray(q)))
-        assert np.isfinite(g).all()
-        g = np.asarray(jax.jacrev(so3.quat_from_matrix)(so3.matrix_from_quat(jnp.asarray(q))))
-        assert np.isfinite(g).all()
+    qs = jnp.array([[1.0, 0, 0, 0], [0.0, 0, 0.6, 0.8]])
+    for g in all_grads(ws, qs):
+        assert np.isfinite(np.asarray(g)).all()
 
 
 def test_log_of_a_half_turn_has_angle_pi():
