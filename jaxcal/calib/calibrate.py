@@ -21,7 +21,7 @@ import numpy as np
 from .._x64 import require_x64
 from ..camera import get_model
 from . import zhang
-from ._refine import Refined, project_views, refine, unproject
+from ._refine import Refined, refine, unproject
 from .checkerboard import Board, Detection, _touches_edge, detect_images
 
 PIXEL_ORIGIN = "opencv"

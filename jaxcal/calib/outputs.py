@@ -413,3 +413,27 @@ def write_outputs(result: CalibrationResult, out_dir, detections=None, image_pat
     atomic_write_text(out / "report.md", report_markdown(result, sensor_size_mm))
     files["report"] = out / "report.md"
     return files
+
+
+def scaled_calibration_dict(result: CalibrationResult, to_size) -> dict:
+    """calibration.json content for another resolution of the same sensor
+    (`jaxcal.calib.scale_to_resolution`; covariance propagated through the linear map)."""
+    from .calibrate import scale_to_resolution
+
+    m = get_model(result.model)
+    w2, h2 = int(to_size[0]), int(to_size[1])
+    p2 = scale_to_resolution(m, result.params, (result.width, result.height), (w2, h2))
+    # the map is affine per parameter: its slope is the scale of focal / principal point terms
+    S = np.diag(scale_to_resolution(m, np.ones(m.num_params), (1, 1), (w2 / result.width, h2 / result.height))
+                - scale_to_resolution(m, np.zeros(m.num_params), (1, 1), (w2 / result.width, h2 / result.height)))
+    cov = S @ result.covariance @ S.T
+    names = list(m.param_names)
+    sig = np.sqrt(np.clip(np.diag(cov), 0, None))
+    return {"model": m.name, "width": w2, "height": h2, "param_names": names,
+            "params": {n: float(v) for n, v in zip(names, p2)},
+            "sigma": {n: float(v) for n, v in zip(names, sig)}, "covariance": cov.tolist(),
+            "fixed": list(result.fixed), "pixel_origin": PIXEL_ORIGIN,
+            "pixel_origin_note": PIXEL_ORIGIN_NOTE,
+            "scaled_from": {"width": result.width, "height": result.height},
+            "rms_px": result.rms_px * float(np.sqrt(w2 * h2 / (result.width * result.height))),
+            "per_image": [], "date": result.date, "software": _versions()}

@@ -37,6 +37,8 @@ def register(sub) -> None:
     p.add_argument("--holdout", type=int, default=0, metavar="K", help="K-fold hold-out validation")
     p.add_argument("--engine", choices=("auto", "ba", "dense"), default="auto",
                    help="refinement: jaxcal.ba.solve (ba), the calib module's dense LM, or auto")
+    p.add_argument("--scale-to", default=None, metavar="WxH",
+                   help="also write calibration_WxH.json for another resolution of the same sensor")
     p.add_argument("--no-images", action="store_true", help="skip Corners/, Poses/, Undistorted/")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
@@ -80,6 +82,7 @@ def run(args) -> int:
             sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
             if len(sensor) != 2 or min(sensor) <= 0:
                 raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
+        scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
         model = args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV")
         from ..camera import get_model
 
@@ -100,6 +103,12 @@ def run(args) -> int:
     except ValueError as e:
         raise CLIError(str(e)) from None
     write_outputs(result, out, dets, paths, sensor_size_mm=sensor, images=not args.no_images)
+    if scale_to:
+        from ..calib.outputs import scaled_calibration_dict
+        from ._common import atomic_write_json
+
+        atomic_write_json(out / f"calibration_{scale_to[0]}x{scale_to[1]}.json",
+                          scaled_calibration_dict(result, scale_to))
     fx, fy, cx, cy = result.pinhole()
     print(f"{m.name}: " + ", ".join(f"{n} {v:.6g} +- {s:.2g}" for n, v, s in
                                      zip(m.param_names, result.params, result.sigma)))

@@ -31,7 +31,8 @@ def cli_run(tmp_path_factory, sample_paths):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         rc = main(["calibrate", *paths, "--pattern", "chessboard", "--inner-corners", "9x6",
-                   "--square", "0.025", "--model", "OPENCV", "--sensor-size", "3.2x2.4", "--out", str(out)])
+                   "--square", "0.025", "--model", "OPENCV", "--sensor-size", "3.2x2.4", "--scale-to", "320x240",
+                   "--out", str(out)])
     return rc, out, buf.getvalue(), paths
 
 
@@ -226,3 +227,15 @@ def test_jaxcal_adjust_runs_with_the_calibration_fixed_and_as_prior(cli_run, tmp
     cam = next(iter(fixed.cameras.values()))
     # held fixed, in COLMAP's pixel origin (OpenCV's + 0.5 px)
     np.testing.assert_allclose(cam.params, list(d["params_colmap_origin"].values()), rtol=1e-12)
+
+
+def test_scaled_calibration_halves_focal_and_moves_the_principal_point_about_the_pixel_corner(cli_run):
+    _, out, _, _ = cli_run
+    d = json.loads((out / "calibration.json").read_text())
+    h = json.loads((out / "calibration_320x240.json").read_text())
+    assert (h["width"], h["height"]) == (320, 240)
+    assert h["params"]["fx"] == pytest.approx(d["params"]["fx"] / 2)
+    assert h["params"]["cx"] == pytest.approx((d["params"]["cx"] + 0.5) / 2 - 0.5)
+    assert h["params"]["k1"] == d["params"]["k1"]
+    assert h["sigma"]["fy"] == pytest.approx(d["sigma"]["fy"] / 2)
+    assert h["sigma"]["k2"] == pytest.approx(d["sigma"]["k2"])

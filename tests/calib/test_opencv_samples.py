@@ -90,7 +90,6 @@ def test_undistorted_corners_agree_with_cv2_undistort_points(sample_result, cv2_
     from jaxcal.calib.calibrate import undistort_pixels
 
     v = sample_result.views[0]
-    K = np.array([[v_ for v_ in row] for row in np.eye(3)])
     fx, fy, cx, cy = sample_result.pinhole()
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     p = dict(zip(sample_result.param_names, sample_result.params))
