@@ -10,4 +10,7 @@ from ._project import cam_ray_from_img as cam_ray_from_img
 from ._project import img_from_cam_jacobians as img_from_cam_jacobians
 from ._project import shift_pixel_origin as shift_pixel_origin
 from ._project import perspective_model as perspective_model
+from ._project import fisheye_model as fisheye_model
+from ._project import invert_2d as invert_2d
 from . import _models  # noqa: F401  (registers every model)
+from . import conversions as conversions  # noqa: E402

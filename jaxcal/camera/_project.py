@@ -27,7 +27,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._typing import Array, Bool, Float
 from ._registry import CameraModel, get_model
+
+Params = Float[Array, "*batch num_params"]
 
 
 def _as_array(x):
@@ -68,7 +71,9 @@ def _broadcast_call(fn, params, pts, in_dim: int):
     return jax.tree_util.tree_map(lambda o: o.reshape(batch + o.shape[1:]), out)
 
 
-def img_from_cam(model_name, params, points_cam):
+def img_from_cam(
+    model_name: "str | CameraModel", params: Params, points_cam: Float[Array, "*batch 3"]
+) -> tuple[Float[Array, "*batch 2"], Bool[Array, " *batch"]]:
     """Project camera-frame points to pixels.
 
     Args:
@@ -109,7 +114,9 @@ def _img_from_cam_impl(model, params, points_cam):
     return _broadcast_call(one, params, points_cam, 3)
 
 
-def cam_from_img(model_name, params, pixels):
+def cam_from_img(
+    model_name: "str | CameraModel", params: Params, pixels: Float[Array, "*batch 2"]
+) -> Float[Array, "*batch _"]:
     """Unproject pixels to normalized camera coordinates.
 
     Returns (*batch, 2) points (x/z, y/z) on the z = 1 plane for perspective models, or
@@ -149,7 +156,9 @@ def _default_cam_ray(model: CameraModel):
     return ray
 
 
-def cam_ray_from_img(model_name, params, pixels):
+def cam_ray_from_img(
+    model_name: "str | CameraModel", params: Params, pixels: Float[Array, "*batch 2"]
+) -> tuple[Float[Array, "*batch 3"], Bool[Array, " *batch"]]:
     """Unit rays (*batch, 3) for pixels (*batch, 2), plus valid (*batch,).
 
     ``valid`` is true where the ray lies in the model's domain and reprojects onto the pixel

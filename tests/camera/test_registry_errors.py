@@ -73,3 +73,16 @@ def test_models_are_hashable_and_usable_as_static_jit_arguments():
     f = jax.jit(lambda model, p, x: model.project(p, x)[0], static_argnums=0)
     uv = f(m, np.array([500.0, 500.0, 320.0, 240.0, 0, 0, 0, 0]), np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(np.asarray(uv), [320.0, 240.0])
+
+
+def test_float32_inputs_stay_float32_and_close_to_float64():
+    """Smoke test for silent up/down-casts (float32 carries no accuracy promise)."""
+    p = np.array([500.0, 505.0, 320.5, 240.25, -0.2, 0.05, 1e-3, -5e-4])
+    x = np.array([[0.1, -0.2, 1.0], [0.3, 0.2, 2.0]])
+    uv32, _ = img_from_cam("OPENCV", p.astype(np.float32), x.astype(np.float32))
+    uv64, _ = img_from_cam("OPENCV", p, x)
+    assert uv32.dtype == np.float32 and uv64.dtype == np.float64
+    np.testing.assert_allclose(np.asarray(uv32), np.asarray(uv64), atol=1e-3)
+    xy32 = cam_from_img("OPENCV", p.astype(np.float32), np.asarray(uv32))
+    assert xy32.dtype == np.float32
+    np.testing.assert_allclose(np.asarray(xy32), x[:, :2] / x[:, 2:], atol=1e-5)
