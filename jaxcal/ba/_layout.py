@@ -146,6 +146,9 @@ def _describe_null(null) -> str:
 
 def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) -> Layout:
     model = get_model(problem.model)
+    if options.method not in ("lm", "gn"):
+        raise ValueError(f"SolveOptions(method={options.method!r}) is not implemented by the Schur "
+                         "solver yet; use 'lm' (Levenberg-Marquardt) or 'gn' (Gauss-Newton).")
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
     cols = free_intrinsic_columns(problem.model, refine)

@@ -46,7 +46,9 @@ REASON_MESSAGES = {
     REASON_GTOL: "gradient max-norm below gtol",
     REASON_XTOL: "step and residual change below xtol (optimistix Cauchy test)",
     REASON_RADIUS: "trust region radius below 1e-32: no further decrease possible",
-    REASON_NONFINITE: "non-finite cost or step",
+    REASON_NONFINITE: ("non-finite cost or step: the normal equations are singular or the "
+                       "residuals overflow; check the datum (gauge) and weakly observed "
+                       "parameters, or use method='lm'"),
 }
 MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32  # Ceres LM diagonal clamp
 MAX_RADIUS, MIN_RADIUS = 1e16, 1e-32
