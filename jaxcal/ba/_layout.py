@@ -169,6 +169,18 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
     point_free = np.full(n_pt, bool(refine.points))
     point_free[list(refine.fixed_points)] = False
 
+    # parameters without any observation make the normal equations singular: refuse early
+    seen_img = np.bincount(obs_img, minlength=n_img) > 0
+    bad = np.flatnonzero(image_free & ~seen_img)
+    if bad.size:
+        raise ValueError(f"image {int(bad[0])} has no observations, so its pose is undetermined "
+                         f"(rank-deficient normal equations; {bad.size} such images). Hold it "
+                         f"with Refine(fixed_images=({int(bad[0])},)) or remove it.")
+    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
+    bad = np.flatnonzero(group_free & ~seen_grp)
+    if bad.size:
+        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
+                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
     R = _quat_to_matrix_np(np.asarray(problem.quat_wxyz, float))
     centres = -np.einsum("nji,nj->ni", R, np.asarray(problem.translation, float))
 

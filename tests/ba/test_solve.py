@@ -248,6 +248,19 @@ def test_undefined_datum_raises_a_clear_error(block):
         ba.solve(start, gauge=ba.Gauge.free(), options=ba.SolveOptions(method="gn"))
 
 
+def test_rank_deficient_problems_are_refused_with_a_clear_error(block):
+    truth, start = block
+    keep = start.obs_image != 3
+    unseen = start.replace(obs_pixels=start.obs_pixels[keep], obs_image=start.obs_image[keep],
+                           obs_point=start.obs_point[keep], obs_sigma_px=start.obs_sigma_px[keep])
+    with pytest.raises(ValueError, match="image 3 has no observations.*fixed_images"):
+        ba.solve(unseen, refine=ba.Refine(), gauge=ba.Gauge.controlled())
+    with pytest.raises(ValueError, match="dogleg"):
+        ba.solve(start, gauge=ba.Gauge.controlled(), options=ba.SolveOptions(method="dogleg"))
+    with pytest.raises(ValueError, match="no parameter 'k9'"):
+        ba.solve(start, refine=ba.Refine(intrinsics=("f", "k9")), gauge=ba.Gauge.controlled())
+
+
 def test_robust_losses_follow_the_ceres_definitions():
     from jaxcal.ba.residuals import rho
     s = jnp.array([0.0, 0.25, 1.0, 4.0, 100.0])
