@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=1_000_000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="100,000 points, 3 repeats")
-    ap.add_argument("--out", default=None, help="result JSON (default benchmarks/results/projection[-quick].json)")
+    ap.add_argument("--out", default=None,
+                    help="result JSON (default benchmarks/results/projection[-quick].json)")
     args, _ = ap.parse_known_args(argv)
     n = 100_000 if args.quick else args.points
     repeats = 3 if args.quick else max(3, args.repeats)
@@ -101,7 +102,8 @@ def main(argv=None) -> int:
     print(f"  jaxcal jit      {jax_s * 1e3:9.2f} ms  {n / jax_s:12.4g} points/s  (compile {compile_s:.2f} s)")
     print(f"  cv2.projectPoints {cv_s * 1e3:7.2f} ms  {n / cv_s:12.4g} points/s")
     print(f"  time ratio jaxcal / cv2 = {jax_s / cv_s:.2f} (target <= 2); max |diff| = {max_diff:.2e} px")
-    out = Path(args.out) if args.out else RESULTS / ("projection-quick.json" if args.quick else "projection.json")
+    default = RESULTS / ("projection-quick.json" if args.quick else "projection.json")
+    out = Path(args.out) if args.out else default
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"  wrote {out}")

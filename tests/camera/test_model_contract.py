@@ -12,7 +12,7 @@ import pytest
 
 from jaxcal.camera import list_models
 from tests.camera._evaluate import FD_POINTS, evaluate_model
-from tests.helpers import HEIGHT, WIDTH, typical_params
+from tests.helpers import HEIGHT, WIDTH
 
 MODELS = list_models()
 
