@@ -91,10 +91,56 @@ def export_block(out: Path, block, problem) -> dict:
     return files
 
 
+def key_results(rep: dict) -> list[str]:
+    """Plain-language comparisons for the scenarios present (by their demo names)."""
+    sc = {s["name"]: s for s in rep["scenarios"]}
+    out = []
+
+    def both(a, b, what):
+        if a in sc and b in sc:
+            A, B = sc[a], sc[b]
+            za, zb = A.get("z_sigma_posterior_m"), B.get("z_sigma_posterior_m")
+            exp = (f"expected (posterior) {_mm(za)} vs {_mm(zb)} mm, ratio {za / zb:.1f}; "
+                   if za and zb else "")
+            out.append(f"- {what}: check-point Z RMSE {_mm(A['z_rmse_m'])} mm vs {_mm(B['z_rmse_m'])} mm "
+                       f"(ratio {A['z_rmse_m'] / B['z_rmse_m']:.1f}; {exp}`{a}` vs `{b}`).")
+
+    both("nadir_selfcal", "selfcal_obliques", "Obliques vs nadir-only self-calibration")
+    both("nadir_selfcal", "selfcal_rtk", "RTK camera positions vs weak control")
+    both("nadir_selfcal", "selfcal_cross_strips", "Cross strips vs none (same height: little help)")
+    both("nadir_selfcal", "precal_fixed", "A good pre-calibration held fixed vs nadir self-calibration")
+    both("nadir_selfcal", "precal_prior", "Pre-calibration as a prior vs nadir self-calibration")
+    if "precal_fixed_f_drift" in sc and "selfcal_obliques" in sc:
+        A, B = sc["precal_fixed_f_drift"], sc["selfcal_obliques"]
+        out.append(f"- Pre-calibration with f off by 0.4 % held fixed, weak control: Z RMSE {_mm(A['z_rmse_m'])} mm "
+                   f"(mean Z {_mm(A['z_mean_m'])} mm; the error goes into the camera heights) vs self-cal + "
+                   f"obliques {_mm(B['z_rmse_m'])} mm.")
+    if "precal_fixed_f_drift_rtk" in sc and "selfcal_obliques_rtk" in sc:
+        A, B = sc["precal_fixed_f_drift_rtk"], sc["selfcal_obliques_rtk"]
+        out.append(f"- With RTK positions the same drifted pre-calibration shifts the terrain: Z RMSE "
+                   f"{_mm(A['z_rmse_m'])} mm (mean {_mm(A['z_mean_m'])} mm) vs self-cal + obliques + RTK "
+                   f"{_mm(B['z_rmse_m'])} mm (ratio {A['z_rmse_m'] / B['z_rmse_m']:.0f}).")
+    for n in ("nadir_selfcal", "selfcal_obliques"):
+        if n in sc and sc[n].get("corr_f_k1") is not None:
+            s = sc[n]
+            out.append(f"- Posterior correlations, `{n}`: f-k1 {s['corr_f_k1']:+.2f}, k1-k2 {s['corr_k1_k2']:+.2f}, "
+                       f"k2-k3 {_f(s.get('corr_k2_k3'), '{:+.2f}')}; sigma k1 {s['intrinsics_sigma'].get('k1', float('nan')):.1e}.")
+    if rep["dome_law"]:
+        dev = max(abs(e["measured_m"] / e["predicted_m"] - 1) for e in rep["dome_law"])
+        out.append(f"- Dome law dk1 D^2/(4H): measured amplitudes within {100 * dev:.1f} % of the prediction, "
+                   f"dome for dk1 > 0 (k1 over-estimated), bowl for dk1 < 0.")
+    return out
+
+
 def markdown(rep: dict, files: dict) -> str:
     """The Markdown report text."""
     L = [f"# {rep['title']}", "", rep.get("description", ""), ""]
+    n_tr = max([s.get("monte_carlo", {}).get("trials", 1) for s in rep["scenarios"]] or [1])
     L += ["## Scenarios", "",
+          f"Z/XY RMSE are realised check-point errors ({n_tr} noise draw(s) per scenario, pooled); "
+          "'Z sigma' is the solver's posterior sigma of check-point heights, i.e. the expected Z RMSE. "
+          "With few draws the realised ranking of two scenarios can flip by chance; the expected one "
+          "cannot. dome: centre-to-edge height error of the fitted paraboloid, + = dome, - = bowl.", "",
           "| scenario | images (obl.) | Z RMSE mm | XY RMSE mm | mean Z mm | dome mm | dome % H | "
           "Z sigma mm | corr f-k1 | corr k1-k2 | rms px |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -126,8 +172,9 @@ def markdown(rep: dict, files: dict) -> str:
                      f"{_mm(e['measured_m'], '{:+.1f}')} | {_f(e['ratio'])} |")
     f = rep.get("findings", {})
     if f:
-        L += ["", "## Findings", ""]
-        L += [f"- {k.replace('_', ' ')}: {_f(v) if isinstance(v, float) else v}" for k, v in f.items()]
+        L += ["", "## Key results", ""] + key_results(rep)
+        L += ["", "All findings (report.json `findings`):", ""]
+        L += [f"- `{k}`: {_f(v) if isinstance(v, float) else v}" for k, v in f.items()]
     if rep["scenarios"]:
         params = [p for p in rep["scenarios"][0]["intrinsics_error"]
                   if any(abs(s["intrinsics_error"].get(p, 0)) > 0 for s in rep["scenarios"])]
