@@ -72,3 +72,32 @@ def test_demo_refuses_a_non_empty_out_dir_without_overwrite(tmp_path, capsys):
     assert main(["demo", "--quick", "--out", str(tmp_path)]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert (tmp_path / "keep.txt").read_text() == "x"
+
+
+@pytest.mark.slow
+def test_simulate_runs_a_tiny_scenario_file_end_to_end(tmp_path):
+    import json
+
+    from jaxcal.cli import main
+
+    cfg = _write(tmp_path, """
+title = "tiny"
+[defaults.block]
+width_m = 120.0
+length_m = 120.0
+height_m = 80.0
+num_tie_points = 250
+check_per_side = 4
+[[scenario]]
+name = "self"
+[[dome_law]]
+name = "law"
+dk1 = 0.005
+""")
+    out = tmp_path / "out"
+    assert main(["simulate", "--config", str(cfg), "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert [s["name"] for s in rep["scenarios"]] == ["self"]
+    e = rep["dome_law"][0]
+    assert abs(e["measured_m"] / e["predicted_m"] - 1) < 0.15
+    assert (out / "dome_heatmap.png").is_file() and (out / "report.md").is_file()
