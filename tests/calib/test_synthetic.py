@@ -125,3 +125,21 @@ def test_partial_charuco_views_calibrate_to_the_truth():
     assert free.sum() == 6
     z = (res.params[free] - truth[free]) / res.sigma[free]
     assert np.all(np.abs(z) < 3), z
+
+
+@pytest.mark.slow
+def test_posterior_sigmas_match_the_monte_carlo_spread():
+    # 24 independent noise draws on one fixed geometry: the empirical standard deviation of
+    # each parameter should match the mean posterior sigma (chi distribution: +-30 % at n = 24).
+    base = simulate_session("OPENCV", TRUE, 640, 480, num_views=10, noise_px=0.3, seed=21)
+    rng = np.random.default_rng(5)
+    est, sig = [], []
+    for _ in range(24):
+        for v in base:
+            v.pixels = v.pixels_true + rng.normal(0, 0.3, v.pixels_true.shape)
+        r = calibrate_views(base, 640, 480, model="OPENCV", engine="dense")
+        est.append(r.params)
+        sig.append(r.sigma)
+    ratio = np.std(est, axis=0, ddof=1) / np.mean(sig, axis=0)
+    print("MC std / posterior sigma:", dict(zip(r.param_names, ratio.round(2))))
+    assert np.all((ratio > 0.65) & (ratio < 1.4)), ratio.round(2)
