@@ -120,7 +120,8 @@ def key_results(rep: dict) -> list[str]:
         out.append(f"- With RTK positions the same drifted pre-calibration shifts the terrain: Z RMSE "
                    f"{_mm(A['z_rmse_m'])} mm (mean {_mm(A['z_mean_m'])} mm) vs self-cal + obliques + RTK "
                    f"{_mm(B['z_rmse_m'])} mm (ratio {A['z_rmse_m'] / B['z_rmse_m']:.0f}).")
-    for n in ("nadir_selfcal", "selfcal_obliques"):
+    both("nadir_selfcal_gcp_only", "selfcal_obliques", "Corner GCPs only (no GNSS) vs obliques")
+    for n in ("nadir_selfcal", "nadir_selfcal_gcp_only", "selfcal_obliques"):
         if n in sc and sc[n].get("corr_f_k1") is not None:
             s = sc[n]
             out.append(f"- Posterior correlations, `{n}`: f-k1 {s['corr_f_k1']:+.2f}, k1-k2 {s['corr_k1_k2']:+.2f}, "

@@ -362,14 +362,20 @@ def demo_suite(quick: bool = False) -> Suite:
         S("precal_fixed_f_drift_rtk", "pre-cal fixed, f +0.4 %, RTK positions", base, rtk,
           "precal_fixed", precal_focal_error=0.004, trials=trials),
     )
-    # dome law on the same block and control (k1 + dk1 held fixed): shares the compiled solve
-    # of the pre-calibration-fixed scenarios
+    # dome law: k1 + dk1 held fixed. quick: on the same block and control (shares the compiled
+    # solve of the pre-calibration-fixed scenarios); default: corner GCPs only (shares the solve
+    # of nadir_selfcal_gcp_only) plus a second (D, H)
     dk1 = 0.005
-    law = [S(f"dk1_{s:+g}", "true camera with k1 + dk1 held fixed", base, weak, "dk1_fixed", dk1=s)
+    gcp_only = NoiseSpec(sigma_px=0.5)
+    law_noise = weak if quick else gcp_only
+    law = [S(f"dk1_{s:+g}", "true camera with k1 + dk1 held fixed", base, law_noise, "dk1_fixed", dk1=s)
            for s in (dk1, -dk1)]
     if not quick:
-        other = base.replace(width_m=150.0, length_m=150.0, height_m=60.0, terrain=Terrain())
-        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, second geometry", other, weak,
+        scen = scen + (S("nadir_selfcal_gcp_only", "nadir block, self-calibration, 4 corner GCPs, no GNSS",
+                         base, gcp_only, "self", trials=trials),)
+        other = base.replace(width_m=150.0, length_m=150.0, height_m=60.0, terrain=Terrain(),
+                             num_tie_points=700)
+        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, second geometry", other, gcp_only,
                   "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
     return Suite("jaxcal dome-effect demo", scen, tuple(law),
                  description="Self-calibration of a nadir UAV block vs pre-calibration, obliques, "
@@ -405,7 +411,9 @@ def findings(scen: dict, law: list) -> dict:
     for k, (a, b) in pairs.items():
         if "drift" not in k:  # a biased (drifted) calibration has no honest posterior sigma
             f[f"z_sigma_ratio_{k}"] = _ratio(get(a, "z_sigma_posterior_m"), get(b, "z_sigma_posterior_m"))
-    for n in ("nadir_selfcal", "selfcal_obliques", "selfcal_cross_strips", "selfcal_rtk"):
+    f[f"z_sigma_ratio_nadir_selfcal_gcp_only_over_obliques"] = _ratio(
+        get("nadir_selfcal_gcp_only", "z_sigma_posterior_m"), get("selfcal_obliques", "z_sigma_posterior_m"))
+    for n in ("nadir_selfcal", "nadir_selfcal_gcp_only", "selfcal_obliques", "selfcal_cross_strips", "selfcal_rtk"):
         for c in ("corr_f_k1", "corr_k1_k2", "corr_k2_k3"):
             f[f"{c}_{n}"] = get(n, c)
     f = {k: v for k, v in f.items() if v is not None}

@@ -50,7 +50,9 @@ def comparison():
             S("selfcal_rtk", "", BASE, RTK, "self", trials=n),
             S("precal_fixed", "", BASE, WEAK, "precal_fixed", trials=n),
             S("selfcal_obliques_rtk", "", OBL, RTK, "self", trials=3),
-            S("precal_fixed_f_drift_rtk", "", BASE, RTK, "precal_fixed", precal_focal_error=0.004, trials=3))
+            S("precal_fixed_f_drift_rtk", "", BASE, RTK, "precal_fixed", precal_focal_error=0.004, trials=3),
+            S("nadir_selfcal_gcp_only", "", BASE, NoiseSpec(sigma_px=0.5), "self"),
+            S("selfcal_obliques_gcp_only", "", OBL, NoiseSpec(sigma_px=0.5), "self"))
     out = run_suite(Suite("test", scen), progress=print)
     return {s["name"]: s for s in out["report"]["scenarios"]}, out["report"]["findings"]
 
@@ -77,6 +79,11 @@ def test_in_nadir_selfcal_the_dome_follows_the_k1_error_and_obliques_decorrelate
           "corr(k1 error, dome) over trials", nadir["monte_carlo"]["corr_k1_error_dome"],
           obl["monte_carlo"]["corr_k1_error_dome"])
     assert abs(nadir["corr_f_k1"]) > abs(obl["corr_f_k1"])
+    # without any camera-position prior f is only fixed through the terrain relief: f and k1
+    # move together (|rho| > 0.9) in the nadir block, not with obliques
+    g_nadir, g_obl = s["nadir_selfcal_gcp_only"], s["selfcal_obliques_gcp_only"]
+    print("corr f-k1 corner GCPs only: nadir", g_nadir["corr_f_k1"], "obliques", g_obl["corr_f_k1"])
+    assert abs(g_nadir["corr_f_k1"]) > 0.9 > 0.5 > abs(g_obl["corr_f_k1"])
     assert nadir["monte_carlo"]["corr_k1_error_dome"] > 0.9  # the dome law at work
     assert nadir["intrinsics_sigma"]["k1"] > 3 * obl["intrinsics_sigma"]["k1"]
 
