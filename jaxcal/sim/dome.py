@@ -58,7 +58,9 @@ class Scenario:
     dk1: k1 error for "dk1_fixed". precal_focal_error: relative focal error of the
     pre-calibration (0.004 = +0.4 %). prior_scale: inflation of the pre-calibration sigma.
     use_gcp: GCP priors on (False: GCPs are plain tie points). trials: Monte Carlo trials
-    (independent noise; trial 0 is also solved with full covariance).
+    (independent noise; trial 0 is also solved with full covariance). mc_method: "vmap" (one
+    batched solve) or "loop" (reuses the single compiled solve). loss: robust loss of the
+    solve ("cauchy" etc., for noise with outliers).
     """
 
     name: str
@@ -75,10 +77,13 @@ class Scenario:
     seed: int = 0
     shared_structure: bool = True
     mc_method: str = "vmap"
+    loss: str = "trivial"
 
     def __post_init__(self):
         if self.calibration not in MODES:
             raise ValueError(f"Scenario {self.name!r}: calibration={self.calibration!r} must be one of {MODES}.")
+        if self.mc_method not in ("vmap", "loop"):
+            raise ValueError(f"Scenario {self.name!r}: mc_method must be 'vmap' or 'loop', got {self.mc_method!r}.")
         if self.trials < 1:
             raise ValueError(f"Scenario {self.name!r}: trials must be >= 1, got {self.trials}.")
         if self.refine is not None:
@@ -241,7 +246,7 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
     problem = make_problem(block, sc.noise, draws=draws0, intrinsics=intr0, intrinsic_prior=prior,
                            gcp=sc.use_gcp)
     t1 = time.perf_counter()
-    out = solve_problem(problem, names, point_cov_idx=block.check_twin_point)
+    out = solve_problem(problem, names, point_cov_idx=block.check_twin_point, loss=sc.loss)
     t_solve = time.perf_counter() - t1
     tri = checkpoint_triangulator(block)
     import jax.numpy as jnp

@@ -38,13 +38,13 @@ def trial_problems(block, sc, intr0, prior, n_trials: int):
             for k in range(n_trials)]
 
 
-def make_core(problem, names, covariance: bool = False):
+def make_core(problem, names, covariance: bool = False, loss: str = "trivial"):
     """`ba.make_core` for problems shaped like `problem` (Gauge.controlled())."""
     from .. import ba
     from ._solve import default_options, make_refine
 
     return ba.make_core(problem, make_refine(names), ba.Gauge.controlled(),
-                        default_options(covariance=covariance))
+                        default_options(covariance=covariance, loss=loss))
 
 
 def batch_values(core, problems):
@@ -68,7 +68,7 @@ def vmapped(core, in_axes):
     return jax.jit(jax.vmap(core, in_axes=(in_axes,)))
 
 
-def solve_trials(problems, names, method: str = "vmap"):
+def solve_trials(problems, names, method: str = "vmap", loss: str = "trivial"):
     """Final states (dict of (n, ...) arrays) of all problems. method "vmap": one compiled,
     vmapped `ba.make_core` solve of all trials; "loop": a Python loop over `ba.solve` (reuses
     the compiled solve of a single problem, so it needs no extra compile). Returns (states, info)."""
@@ -80,7 +80,7 @@ def solve_trials(problems, names, method: str = "vmap"):
         raise ValueError(f"Monte Carlo method must be 'vmap' or 'loop', got {method!r}.")
     t0 = time.perf_counter()
     if method == "vmap" and hasattr(ba, "make_core"):
-        core = make_core(problems[0], names)
+        core = make_core(problems[0], names, loss=loss)
         vals, in_axes = batch_values(core, problems)
         out = jax.block_until_ready(vmapped(core, in_axes)(vals))
         states = final_state(out)
@@ -89,7 +89,7 @@ def solve_trials(problems, names, method: str = "vmap"):
     else:
         from ._solve import solve_problem
 
-        outs = [solve_problem(p, names) for p in problems]
+        outs = [solve_problem(p, names, loss=loss) for p in problems]
         states = {k: np.stack([getattr(o, k) for o in outs]) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
         method = "loop"
     return states, {"method": method, "time_s": time.perf_counter() - t0}
@@ -105,7 +105,7 @@ def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=Non
     from .dome import checkpoint_triangulator, evaluate
 
     problems = trial_problems(block, sc, intr0, prior, n_trials)
-    states, info = solve_trials(problems, names, method)
+    states, info = solve_trials(problems, names, method, getattr(sc, "loss", "trivial"))
     tri = triangulate or checkpoint_triangulator(block)
     pix = np.stack([p.check_obs_pixels for p in problems])
     X = np.asarray(jax.vmap(tri)(jnp.asarray(states["intrinsics"]), jnp.asarray(states["quat_wxyz"]),
