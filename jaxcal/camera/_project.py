@@ -8,10 +8,10 @@ Conventions (all models):
   OpenCV's at (0, 0); convert with `jaxcal.camera.shift_pixel_origin`.
 * distortion direction: "forward" -- models map undistorted normalized coordinates to
   distorted ones (as COLMAP and OpenCV do); cam_from_img inverts that iteratively.
-* perspective models (``ray_kind == "plane"``) unproject to (x/z, y/z), exactly what
-  pycolmap's ``Camera.cam_from_img`` returns. Fisheye, EUCM, division and equirectangular
-  models (``ray_kind == "unit"``) unproject to a unit ray (x, y, z), which stays defined at and
-  beyond 90 degrees off-axis; pycolmap's ``cam_from_img`` for those is ray[:2] / ray[2] (only for
+* perspective models, EUCM and division (``ray_kind == "plane"``) unproject to (x/z, y/z),
+  exactly what pycolmap's ``Camera.cam_from_img`` returns. Fisheye and equirectangular models
+  (``ray_kind == "unit"``) unproject to a unit ray (x, y, z), which stays defined at and beyond
+  90 degrees off-axis; pycolmap's ``cam_from_img`` for those is ray[:2] / ray[2] (only for
   ray[2] > 0), its ``cam_ray_from_img`` is the ray itself.
 * every model's ``cam_ray_from_img`` returns unit rays plus a validity flag (the pixel
   reprojects onto itself), whatever its ``ray_kind``.
@@ -121,7 +121,7 @@ def cam_from_img(
 
     Returns (*batch, 2) points (x/z, y/z) on the z = 1 plane for perspective models, or
     (*batch, 3) unit rays for models with ``ray_kind == "unit"`` (fisheye models reaching 90
-    degrees and beyond, EUCM, division, EQUIRECTANGULAR). Differentiable (implicit function
+    degrees and beyond, EQUIRECTANGULAR). Differentiable (implicit function
     theorem through the Newton inverse). Use `cam_ray_from_img` for a validity flag.
 
     Raises:
@@ -421,6 +421,7 @@ def fisheye_model(
         project=project,
         unproject=unproject,
         ray_kind="unit",
+        beyond_hemisphere=True,
         focal_names=tuple(focal_names),
         principal_point_names=tuple(principal_point_names),
         doc=doc or ((distort.__doc__ or "") if distort is not None else ""),

@@ -48,6 +48,9 @@ class CameraModel:
     """Where the definition comes from: "COLMAP", "OpenCV", "Metashape", "BAL"."""
     cam_ray: Callable | None = dataclasses.field(default=None, repr=False)
     """Optional (params, pixel) -> unit ray (3,); default derived from ``unproject``."""
+    beyond_hemisphere: bool = False
+    """True when the domain reaches past 90 degrees off-axis (fisheye, EUCM with alpha > 0.5,
+    division with k < 0, equirectangular): use ``cam_ray_from_img`` for those rays."""
 
     @property
     def num_params(self) -> int:

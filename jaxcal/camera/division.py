@@ -5,8 +5,9 @@ The image point m (normalized, m = (u - cx) / fx, ...) and the ray are related b
 (m, 1 + k |m|^2) ~ P. Projection solves the quadratic: rho = |P_xy|,
 m = 2 P_xy / (P_z + sqrt(P_z^2 - 4 k rho^2)); valid where the root is real and the denominator
 positive (with k < 0 that includes rays beyond 90 degrees: the model reaches past 180 degrees).
-Unprojection is closed form: the unit ray along (m, 1 + k |m|^2) (ray_kind "unit"); pycolmap's
-cam_from_img returns m / (1 + k |m|^2), i.e. ray[:2] / ray[2].
+Unprojection is closed form: cam_from_img returns m / (1 + k |m|^2) (x/z, y/z, as pycolmap's
+cam_from_img; finite placeholder where the ray points backwards), cam_ray_from_img the unit ray
+along (m, 1 + k |m|^2), valid in both hemispheres.
 """
 
 import jax.numpy as jnp
@@ -30,16 +31,21 @@ def _make(name, param_names, n_f):
         m = 2 * p[:2] / den_safe
         return _focal_pair(params, n_f) * m + params[n_f:n_fc], valid
 
-    def unproject(params, uv):
+    def cam_ray(params, uv):
         k = params[n_fc]
         m = (uv - params[n_f:n_fc]) / _focal_pair(params, n_f)
         v = jnp.concatenate([m, (1 + k * jnp.sum(m * m))[None]])
         return v / jnp.sqrt(jnp.sum(v * v))
 
+    def unproject(params, uv):
+        ray = cam_ray(params, uv)
+        front = ray[2] > jnp.finfo(ray.dtype).eps
+        return ray[:2] / jnp.where(front, ray[2], 1.0)  # safe where
+
     return CameraModel(
         name=name, param_names=param_names, project=project, unproject=unproject,
-        ray_kind="unit", focal_names=param_names[:n_f], principal_point_names=("cx", "cy"),
-        doc=__doc__,
+        cam_ray=cam_ray, beyond_hemisphere=True, focal_names=param_names[:n_f],
+        principal_point_names=("cx", "cy"), doc=__doc__,
     )
 
 

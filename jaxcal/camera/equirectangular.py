@@ -37,7 +37,8 @@ def _unproject(params, uv):
 EQUIRECTANGULAR = register_model(
     CameraModel(
         name="EQUIRECTANGULAR", param_names=("w", "h"), project=_project, unproject=_unproject,
-        ray_kind="unit", focal_names=(), principal_point_names=(), metadata_names=("w", "h"),
+        ray_kind="unit", beyond_hemisphere=True, focal_names=(), principal_point_names=(),
+        metadata_names=("w", "h"),
         doc=__doc__, initial=lambda w, h, f: [float(w), float(h)],
     )
 )

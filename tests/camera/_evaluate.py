@@ -21,7 +21,7 @@ from tests.helpers import HEIGHT, WIDTH, image_grid, typical_params
 def _points(model):
     """In-domain points at depths 0.5, 1 and 2 (BAL: in front is -z)."""
     rng = np.random.default_rng(7)
-    wide = model.ray_kind == "unit"
+    wide = model.beyond_hemisphere
     ang = np.deg2rad(rng.uniform(0, 80 if wide else 30, 6))
     phi = rng.uniform(-np.pi, np.pi, 6)
     dirs = np.stack([np.sin(ang) * np.cos(phi), np.sin(ang) * np.sin(phi), np.cos(ang)], -1)
@@ -49,7 +49,7 @@ def _bad_points(model):
         bad = [[0.1, 0.2, 1.0], [0.0, 0.0, 0.0]]
     elif model.name == "EQUIRECTANGULAR":
         bad = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]  # the whole sphere is its domain; only 0 is not
-    elif model.ray_kind == "unit":
+    elif model.beyond_hemisphere:
         bad = [[0.0, 0.0, -1.0], [0.0, 0.0, 0.0]]
     else:
         bad = [[0.1, 0.2, -1.0], [0.0, 0.0, 0.0], [0.3, 0.1, 0.0]]

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxcal.camera import cam_from_img, img_from_cam
+from jaxcal.camera import cam_from_img, cam_ray_from_img, img_from_cam
 
 W, H = 640, 480
 
@@ -41,7 +41,11 @@ def test_division_model_reaches_beyond_90_degrees_and_unprojects_in_closed_form(
     rays = np.c_[m, 1 - 0.15 * np.sum(m * m, -1)]
     rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
     pix = m * params[:2] + params[2:4]
-    np.testing.assert_allclose(np.asarray(cam_from_img("DIVISION", params, pix)), rays, atol=1e-14)
+    got, valid = cam_ray_from_img("DIVISION", params, pix)
+    assert np.asarray(valid).all()
+    np.testing.assert_allclose(np.asarray(got), rays, atol=1e-14)
+    xy = np.asarray(cam_from_img("DIVISION", params, pix[:2]))  # pycolmap's x/z, y/z in front
+    np.testing.assert_allclose(xy, rays[:2, :2] / rays[:2, 2:], atol=1e-13)
     uv, valid = img_from_cam("DIVISION", params, rays * 3.0)
     assert np.asarray(valid).all() and (rays[2:, 2] < 0).all()
     np.testing.assert_allclose(np.asarray(uv), pix, atol=1e-9)

@@ -107,11 +107,11 @@ def test_points_behind_the_camera_are_invalid_with_finite_pixels_and_gradients(e
 
 def test_back_hemisphere_is_valid_only_for_models_documented_to_reach_it(evaluated):
     """Fisheye, EUCM (alpha > 0.5), division (k < 0) and EQUIRECTANGULAR reach 100 degrees
-    off-axis (ray_kind "unit"); perspective models do not."""
+    off-axis (``beyond_hemisphere``); perspective models do not."""
     model, params, pts, pix, out = evaluated
     if model.name == "BAL":  # looks down -z: covered by the behind-camera test
         return
-    assert bool(out["wide_valid"]) == (model.ray_kind == "unit")
+    assert bool(out["wide_valid"]) == model.beyond_hemisphere
 
 
 def test_initial_params_have_the_right_length_and_centre():
