@@ -1,4 +1,19 @@
-"""Camera models as pure JAX functions plus a registry (see _registry.py, _project.py)."""
+"""Camera models as pure JAX functions plus a registry (see _registry.py, _project.py).
+
+Models (parameter order in code, ``jaxcal models`` prints it):
+
+* COLMAP's 18 (pycolmap 4.x names and order): SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL,
+  OPENCV, FULL_OPENCV, FOV, SIMPLE_DIVISION, DIVISION, EUCM (plane: cam_from_img -> x/z, y/z),
+  OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE, THIN_PRISM_FISHEYE,
+  RAD_TAN_THIN_PRISM_FISHEYE, SIMPLE_FISHEYE, FISHEYE, EQUIRECTANGULAR (unit rays).
+* OPENCV_FULL14 (cv2.projectPoints, 14 distCoeffs), METASHAPE_FRAME (Agisoft frame camera; image
+  size carried as metadata params), BAL (Snavely, looks down -z).
+
+Entry points (batched, numpy or jax in): ``img_from_cam(name, params, points_cam) -> (pixels,
+valid)``, ``cam_from_img(name, params, pixels)``, ``cam_ray_from_img(name, params, pixels) ->
+(unit rays, valid)``, ``img_from_cam_jacobians``; conversions between parameterisations in
+`jaxcal.camera.conversions`, OpenCV K/distCoeffs in `jaxcal.io.opencv`.
+"""
 
 from ._registry import CameraModel as CameraModel
 from ._registry import get_model as get_model
