@@ -71,8 +71,7 @@ def scan_segment_sum(fn, idx, seg, num_segments, chunk=2048, sorted_=False):
 
     def body(acc, x):
         *ii, sg = x
-        return acc + jax.ops.segment_sum(fn(*ii), sg, num_segments=num_segments + 1,
-                                         indices_are_sorted=sorted_), None
+        return acc.at[sg].add(fn(*ii), indices_are_sorted=sorted_), None
 
     acc0 = jnp.zeros((num_segments + 1,) + struct.shape[1:], struct.dtype)
     acc, _ = jax.lax.scan(body, acc0, xs)

@@ -67,28 +67,51 @@ def reprojection_residual(model, loss, loss_scale, theta, R, t, X, pixel, weight
     return robust_residual(loss, loss_scale, (uv - pixel) * weight)
 
 
+def _mat_vec(A, x):
+    """A @ x for a small matrix, written elementwise (tiny batched dots are slow on XLA:CPU)."""
+    return jnp.sum(A * x[None, :], axis=1)
+
+
+def _mat_mat(A, B):
+    """A @ B for small matrices, elementwise broadcast-and-sum."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
+
+def _value_and_jac(f, a, b):
+    """f(a, b) and its Jacobians by one JVP per input coordinate, unrolled: under vmap this is
+    straight-line elementwise code, ~2x faster on XLA:CPU than jax.jacfwd's nested vmap."""
+    za, zb = jnp.zeros_like(a), jnp.zeros_like(b)
+    val = f(a, b)
+    cols_a = [jax.jvp(f, (a, b), (za.at[k].set(1.0), zb))[1] for k in range(a.shape[0])]
+    cols_b = [jax.jvp(f, (a, b), (za, zb.at[k].set(1.0)))[1] for k in range(b.shape[0])]
+    return val, jnp.stack(cols_a, -1), jnp.stack(cols_b, -1)
+
+
 def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X, pixel, weight):
     """Residual e (2,) and its blocks: camera side (2, 6 + k) ordered (omega, t, intrinsics
     `intr_cols`), point (2, 3). Chain rule through the model's jacfwd at the camera point."""
-    pc = R @ X + t
+    RX = _mat_vec(R, X)
+    pc = RX + t
 
     def proj(th, p):
         return model.project(th, p)[0]
 
-    uv = proj(theta, pc)
-    J_th, J_pc = jax.jacfwd(proj, argnums=(0, 1))(theta, pc)
+    uv, J_th, J_pc = _value_and_jac(proj, theta, pc)
     r = (uv - pixel) * weight
     if loss == "trivial":
         e = r
-        A = weight * jnp.eye(2, dtype=r.dtype)
+        J_pc = weight * J_pc
+        J_th = weight * J_th
     else:
         e = robust_residual(loss, loss_scale, r)
         A = weight * jax.jacfwd(lambda rr: robust_residual(loss, loss_scale, rr))(r)
-    J_pc = A @ J_pc
-    J_th = A @ J_th[:, jnp.asarray(intr_cols, dtype=int)] if len(intr_cols) else J_th[:, :0]
-    J_w = J_pc @ (-so3.hat(R @ X) @ Jl)
+        J_pc = _mat_mat(A, J_pc)
+        J_th = _mat_mat(A, J_th)
+    J_th = J_th[:, jnp.asarray(intr_cols, dtype=int)] if len(intr_cols) else J_th[:, :0]
+    # row_j(J_pc) (-[RX]_x) = (RX x row_j)^T, then the left Jacobian of the increment
+    J_w = _mat_mat(jnp.cross(RX[None, :], J_pc), Jl)
     J_cam = jnp.concatenate([J_w, J_pc, J_th], axis=1)
-    J_pt = J_pc @ R
+    J_pt = _mat_mat(J_pc, R)
     return e, J_cam, J_pt
 
 
