@@ -7,7 +7,8 @@ Models (parameter order in code, ``jaxcal models`` prints it):
   OPENCV_FISHEYE, SIMPLE_RADIAL_FISHEYE, RADIAL_FISHEYE, THIN_PRISM_FISHEYE,
   RAD_TAN_THIN_PRISM_FISHEYE, SIMPLE_FISHEYE, FISHEYE, EQUIRECTANGULAR (unit rays).
 * OPENCV_FULL14 (cv2.projectPoints, 14 distCoeffs), METASHAPE_FRAME (Agisoft frame camera; image
-  size carried as metadata params), BAL (Snavely, looks down -z).
+  size carried as metadata params), BROWN (Brown-Conrady/Fraser, forward form, px units),
+  BAL (Snavely, looks down -z).
 
 Entry points (batched, numpy or jax in): ``img_from_cam(name, params, points_cam) -> (pixels,
 valid)``, ``cam_from_img(name, params, pixels)``, ``cam_ray_from_img(name, params, pixels) ->

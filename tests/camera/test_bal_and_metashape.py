@@ -73,3 +73,15 @@ def test_metashape_unprojection_inverts_its_projection():
     uv = np.asarray(img_from_cam("METASHAPE_FRAME", MS, X)[0])
     xy = np.asarray(cam_from_img("METASHAPE_FRAME", MS, uv))
     np.testing.assert_allclose(xy, X[:, :2] / X[:, 2:], atol=1e-12)
+
+
+def test_brown_is_metashape_frame_with_an_absolute_principal_point_and_no_k4():
+    brown = np.array([1500.0, 2012.5, 1491.75, -0.11, 0.04, -0.006, 3e-4, -7e-4, 0.6, -0.3])
+    c, xp, yp, K1, K2, K3, P1, P2, B1, B2 = brown
+    ms = np.array([c, xp - 2000.0, yp - 1500.0, B1, B2, K1, K2, K3, 0.0, P1, P2, 4000.0, 3000.0])
+    X = points_in_view(np.random.default_rng(7), 40, 40.0)
+    uv, valid = img_from_cam("BROWN", brown, X)
+    assert np.asarray(valid).all()
+    np.testing.assert_allclose(np.asarray(uv), _metashape_numpy(ms, X), rtol=0, atol=1e-9)
+    xy = np.asarray(cam_from_img("BROWN", brown, np.asarray(uv)))
+    np.testing.assert_allclose(xy, X[:, :2] / X[:, 2:], atol=1e-12)

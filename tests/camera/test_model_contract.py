@@ -91,7 +91,7 @@ def test_optical_axis_maps_to_principal_point_with_finite_gradients(evaluated):
     elif model.name == "EQUIRECTANGULAR":
         expected = [params[0] / 2, params[1] / 2]
     else:
-        expected = [params[model.index("cx")], params[model.index("cy")]]
+        expected = [params[model.index(n)] for n in model.principal_point_names]
     np.testing.assert_allclose(out["axis_uv"], expected, atol=1e-12)
     for a in out["special_jr"]:
         assert np.isfinite(a[:2]).all()
