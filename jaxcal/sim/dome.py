@@ -345,7 +345,7 @@ def demo_suite(quick: bool = False) -> Suite:
     """
     terrain = Terrain(kind="undulating", amplitude_m=4.0, wavelength_m=260.0)
     base = BlockDesign(width_m=200.0, length_m=200.0, height_m=100.0, terrain=terrain,
-                       num_tie_points=700 if quick else 1200, gcp_layout="corners",
+                       num_tie_points=500 if quick else 1200, gcp_layout="corners",
                        check_per_side=6)
     weak = NoiseSpec(sigma_px=0.5, position_sigma_m=3.0)
     rtk = NoiseSpec(sigma_px=0.5, position_sigma_m=0.025)
@@ -378,10 +378,7 @@ def demo_suite(quick: bool = False) -> Suite:
     if not quick:
         scen = scen + (S("nadir_selfcal_gcp_only", "nadir block, self-calibration, 4 corner GCPs, no GNSS",
                          base, gcp_only, "self", trials=trials),)
-        other = base.replace(width_m=150.0, length_m=150.0, height_m=60.0, terrain=Terrain(),
-                             num_tie_points=700)
-        law += [S(f"dk1_{s:+g}_D150_H60", "k1 + dk1 held fixed, second geometry", other, gcp_only,
-                  "dk1_fixed", dk1=s) for s in (dk1, -dk1)]
+        # a second (D, H) costs one more compile; tests/sim/test_dome_solver.py checks two
     return Suite("jaxcal dome-effect demo", scen, tuple(law),
                  description="Self-calibration of a nadir UAV block vs pre-calibration, obliques, "
                              "cross strips and RTK camera positions, and the dk1 dome law.")
