@@ -274,8 +274,6 @@ def flight_plan(design: BlockDesign) -> tuple[np.ndarray, np.ndarray, list[str]]
     tilt = tilt_in_camera(np.deg2rad(design.tilt_deg), 0.0)
 
     def add(cs, hs, group, h):
-        fp_across, fp_along = cam.footprint_m(h)
-        del fp_across, fp_along
         for c, hd in zip(cs, hs):
             centres.append(c)
             rots.append(nadir_world_from_cam(hd) @ tilt)
@@ -354,10 +352,10 @@ def _normalized(R_cw, t_cw, X):
     return pc[..., :2] / z[..., None]
 
 
-def _footprints(cam: CameraSpec, params, R_wc, centres, z_ground) -> np.ndarray:
-    """Ground corners (n, 4, 2) of each image by intersecting pinhole corner rays with z_ground."""
+def _footprints(cam: CameraSpec, R_wc, centres, z_ground) -> np.ndarray:
+    """Ground corners (n, 4, 2) of each image by intersecting pinhole corner rays with z_ground
+    (distortion ignored: a plotting aid)."""
     f, cx, cy = cam.focal_px, params_value(cam, "cx"), params_value(cam, "cy")
-    del params
     W, H = cam.width_px, cam.height_px
     corners = np.array([[0, 0], [W, 0], [W, H], [0, H]], float)
     rays_c = np.column_stack([(corners[:, 0] - cx) / f, (corners[:, 1] - cy) / f, np.ones(4)])
@@ -370,6 +368,7 @@ def _footprints(cam: CameraSpec, params, R_wc, centres, z_ground) -> np.ndarray:
 
 
 def params_value(cam: CameraSpec, name: str) -> float:
+    """A named true camera value (f, cx, cy, k1, ...)."""
     return cam.values()[name]
 
 
@@ -443,7 +442,7 @@ def simulate_block(design: BlockDesign = BlockDesign()) -> SimBlock:
         check_xyz=chk, check_twin_point=np.arange(len(gcp), len(gcp) + len(chk), dtype=np.int64),
         check_obs_image=ci.astype(np.int64), check_obs_point=cp.astype(np.int64),
         check_obs_pixels=uv_c[ci, cp],
-        footprints=_footprints(cam, params, R_wc, centres, design.terrain.base_m),
+        footprints=_footprints(cam, R_wc, centres, design.terrain.base_m),
     )
 
 

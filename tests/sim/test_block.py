@@ -154,3 +154,12 @@ def test_camera_spec_rejects_parameters_its_model_lacks():
 def test_bad_design_values_are_named():
     with pytest.raises(ValueError, match="forward_overlap"):
         BlockDesign(forward_overlap=1.2)
+
+
+def test_metashape_frame_camera_spec_projects_like_full_opencv():
+    from jaxcal.camera import img_from_cam
+
+    pts = np.array([[0.3, -0.2, 1.0], [0.7, 0.45, 1.0], [-0.6, 0.3, 1.0]])
+    a = np.asarray(img_from_cam("FULL_OPENCV", CameraSpec().params(), pts)[0])
+    b = np.asarray(img_from_cam("METASHAPE_FRAME", CameraSpec(model="METASHAPE_FRAME").params(), pts)[0])
+    np.testing.assert_allclose(a, b, atol=1e-9)
