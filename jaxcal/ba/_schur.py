@@ -52,6 +52,7 @@ REASON_MESSAGES = {
 }
 MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32  # Ceres LM diagonal clamp
 MAX_RADIUS, MIN_RADIUS = 1e16, 1e-32
+PCG_DEBUG = False
 
 
 def _segsum(data, idx, n):
@@ -391,28 +392,38 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
             zi = jnp.einsum("gij,gj->gi", Pii, r[6 * n_fi:].reshape(n_fc, k)).reshape(-1)
             return jnp.concatenate([zp, zi])
 
+    # Ceres's LM forcing (Nash & Sofer): stop when i (Q_i - Q_{i-1}) / Q_i < eta, with the
+    # quadratic model Q(x) = x^T S x / 2 - b^T x = -x^T (b + r) / 2; or when |r| <= eta |b|.
     bnorm = jnp.sqrt(b @ b)
-    tol = st.pcg_eta * bnorm
+    eta = st.pcg_eta
 
     def cond(c):
-        it, x, r, z, p, rz = c
-        return (it < st.pcg_max_iter) & (jnp.sqrt(r @ r) > tol)
+        it, x, r, z, p, rz, q0, done = c
+        return (it < st.pcg_max_iter) & ~done
 
     def body(c):
-        it, x, r, z, p, rz = c
+        it, x, r, z, p, rz, q0, done = c
         Ap = matvec(p)
         pAp = p @ Ap
-        alpha = jnp.where(pAp > 0, rz / jnp.where(pAp > 0, pAp, 1.0), 0.0)
+        ok = pAp > 0
+        alpha = jnp.where(ok, rz / jnp.where(ok, pAp, 1.0), 0.0)
         x = x + alpha * p
-        r = jnp.where(pAp > 0, r - alpha * Ap, 0.0)  # breakdown: stop with what we have
+        r = r - alpha * Ap
         z = precond(r)
         rz_new = r @ z
         beta = rz_new / jnp.where(rz != 0, rz, 1.0)
-        return it + 1, x, r, z, z + beta * p, rz_new
+        q1 = -0.5 * (x @ (b + r))
+        it = it + 1
+        zeta = it * (q1 - q0) / jnp.where(q1 != 0, q1, -1.0)
+        done = ~ok | (zeta < eta) | (jnp.sqrt(r @ r) <= eta * bnorm)
+        return it, x, r, z, z + beta * p, rz_new, q1, done
 
     z0 = precond(b)
-    init = (jnp.array(0), jnp.zeros_like(b), b, z0, z0, b @ z0)
-    _, x, *_ = jax.lax.while_loop(cond, body, init)
+    zero = jnp.zeros((), dtype)
+    init = (jnp.array(0), jnp.zeros_like(b), b, z0, z0, b @ z0, zero, bnorm == 0)
+    its, x, r, *_ = jax.lax.while_loop(cond, body, init)
+    if PCG_DEBUG:
+        jax.debug.print("pcg its {i} |r|/|b| {q}", i=its, q=jnp.sqrt(r @ r) / bnorm)
     return x
 
 
