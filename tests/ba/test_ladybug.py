@@ -14,8 +14,7 @@ DATA = HERE.parent / "data" / "bal" / "problem-49-7776-pre.txt.bz2"
 REF = HERE.parent / "reference" / "ladybug_ceres.json"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("linear_solver", ["cholesky", "pcg"])
+@pytest.mark.parametrize("linear_solver", ["cholesky", pytest.param("pcg", marks=pytest.mark.slow)])
 def test_ladybug_reaches_the_ceres_final_cost(linear_solver):
     from jaxcal.io.bal import read_bal
 
