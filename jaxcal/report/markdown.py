@@ -124,8 +124,13 @@ def key_results(rep: dict) -> list[str]:
     for n in ("nadir_selfcal", "nadir_selfcal_gcp_only", "selfcal_obliques"):
         if n in sc and sc[n].get("corr_f_k1") is not None:
             s = sc[n]
+            sig = s["intrinsics_sigma"]
+            sf = next((v for k, v in sig.items() if k in ("f", "fx")), None)
+            weak = (f" f is nearly undetermined (sigma {sf:.0f} px): the network is close to singular, so "
+                    "its posterior sigmas are linearised guesses, not reliable accuracies."
+                    if sf is not None and sf > 100 else "")
             out.append(f"- Posterior correlations, `{n}`: f-k1 {s['corr_f_k1']:+.2f}, k1-k2 {s['corr_k1_k2']:+.2f}, "
-                       f"k2-k3 {_f(s.get('corr_k2_k3'), '{:+.2f}')}; sigma k1 {s['intrinsics_sigma'].get('k1', float('nan')):.1e}.")
+                       f"k2-k3 {_f(s.get('corr_k2_k3'), '{:+.2f}')}; sigma k1 {sig.get('k1', float('nan')):.1e}.{weak}")
     if rep["dome_law"]:
         dev = max(abs(e["measured_m"] / e["predicted_m"] - 1) for e in rep["dome_law"])
         out.append(f"- Dome law dk1 D^2/(4H): measured amplitudes within {100 * dev:.1f} % of the prediction, "
