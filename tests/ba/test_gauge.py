@@ -62,3 +62,23 @@ def test_camera_position_priors_define_the_datum(free_block):
         np.arange(len(C))[:, None] < 2, 0.02, np.inf) * np.ones(C.shape))
     with pytest.raises(ValueError, match="datum is undefined"):
         ba.solve(few, refine=ba.Refine(), gauge=ba.Gauge.controlled())
+
+
+def test_known_points_and_an_intrinsic_prior_calibrate_the_camera(free_block):
+    truth, start = free_block
+    cov = np.diag([4.0, 4.0, 4.0, 1e-4, 1e-4])
+    cal = start.replace(points=truth.points.copy(), intrinsic_prior_mean=truth.intrinsics.copy(),
+                        intrinsic_prior_cov=cov[None])
+    res = ba.solve(cal, refine=ba.Refine(points=False), gauge=ba.Gauge.controlled())
+    p = res.problem
+    assert p.points.tobytes() == cal.points.tobytes()  # the target defines the datum
+    grp = res.intrinsics_report[0]
+    assert np.all(np.asarray(grp["sigma"]) < np.sqrt(np.diag(cov)))
+    assert np.all(np.abs(p.intrinsics[0] - truth.intrinsics[0]) < 3 * np.asarray(grp["sigma"]))
+    # the cost is reprojection + the prior's Mahalanobis term, computed independently
+    from jaxcal.ba.solve import _project_all
+    uv, _ = _project_all(p)
+    e = (uv - p.obs_pixels) / p.obs_sigma_px[:, None]
+    d = p.intrinsics[0] - truth.intrinsics[0]
+    want = 0.5 * np.sum(e * e) + 0.5 * d @ np.linalg.solve(cov, d)
+    assert np.isclose(res.summary.final_cost, want, rtol=1e-10)
