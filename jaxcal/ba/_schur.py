@@ -580,7 +580,8 @@ def run_solve(st: Static, v):
     fn = lambda y, a: (residual_fn(st, y, a), None)  # noqa: E731
     cost0 = cost_of(residual_fn(st, y0, v))
     solver = make_solver(st, v)
-    sol = optx.least_squares(fn, solver, y0, args=v, max_steps=st.max_steps, has_aux=True,
+    # +1: optimistix spends its first step evaluating the start (no trial step)
+    sol = optx.least_squares(fn, solver, y0, args=v, max_steps=st.max_steps + 1, has_aux=True,
                              throw=False)
     y = sol.value
     cost1 = cost_of(residual_fn(st, y, v))
