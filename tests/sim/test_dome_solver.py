@@ -110,3 +110,14 @@ def test_monte_carlo_scatter_of_checkpoint_heights_matches_the_posterior_sigma()
           f"ratio {ratio:.3f}; sigma0 {r.metrics['sigma0']:.3f}; method {mc['method']}")
     assert mc["method"] == "vmap"
     assert abs(ratio - 1) < 0.2
+
+
+@pytest.mark.slow
+def test_holding_intrinsics_by_a_tight_prior_equals_holding_them_fixed():
+    """The demo shares one compiled solve per block by holding "fixed" intrinsics with a tight
+    prior; the check-point errors agree with a truly fixed camera (Refine(intrinsics=()))."""
+    sc = Scenario("fixed", design=TINY, calibration="dk1_fixed", dk1=0.003)
+    a = run_scenario(sc)
+    b = run_scenario(sc.replace(shared_structure=False))
+    np.testing.assert_allclose(a.check_errors, b.check_errors, atol=1e-6)
+    assert abs(a.metrics["intrinsics_error"]["k1"] - 0.003) < 1e-9
