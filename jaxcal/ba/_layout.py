@@ -202,8 +202,7 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
                          "inner or free.")
     if gauge.kind == "controlled":
         fixed_imgs = [i for i in range(n_img) if not image_free[i]]
-        rank, null = _gauge_rank(problem, fixed_imgs if refine.poses or True else [],
-                                 ~point_free, gcp_ok, pos_ok, centres)
+        rank, null = _gauge_rank(problem, fixed_imgs, ~point_free, gcp_ok, pos_ok, centres)
         if rank < 7:
             n_g = int(gcp_ok.sum()) if gcp_ok is not None else 0
             n_p = int(pos_ok.sum()) if pos_ok is not None else 0

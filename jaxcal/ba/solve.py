@@ -119,7 +119,9 @@ def _core_fn(st: Static, gauge_free_dof: int, v):
     out.update(_finalize(st, out["y"], v))
     if st.covariance and st.n_c:
         cov = _covariance(st, out["y"], v, out["final_cost"])
-        red = _redundancy(st, v, cov["active"], cov["cmask"]) - gauge_free_dof
+        # the covariance mask holds a gauge for every datum kind (Gauge.free included), so
+        # its free columns are exactly the estimable unknowns
+        red = _redundancy(st, v, cov["active"], cov["cmask"])
         sigma0_sq = 2.0 * out["final_cost"] / jnp.maximum(red, 1.0)
         out.update(cov)
         out["redundancy"] = red

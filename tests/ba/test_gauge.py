@@ -43,6 +43,11 @@ def test_inner_and_first_pose_gauges_give_the_same_gauge_invariant_solution(free
     np.testing.assert_allclose(M - M.T, 0, atol=1e-6 * np.abs(M).max())  # no rotation offset
     # reprojection is invariant under the similarity
     assert abs(inner.summary.rms_px - fp.summary.rms_px) < 1e-6
+    # no gauge at all (LM damping only, as Ceres on BAL): same minimum, same sigma0/sigmas
+    free = ba.solve(start, refine=ba.Refine(), gauge=ba.Gauge.free())
+    assert np.isclose(free.summary.final_cost, fp.summary.final_cost, rtol=1e-7)
+    assert np.isclose(free.summary.sigma0, fp.summary.sigma0, rtol=1e-6)
+    np.testing.assert_allclose(free.intrinsics_report[0]["sigma"], sig, rtol=1e-3)
 
 
 def test_camera_position_priors_define_the_datum(free_block):
