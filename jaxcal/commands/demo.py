@@ -17,6 +17,23 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+
+
+def fast_compile() -> None:
+    """Ask XLA:CPU for quick, unoptimised compiles (the simulator's solves are short and its
+    run time is dominated by compiling one solve per block structure: measured on the 2-core
+    CPU, compile 21 s -> 13 s and the solve itself no slower). Only effective before JAX's
+    backend starts; JAXCAL_XLA_OPTIMIZE=1 keeps XLA's defaults."""
+    import os
+
+    if os.environ.get("JAXCAL_XLA_OPTIMIZE") == "1":
+        return
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {FAST_COMPILE_FLAGS}".strip()
+
+
 def progress_printer():
     t0 = time.perf_counter()
 
@@ -34,6 +51,7 @@ def run(args) -> int:
     if args.trials is not None and args.trials < 1:
         raise CLIError(f"--trials must be >= 1, got {args.trials}.")
     out = prepare_out_dir(args.out, overwrite=args.overwrite)
+    fast_compile()
     say = progress_printer()
     suite = demo_suite(quick=args.quick)
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks"
