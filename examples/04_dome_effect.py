@@ -23,6 +23,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="dome_effect_out", help="folder for the heat map PNG")
     args = ap.parse_args(argv)
 
+    from jaxcal.commands.demo import fast_compile
+
+    fast_compile()  # quick XLA compiles: this example is compile-dominated
     import jax
 
     jax.config.update("jax_enable_x64", True)
