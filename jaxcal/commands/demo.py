@@ -21,10 +21,11 @@ FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expe
 
 
 def fast_compile() -> None:
-    """Ask XLA:CPU for quick, unoptimised compiles (the simulator's solves are short and its
-    run time is dominated by compiling one solve per block structure: measured on the 2-core
-    CPU, compile 21 s -> 13 s and the solve itself no slower). Only effective before JAX's
-    backend starts; JAXCAL_XLA_OPTIMIZE=1 keeps XLA's defaults."""
+    """Ask XLA:CPU for quick, unoptimised compiles. Pays off when a run is dominated by
+    compiling one solve per block structure (`demo --quick`: 96 s -> 57 s CPU on the 2-core
+    machine) and not when it solves many trials per compile (default demo: compile 100 -> 70 s
+    but solves 121 -> 209 s). Only effective before JAX's backend starts;
+    JAXCAL_XLA_OPTIMIZE=1 keeps XLA's defaults."""
     import os
 
     if os.environ.get("JAXCAL_XLA_OPTIMIZE") == "1":
@@ -51,7 +52,8 @@ def run(args) -> int:
     if args.trials is not None and args.trials < 1:
         raise CLIError(f"--trials must be >= 1, got {args.trials}.")
     out = prepare_out_dir(args.out, overwrite=args.overwrite)
-    fast_compile()
+    if args.quick:  # few solves per compile: unoptimised compiles win; with trials they lose
+        fast_compile()
     say = progress_printer()
     suite = demo_suite(quick=args.quick)
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks"

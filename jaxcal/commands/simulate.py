@@ -18,14 +18,13 @@ def run(args) -> int:
     from ..sim.config import load_suite
     from ..sim.dome import run_suite
     from ._common import CLIError, prepare_out_dir
-    from .demo import fast_compile, print_summary, progress_printer
+    from .demo import print_summary, progress_printer
 
     try:
         suite = load_suite(args.config)
     except ValueError as e:
         raise CLIError(str(e)) from None
     out = prepare_out_dir(args.out, overwrite=args.overwrite)
-    fast_compile()
     say = progress_printer()
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks")
     try:
