@@ -68,11 +68,17 @@ class Static:
 
 def free_intrinsic_columns(model_name: str, refine: Refine) -> tuple[int, ...]:
     model = get_model(model_name)
+    meta = set(getattr(model, "metadata_names", ()))
     if refine.intrinsics == "all":
-        return tuple(range(model.num_params))
+        # metadata (e.g. METASHAPE_FRAME width/height) ride in the vector but are never refined
+        return tuple(i for i, n in enumerate(model.param_names) if n not in meta)
     if isinstance(refine.intrinsics, str):
         raise ValueError(f"Refine(intrinsics={refine.intrinsics!r}) must be 'all' or a tuple of "
                          f"parameter names from {list(model.param_names)}.")
+    bad = [n for n in refine.intrinsics if n in meta]
+    if bad:
+        raise ValueError(f"Refine(intrinsics=...) names {bad}, which are fixed metadata of model "
+                         f"{model.name!r} (image size), not parameters that can be refined.")
     cols = sorted({model.index(n) for n in refine.intrinsics})
     return tuple(cols)
 

@@ -62,8 +62,11 @@ def left_jacobian(omega):
 
 
 def reprojection_residual(model, loss, loss_scale, theta, R, t, X, pixel, weight):
-    """Robustified, weighted reprojection residual e (2,) of one observation."""
-    uv, _ = model.project(theta, R @ X + t)
+    """Robustified, weighted reprojection residual e (2,) of one observation. An observation
+    whose point is invalid for the model (behind the camera, outside its domain) contributes
+    zero, as in Ceres/COLMAP; the solver counts such observations in `num_invalid`."""
+    uv, valid = model.project(theta, R @ X + t)
+    weight = jnp.where(valid, weight, 0.0)
     return robust_residual(loss, loss_scale, (uv - pixel) * weight)
 
 
@@ -97,6 +100,7 @@ def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X
         return model.project(th, p)[0]
 
     uv, J_th, J_pc = _value_and_jac(proj, theta, pc)
+    weight = jnp.where(model.project(theta, pc)[1], weight, 0.0)  # invalid -> no contribution
     r = (uv - pixel) * weight
     if loss == "trivial":
         e = r

@@ -17,6 +17,7 @@ from jax.flatten_util import ravel_pytree
 
 import jaxcal.ba as ba
 from jaxcal.ba import _layout, _schur
+from jaxcal.geometry import so3 as jaxcal_so3
 
 from tests.ba.synth import make_block
 
@@ -269,3 +270,37 @@ def test_robust_losses_follow_the_ceres_definitions():
     np.testing.assert_allclose(rho("huber", s, a), np.where(s <= 4, s, 2 * a * np.sqrt(s) - 4))
     np.testing.assert_allclose(rho("cauchy", s, a), 4 * np.log1p(s / 4), rtol=1e-12)
     np.testing.assert_allclose(rho("soft_l1", s, a), 8 * (np.sqrt(1 + s / 4) - 1), rtol=1e-12)
+
+
+def test_observations_behind_the_camera_contribute_nothing(block):
+    """As in Ceres/COLMAP: an observation whose point is behind its camera has zero residual
+    (not the finite placeholder projection), every other observation is untouched."""
+    truth, start = block
+    R0 = np.asarray(jaxcal_so3.matrix_from_quat(start.quat_wxyz[0]))
+    center0 = -R0.T @ start.translation[0]
+    pts = start.points.copy()
+    pts[0] = center0 - 2.0 * R0[2]  # 2 m behind image 0, along its optical axis
+    moved = start.replace(points=pts)
+    lay, v, y0, flat0, unravel, r, J = _dense(moved, ba.Refine(), ba.Gauge.controlled(),
+                                              ba.SolveOptions())
+    e = np.asarray(_schur.residual_fn(lay.static, y0, v)["obs"])
+    behind = (moved.obs_point == 0) & (moved.obs_image == 0)
+    assert behind.sum() == 1
+    assert np.all(e[behind] == 0.0)
+    _, _, _, _, _, r_start, _ = _dense(start, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
+    e_start = np.asarray(_schur.residual_fn(lay.static, y0, solve_mod._values(lay, start))["obs"])
+    others = moved.obs_point != 0
+    np.testing.assert_array_equal(e[others], e_start[others])
+    assert np.all(np.abs(e[(moved.obs_point == 0) & ~behind]) > 0)
+
+
+def test_metadata_parameters_are_never_refined():
+    from jaxcal.ba._layout import free_intrinsic_columns
+    from jaxcal.camera import get_model
+
+    model = get_model("METASHAPE_FRAME")
+    cols = free_intrinsic_columns("METASHAPE_FRAME", ba.Refine())
+    assert {model.param_names[c] for c in cols}.isdisjoint(model.metadata_names)
+    assert len(cols) == model.num_params - len(model.metadata_names)
+    with pytest.raises(ValueError, match="metadata"):
+        free_intrinsic_columns("METASHAPE_FRAME", ba.Refine(intrinsics=("f", "width")))
