@@ -217,7 +217,7 @@ def write_calibration_files(result: CalibrationResult, out_dir: str | os.PathLik
     """Write calibration.json, calibration_opencv.yml, camera_info.yaml (ROS),
     colmap_cameras.txt and calibration_metashape.xml (the last four when the model maps);
     returns {kind: path}."""
-    from ..commands._common import atomic_write_json, atomic_write_text
+    from .._fileio import atomic_write_json, atomic_write_text
 
     out = Path(out_dir)
     written = {}
@@ -332,9 +332,9 @@ def _imwrite(path: Path, img) -> None:
     ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover
         raise ValueError(f"could not encode {path}")
-    tmp = path.with_name("." + path.name + ".tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+    from .._fileio import atomic_write_bytes
+
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def write_plots(result: CalibrationResult, out_dir) -> dict[str, Path]:
@@ -403,7 +403,7 @@ def report_markdown(result: CalibrationResult, sensor_size_mm=None) -> str:
 def write_outputs(result: CalibrationResult, out_dir, detections=None, image_paths=None,
                   sensor_size_mm=None, images: bool = True) -> dict[str, Path]:
     """Everything `jaxcal calibrate` writes into `out_dir`."""
-    from ..commands._common import atomic_write_text
+    from .._fileio import atomic_write_text
 
     out = Path(out_dir)
     files = write_calibration_files(result, out, sensor_size_mm)

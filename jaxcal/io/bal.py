@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import bz2
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .._fileio import atomic_write_bytes
 
 from . import FormatError
 
@@ -256,7 +257,7 @@ def write_bal(path: str | os.PathLike, problem) -> None:
     path = Path(path)
     if path.name.endswith(".bz2"):
         data = bz2.compress(data, 9)
-    _atomic_write_bytes(path, data)
+    atomic_write_bytes(path, data)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -303,14 +304,3 @@ def _parse_ints(path, tokens, token_line, what) -> np.ndarray:
         raise  # pragma: no cover
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

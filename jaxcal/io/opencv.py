@@ -141,7 +141,7 @@ def write_opencv_yaml(path: str | os.PathLike, camera_matrix, dist_coeffs, width
     YAML, atomically; refuses an existing file unless ``overwrite``."""
     import cv2
 
-    from ..commands._common import atomic_write_text
+    from .._fileio import atomic_write_text
 
     path = Path(path)
     if path.exists() and not overwrite:

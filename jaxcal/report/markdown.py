@@ -78,7 +78,7 @@ def export_block(out: Path, block, problem) -> dict:
         u, v = problem.check_obs_pixels[o]
         lines.append(f"CHK{problem.check_obs_point[o] + 1} {problem.image_names[problem.check_obs_image[o]]} "
                      f"{u:.3f} {v:.3f}")
-    from ..commands._common import atomic_write_json, atomic_write_text
+    from .._fileio import atomic_write_json, atomic_write_text
 
     atomic_write_text(out / "control_points.txt", "\n".join(lines) + "\n")
     files["control_points"] = "control_points.txt"
@@ -208,7 +208,7 @@ def markdown(rep: dict, files: dict) -> str:
 
 def write_report(out: str | Path, suite_out: dict, *, export: bool = True) -> dict:
     """report.json, report.md, the PNGs and (export=True) the block exports into `out`."""
-    from ..commands._common import atomic_write_json, atomic_write_text
+    from .._fileio import atomic_write_json, atomic_write_text
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
