@@ -27,23 +27,15 @@ SIGMA_CONVENTION = ("sigma0^2 = sum r^2 / (2 n_points - n_free), n_free = free i
 
 def opencv_distortion(model, params) -> tuple[str, np.ndarray] | None:
     """("pinhole" | "fisheye", distCoeffs) in OpenCV's order, or None when the model has no
-    OpenCV equivalent. "pinhole" coefficients have at least 5 entries (k3 = 0 added)."""
-    m = get_model(model)
-    p = dict(zip(m.param_names, np.asarray(params, np.float64)))
-    name = m.name
-    if name in ("SIMPLE_PINHOLE", "PINHOLE"):
-        return "pinhole", np.zeros(5)
-    if name == "SIMPLE_RADIAL":
-        return "pinhole", np.array([p["k"], 0, 0, 0, 0])
-    if name == "RADIAL":
-        return "pinhole", np.array([p["k1"], p["k2"], 0, 0, 0])
-    if name == "OPENCV":
-        return "pinhole", np.array([p["k1"], p["k2"], p["p1"], p["p2"], 0.0])
-    if name == "FULL_OPENCV":
-        return "pinhole", np.array([p[k] for k in ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")])
-    if name == "OPENCV_FISHEYE":
-        return "fisheye", np.array([p[k] for k in ("k1", "k2", "k3", "k4")])
-    return None
+    OpenCV equivalent. "pinhole" coefficients have at least 5 entries (k3 = 0 added).
+    The mapping itself is jaxcal.io.opencv.opencv_from_params."""
+    from ..io.opencv import opencv_from_params
+
+    try:
+        _, dist, fisheye = opencv_from_params(model, params, pixel_origin="opencv")
+    except ValueError:
+        return None
+    return ("fisheye" if fisheye else "pinhole"), np.asarray(dist, np.float64)
 
 
 def camera_matrix(result: CalibrationResult) -> np.ndarray:
