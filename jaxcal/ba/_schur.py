@@ -226,7 +226,36 @@ def normal_blocks(st: Static, y, v, pose_mask):
     if n_fp:
         gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
     blocks["gmax"] = gmax
+    if st.loss != "trivial":
+        blocks["e_obs"] = e  # corrected model residual r_c, for the predicted reduction
     return blocks
+
+
+def model_reduction(st: Static, blocks, v, y_diff, f_info):
+    """Predicted cost change of the step y_diff under the linear model the step was solved
+    on: observations through the corrected (r_c, J_c) blocks, the plain least-squares terms
+    (GCPs, priors) through optimistix's linearisation of residual_fn."""
+    dtype = v["translation"].dtype
+    parts = []
+    if st.n_fi:
+        parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
+    if st.n_fc and st.k:
+        parts.append(y_diff["intr"].reshape(-1))
+    dc = jnp.concatenate(parts + [jnp.zeros(1, dtype)]) * jnp.concatenate(
+        [blocks["cmask"], jnp.zeros(1, dtype)])
+    u = jnp.einsum("nri,ni->nr", blocks["Jc"], dc[v["obs_cols"]])
+    if st.n_fp:
+        dp = jnp.concatenate([y_diff["pts"], jnp.zeros((1, 3), dtype)])
+        u = u + jnp.einsum("nrj,nj->nr", blocks["Jp"], dp[v["obs_fp"]])
+    e = blocks["e_obs"]
+    pred = jnp.sum(e * u) + 0.5 * jnp.sum(u * u)
+    rest = [k for k in f_info.residual if k != "obs"]
+    if rest:
+        jd = f_info.jac.mv(y_diff)
+        for k in rest:
+            r = f_info.residual[k]
+            pred = pred + 0.5 * (sum_squares(r + jd[k]) - sum_squares(r))
+    return pred
 
 
 def _scatter_blocks(st, blocks_, rows, cols):
@@ -479,6 +508,8 @@ class CeresTrustRegion(optx.AbstractSearch):
 
     min_relative_decrease: float = 1e-3
     max_step_size: float = 1e12
+    pred: jax.Array | None = None  # model cost change of the trial (robust losses), else J f
+
 
     def init(self, y, f_info_struct):
         return (jnp.array(1.0), jnp.array(2.0))
@@ -486,9 +517,13 @@ class CeresTrustRegion(optx.AbstractSearch):
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
         step_size, nu = state
         y_diff = jax.tree_util.tree_map(lambda a, b: a - b, y_eval, y)
-        jd = f_info.jac.mv(y_diff)
-        pred = 0.5 * (sum_squares(jax.tree_util.tree_map(lambda a, b: a + b, jd, f_info.residual))
-                      - sum_squares(f_info.residual))
+        if self.pred is None:
+            jd = f_info.jac.mv(y_diff)
+            pred = 0.5 * (sum_squares(jax.tree_util.tree_map(lambda a, b: a + b, jd,
+                                                             f_info.residual))
+                          - sum_squares(f_info.residual))
+        else:
+            pred = self.pred
         actual = f_eval_info.as_min() - f_info.as_min()
         ok = jnp.isfinite(actual) & jnp.isfinite(pred) & (pred < 0)
         ratio = jnp.where(ok, actual / jnp.where(ok, pred, -1.0), -1.0)
@@ -524,7 +559,17 @@ class SchurLM(optx.AbstractGaussNewton):
 
     def step(self, fn, y, args, options, state, tags):
         st = self.st
-        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
+        solver = self
+        if st.loss != "trivial" and st.method == "lm":
+            # the step was solved on the corrected model: the gain ratio must use its
+            # predicted reduction (the true robust cost stays the acceptance measure)
+            y_diff = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
+            pred = model_reduction(st, state.descent_state, self.descent.v, y_diff,
+                                   state.f_info)
+            solver = eqx.tree_at(lambda s: s.search.pred, self, pred,
+                                 is_leaf=lambda x: x is None)
+        y_new, new_state, aux = optx.AbstractGaussNewton.step(solver, fn, y, args, options,
+                                                              state, tags)
         accepted = new_state.num_accepted_steps > state.num_accepted_steps
         cost_old = cost_of(state.f_info.residual)
         cost_new = cost_of(new_state.f_info.residual)

@@ -4,9 +4,16 @@ Conventions
 * Reprojection residual r = (img_from_cam(theta, R X + t) - pixel) / sigma_px (2-vector).
 * Robust losses follow Ceres: cost = 0.5 * rho(s), s = |r|^2, with scale a (sigma-scaled px):
   trivial rho = s; huber rho = s (s <= a^2), 2 a sqrt(s) - a^2; cauchy rho = a^2 log(1 + s/a^2);
-  soft_l1 rho = 2 a^2 (sqrt(1 + s/a^2) - 1). The solver sees the plain least-squares residual
-  e = sqrt(rho(s)/s) r, whose squared norm is rho(s), so optimistix's 0.5 |e|^2 is exactly the
-  Ceres cost, and its Jacobian is the exact derivative of e (no Triggs approximation).
+  soft_l1 rho = 2 a^2 (sqrt(1 + s/a^2) - 1). The cost residual (residual_fn, what the trust
+  region's acceptance compares) is e = sqrt(rho(s)/s) r, whose squared norm is rho(s), so
+  optimistix's 0.5 |e|^2 is exactly the Ceres cost.
+* The linear model (normal equations, predicted reduction, covariance) uses Ceres's corrector
+  (Triggs et al. 2000, sec. 4.3; ceres/internal/corrector.cc), not the Jacobian of e:
+  r_c = sqrt(rho')/(1 - alpha) r, J_c = sqrt(rho') (I - alpha/s r r^T) J with
+  alpha = 1 - sqrt(1 + 2 s rho''/rho') when rho'' > 0 and s > 0, else alpha = 0 (always so for
+  huber/cauchy/soft_l1). J_c^T r_c = rho' J^T r is the exact gradient of 0.5 rho. The exact
+  Jacobian of sqrt(rho/s) r gives a different Gauss-Newton model (tangential curvature rho/s
+  instead of rho', i.e. outliers weighted far more) that converged to worse minima.
 * Rotations are solved on an angle-axis increment omega about the starting rotation R0:
   R = exp(omega) R0, so dR X / d omega = -[R X]_x J_l(omega) (left Jacobian of SO(3)).
 """
@@ -40,6 +47,42 @@ def rho_over_s(loss: str, s, a):
 def rho(loss: str, s, a):
     """The Ceres robust loss rho(s) (cost = 0.5 * rho(s))."""
     return rho_over_s(loss, s, a) * s
+
+
+def rho_derivatives(loss: str, s, a):
+    """(rho'(s), rho''(s)) of the robust loss, as Ceres's LossFunction::Evaluate."""
+    one = jnp.ones_like(s)
+    if loss == "trivial":
+        return one, jnp.zeros_like(s)
+    a2 = a * a
+    if loss == "huber":
+        s_safe = jnp.maximum(s, a2)
+        r1 = a / jnp.sqrt(s_safe)
+        inlier = s <= a2
+        return jnp.where(inlier, 1.0, r1), jnp.where(inlier, 0.0, -r1 / (2.0 * s_safe))
+    if loss == "cauchy":
+        inv = 1.0 / (1.0 + s / a2)
+        return inv, -inv * inv / a2
+    if loss == "soft_l1":
+        tot = 1.0 + s / a2
+        r1 = 1.0 / jnp.sqrt(tot)
+        return r1, -0.5 * r1 / (a2 * tot)
+    raise ValueError(f"Unknown loss {loss!r}; expected trivial, huber, cauchy or soft_l1.")
+
+
+def corrector(loss: str, a, r):
+    """Ceres's Corrector for residual r (k,): (r_c, A) with r_c the corrected residual and
+    A (k, k) the matrix applied to the residual's Jacobian, J_c = A J."""
+    s = jnp.sum(r * r)
+    r1, r2 = rho_derivatives(loss, s, a)
+    sqrt_r1 = jnp.sqrt(r1)
+    curved = (s > 0) & (r2 > 0)
+    s_safe = jnp.where(curved, s, 1.0)
+    alpha = jnp.where(curved, 1.0 - jnp.sqrt(jnp.maximum(1.0 + 2.0 * s_safe * r2 / r1, 0.0)),
+                      0.0)
+    r_c = (sqrt_r1 / (1.0 - alpha)) * r
+    A = sqrt_r1 * (jnp.eye(r.shape[0], dtype=r.dtype) - (alpha / s_safe) * jnp.outer(r, r))
+    return r_c, A
 
 
 def robust_residual(loss: str, a, r):
@@ -91,8 +134,9 @@ def _value_and_jac(f, a, b):
 
 
 def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X, pixel, weight):
-    """Residual e (2,) and its blocks: camera side (2, 6 + k) ordered (omega, t, intrinsics
-    `intr_cols`), point (2, 3). Chain rule through the model's jacfwd at the camera point."""
+    """Linear-model residual (2,) and its blocks: camera side (2, 6 + k) ordered (omega, t,
+    intrinsics `intr_cols`), point (2, 3). Chain rule through the model's jacfwd at the camera
+    point. Trivial loss: r and its Jacobian; robust: Ceres's corrected r_c and J_c."""
     RX = _mat_vec(R, X)
     pc = RX + t
 
@@ -107,8 +151,8 @@ def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X
         J_pc = weight * J_pc
         J_th = weight * J_th
     else:
-        e = robust_residual(loss, loss_scale, r)
-        A = weight * jax.jacfwd(lambda rr: robust_residual(loss, loss_scale, rr))(r)
+        e, A = corrector(loss, loss_scale, r)  # model residual r_c, J_c = A J
+        A = weight * A
         J_pc = _mat_mat(A, J_pc)
         J_th = _mat_mat(A, J_th)
     J_th = J_th[:, jnp.asarray(intr_cols, dtype=int)] if len(intr_cols) else J_th[:, :0]
