@@ -15,7 +15,10 @@ from ..camera import get_model
 from .config import Gauge, Refine, SolveOptions
 
 # Matrices up to this many camera-side unknowns use dense Cholesky under linear_solver="auto".
-AUTO_CHOLESKY_MAX = 3000
+# Measured (benchmarks/bal.py, 2-core CPU): Cholesky 8 s vs Schur-Jacobi PCG 111 s at 2250
+# unknowns (synthetic-250), Cholesky 196 s at 9000 (synthetic-1000, 4.4 GB peak): PCG only
+# pays where the dense matrix (8 n^2 bytes, 1.15 GB at 12000) stops fitting comfortably.
+AUTO_CHOLESKY_MAX = 12000
 PAIR_CHUNK = 2048  # track pairs per scan step of the dense Schur assembly (fits in cache)
 
 
