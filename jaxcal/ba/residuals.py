@@ -13,7 +13,8 @@ Conventions
   alpha = 1 - sqrt(1 + 2 s rho''/rho') when rho'' > 0 and s > 0, else alpha = 0 (always so for
   huber/cauchy/soft_l1). J_c^T r_c = rho' J^T r is the exact gradient of 0.5 rho. The exact
   Jacobian of sqrt(rho/s) r gives a different Gauss-Newton model (tangential curvature rho/s
-  instead of rho', i.e. outliers weighted far more) that converged to worse minima.
+  instead of rho': outliers weighted far more), with which Cauchy ran points off to 1e12 px
+  and stalled in much worse minima (tests/ba/test_robust.py).
 * Rotations are solved on an angle-axis increment omega about the starting rotation R0:
   R = exp(omega) R0, so dR X / d omega = -[R X]_x J_l(omega) (left Jacobian of SO(3)).
 """
