@@ -67,10 +67,10 @@ def _project(model, params, rotation, translation, points, obs_image):
     return uv, valid
 
 
-def project_views(model, params, rotation, translation, points, obs_image):
-    """Pixels (n_obs, 2) and validity of board `points` (n_obs, 3) seen from poses
-    cam_from_board (`rotation` (n_img, 3, 3), `translation` (n_img, 3)). Inputs are padded to
-    shared sizes (views: multiple of 16, observations: of 1024) to limit recompilation."""
+def _padded_views(rotation, translation, points, obs_image):
+    """Poses padded to a multiple of 16 views (identity rotation, board 1 m ahead) and
+    observations to a multiple of 1024 (point at the origin, image 0), so that sessions of
+    similar size share one compilation. Returns R (P, 3, 3), t (P, 3), points (M, 3), image (M,)."""
     n_img, n = len(rotation), len(points)
     P, M = _bucket(n_img, 16), _bucket(n, 1024)
     R = np.tile(np.eye(3), (P, 1, 1))
@@ -82,6 +82,15 @@ def project_views(model, params, rotation, translation, points, obs_image):
     pts[:n] = points
     oi = np.zeros(M, np.int32)
     oi[:n] = obs_image
+    return R, t, pts, oi
+
+
+def project_views(model, params, rotation, translation, points, obs_image):
+    """Pixels (n_obs, 2) and validity of board `points` (n_obs, 3) seen from poses
+    cam_from_board (`rotation` (n_img, 3, 3), `translation` (n_img, 3)). Inputs are padded to
+    shared sizes (views: multiple of 16, observations: of 1024) to limit recompilation."""
+    n = len(points)
+    R, t, pts, oi = _padded_views(rotation, translation, points, obs_image)
     uv, valid = _project(get_model(model), jnp.asarray(params, jnp.float64), jnp.asarray(R),
                          jnp.asarray(t), jnp.asarray(pts), jnp.asarray(oi))
     return np.asarray(uv)[:n], np.asarray(valid)[:n]
@@ -154,16 +163,8 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
     t_start = time.perf_counter()
     free = np.ones(model.num_params, bool) if free is None else np.asarray(free, bool)
     n_img, n_obs = len(rotation0), len(obs_pixels)
-    P, M = _bucket(n_img, 16), _bucket(n_obs, 1024)
-    Rp = np.tile(np.eye(3), (P, 1, 1))
-    Rp[:n_img] = rotation0
-    tp = np.zeros((P, 3))
-    tp[:, 2] = 1.0
-    tp[:n_img] = translation0
-    pts = np.zeros((M, 3))
-    pts[:n_obs] = points
-    oi = np.zeros(M, np.int32)
-    oi[:n_obs] = obs_image
+    Rp, tp, pts, oi = _padded_views(rotation0, translation0, points, obs_image)
+    P, M = len(Rp), len(pts)
     obs = np.zeros((M, 2))
     obs[:n_obs] = obs_pixels
     w = np.zeros(M)
