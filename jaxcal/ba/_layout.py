@@ -55,6 +55,7 @@ class Static:
     initial_radius: float
     verbose: bool
     covariance: bool
+    band: int = 0  # block size of the block-tridiagonal Cholesky (0: dense Cholesky)
 
     @property
     def k(self) -> int:
@@ -301,8 +302,11 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
                       and not np.any(group_free[image_camera[~image_free]]))
     img_group_slot = slot_g[image_camera[free_images]] if merged else np.zeros(n_fi, np.int64)
 
+    band, band_perm = 0, np.zeros(0, np.int64)
+    if linear_solver == "cholesky" and n_c:
+        band, band_perm = _band_ordering(n_c, img_cols, ip_a, ip_b)
     n_gcp = 0
-    index = dict(
+    index = dict(band_perm=band_perm.astype(np.int32),
         obs_img=obs_img.astype(np.int32), obs_pt=obs_pt.astype(np.int32),
         obs_grp=obs_grp.astype(np.int32), obs_fi=obs_fi.astype(np.int32),
         obs_fc=obs_fc.astype(np.int32), obs_fp=obs_fp.astype(np.int32), obs_cols=obs_cols,
@@ -331,11 +335,39 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
         linear_solver=linear_solver, pcg_max_iter=int(getattr(options, "pcg_max_iterations", 500)),
         pcg_eta=float(getattr(options, "pcg_eta", 0.1)),
         initial_radius=float(getattr(options, "initial_radius", 1e4)),
-        verbose=bool(options.verbose), covariance=bool(options.covariance),
+        verbose=bool(options.verbose), covariance=bool(options.covariance), band=band,
     )
     return Layout(static, free_groups, free_images, free_points, index,
                   pose_mask_full[free_images], cov_pose_mask_full[free_images], similarity,
                   dof_removed)
+
+
+def _band_ordering(n_c, img_cols, ip_a, ip_b):
+    """Reverse Cuthill-McKee order of the reduced camera matrix's sparsity (image pairs that
+    share a point, plus each image's own columns). Returns (block size, permutation): with the
+    columns in that order S is block tridiagonal in blocks of `block size`, so its Cholesky
+    costs ~n bs^2 instead of n^3 / 3. (0, []) where that is not clearly cheaper (dense S)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    m = img_cols.shape[1]
+    a = img_cols[ip_a][:, :, None].repeat(m, 2).reshape(-1)
+    b = img_cols[ip_b][:, None, :].repeat(m, 1).reshape(-1)
+    ii = img_cols[:, :, None].repeat(m, 2).reshape(-1)  # within-image (and its group's) columns
+    jj = img_cols[:, None, :].repeat(m, 1).reshape(-1)
+    r = np.concatenate([a, b, ii, np.arange(n_c)])
+    c = np.concatenate([b, a, jj, np.arange(n_c)])
+    keep = (r < n_c) & (c < n_c)
+    pat = sp.coo_matrix((np.ones(int(keep.sum())), (r[keep], c[keep])), shape=(n_c, n_c)).tocsr()
+    perm = np.asarray(reverse_cuthill_mckee(pat, symmetric_mode=True), np.int64)
+    inv = np.empty(n_c, np.int64)
+    inv[perm] = np.arange(n_c)
+    bw = int(np.max(np.abs(inv[r[keep]] - inv[c[keep]])))
+    bs = max(bw, 1)
+    nb = -(-n_c // bs)
+    if nb < 4 or 3.0 * nb * bs ** 3 > 0.25 * n_c ** 3 / 3.0:
+        return 0, np.zeros(0, np.int64)
+    return bs, perm
 
 
 def _track_pairs(obs_fp, n_fp, obs_img):

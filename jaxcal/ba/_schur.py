@@ -59,6 +59,28 @@ def _segsum(data, idx, n):
     return jax.ops.segment_sum(data, idx, num_segments=n + 1)[:n]
 
 
+# Tiny batched products as broadcast-and-sum: XLA CPU lowers the equivalent einsums to
+# batched dots that are 2x slower at these sizes (measured on synthetic-250: 300k 9x3x3).
+def _bmm(A, B):
+    """einsum('nik,nkl->nil') for a small contracted k."""
+    return sum(A[:, :, k, None] * B[:, None, k, :] for k in range(A.shape[2]))
+
+
+def _btb(A, B):
+    """einsum('nri,nrj->nij') (A^T B per item) for a small row count r."""
+    return sum(A[:, r, :, None] * B[:, r, None, :] for r in range(A.shape[1]))
+
+
+def _bmv(A, x):
+    """einsum('nri,ni->nr')."""
+    return jnp.sum(A * x[:, None, :], axis=2)
+
+
+def _btv(A, e):
+    """einsum('nri,nr->ni')."""
+    return jnp.sum(A * e[:, :, None], axis=1)
+
+
 def scan_segment_sum(fn, idx, seg, num_segments, chunk=2048, sorted_=False):
     """sum_k fn(idx[k]) into segments seg[k], in cache-sized chunks (lax.scan), so the
     per-item blocks are never materialised all at once. idx: tuple of int arrays (gathered by
@@ -172,10 +194,10 @@ def normal_blocks(st: Static, y, v, pose_mask):
     active_ext = jnp.concatenate([active, jnp.zeros(1, bool)])
     Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
 
-    gc = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, e))
+    gc = _to_flat(st, v, _btv(Jc, e))
     diag_c = _to_flat(st, v, jnp.sum(Jc * Jc, axis=1))
-    gp = _segsum(jnp.einsum("nri,nr->ni", Jp, e), ofp, n_fp)
-    V = _segsum(jnp.einsum("nri,nrj->nij", Jp, Jp), ofp, n_fp)
+    gp = _segsum(_btv(Jp, e), ofp, n_fp)
+    V = _segsum(_btb(Jp, Jp), ofp, n_fp)
     if st.n_gcp:
         wg = v["gcp_weight"]
         rg = (X[v["gcp_point"]] - v["gcp_xyz"]) * wg
@@ -213,7 +235,7 @@ def normal_blocks(st: Static, y, v, pose_mask):
         gc = gc.at[6 * st.n_fi:].add(jnp.einsum("gri,gr->gi", L, ei).reshape(-1))
         diag_c = diag_c.at[6 * st.n_fi:].add(jnp.einsum("gii->gi", Hintr).reshape(-1))
 
-    W = jnp.einsum("nri,nrj->nij", Jc, Jp)  # (N, m, 3)
+    W = _btb(Jc, Jp)  # (N, m, 3)
     blocks = dict(Jc=Jc, Jp=Jp, W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
                   Hintr=Hintr, active=active)
     if st.linear_solver == "cholesky":
@@ -303,7 +325,7 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv):
     W = blocks["W"]
     ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
-    Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
+    Z = _bmm(W, Vinv_ext[ofp])
     def pair_block(a, b):
         Za, Wb = Z[a], W[b]
         return sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
@@ -334,24 +356,67 @@ def schur_step(st: Static, blocks, v, lam):
     gp = blocks["gp"]
     q = jnp.einsum("pij,pj->pi", Vinv, gp)
     q_ext = jnp.concatenate([q, zero3])
-    tmp = jnp.einsum("nrj,nj->nr", Jp, q_ext[ofp])
-    Wq = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, tmp))
+    tmp = _bmv(Jp, q_ext[ofp])
+    Wq = _to_flat(st, v, _btv(Jc, tmp))
     b = -(blocks["gc"] - Wq)
     if st.n_c == 0:
         dc = b
     elif st.linear_solver == "cholesky":
         S = schur_matrix(st, blocks, v, lam, Vinv)
-        L = jnp.linalg.cholesky(S)
-        dc = jax.scipy.linalg.cho_solve((L, True), b)
+        if st.band:
+            dc = _band_solve(st, S, v["band_perm"], b)
+        else:
+            L = jnp.linalg.cholesky(S)
+            dc = jax.scipy.linalg.cho_solve((L, True), b)
     else:
         dc = _pcg_solve(st, blocks, v, lam, Vinv, b)
     dc = dc * blocks["cmask"]
     dc_ext = jnp.concatenate([dc, jnp.zeros(1, dtype)])
-    u = jnp.einsum("nri,ni->nr", Jc, dc_ext[cols])
-    z = _segsum(jnp.einsum("nrj,nr->nj", Jp, u), ofp, st.n_fp)
+    u = _bmv(Jc, dc_ext[cols])
+    z = _segsum(_btv(Jp, u), ofp, st.n_fp)
     dp = -jnp.einsum("pij,pj->pi", Vinv, gp + z)
     dp = jnp.where(blocks["active"][:, None], dp, 0.0)
     return dc, dp
+
+
+def _band_solve(st: Static, S, perm, b):
+    """Solve S x = b with S block tridiagonal in the column order `perm` (blocks of st.band,
+    the last one padded with identity): block Cholesky and the two triangular sweeps as scans."""
+    bs, n = st.band, st.n_c
+    nb = -(-n // bs)
+    pad = nb * bs - n
+    P = jnp.pad(perm, (0, pad)).reshape(nb, bs)
+    mk = jnp.pad(jnp.ones(n, S.dtype), (0, pad)).reshape(nb, bs)
+    mm = mk[:, :, None] * mk[:, None, :]
+    D = S[P[:, :, None], P[:, None, :]] * mm + jax.vmap(jnp.diag)(1.0 - mk)
+    B = S[P[1:, :, None], P[:-1, None, :]] * (mk[1:, :, None] * mk[:-1, None, :])  # S_{k+1,k}
+    B = jnp.concatenate([B, jnp.zeros((1, bs, bs), S.dtype)])
+    tri = jax.scipy.linalg.solve_triangular
+
+    def fac(Lsub, x):
+        Dk, Bk = x
+        Lkk = jnp.linalg.cholesky(Dk - Lsub @ Lsub.T, symmetrize_input=False)
+        Lnext = tri(Lkk, Bk.T, lower=True).T  # B_k L_kk^-T
+        return Lnext, (Lkk, Lnext)
+
+    _, (Ld, Ls) = jax.lax.scan(fac, jnp.zeros((bs, bs), S.dtype), (D, B))
+    bp = jnp.pad(b[perm], (0, pad)).reshape(nb, bs)
+    Ls_prev = jnp.concatenate([jnp.zeros((1, bs, bs), S.dtype), Ls[:-1]])  # L_{k,k-1}
+
+    def fwd(yprev, x):
+        Lkk, Lkm, bk = x
+        yk = tri(Lkk, bk - Lkm @ yprev, lower=True)
+        return yk, yk
+
+    _, yb = jax.lax.scan(fwd, jnp.zeros(bs, S.dtype), (Ld, Ls_prev, bp))
+
+    def bwd(xnext, x):
+        Lkk, Lnk, yk = x  # L_{k+1,k}
+        xk = tri(Lkk, yk - Lnk.T @ xnext, lower=True, trans=1)
+        return xk, xk
+
+    _, xb = jax.lax.scan(bwd, jnp.zeros(bs, S.dtype), (Ld, Ls, yb), reverse=True)
+    return jnp.zeros(n, S.dtype).at[perm].set(xb.reshape(-1)[:n])
 
 
 def _pcg_solve(st, blocks, v, lam, Vinv, b):
