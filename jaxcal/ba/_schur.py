@@ -316,12 +316,14 @@ def inv3(A):
     return co / det[..., None, None]
 
 
-def schur_matrix(st: Static, blocks, v, lam, Vinv):
+def schur_matrix(st: Static, blocks, v, lam, Vinv, band=False):
     """Dense reduced camera matrix S = U + lam D_c - W V^-1 W^T (+ I on held columns).
 
     Camera-pair-level assembly: per track pair (a, b) with image(a) <= image(b) the block
     Z_a W_b^T (Z = W V^-1, per observation), summed per image pair by a sorted segment sum,
-    then one small scatter of the image-pair blocks (and their transposes) into S."""
+    then one small scatter of the image-pair blocks (and their transposes) into S.
+    band=True (st.band > 0): S's block-tridiagonal blocks in the order v["band_perm"] instead,
+    see `_band_blocks`."""
     W = blocks["W"]
     ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
@@ -335,9 +337,11 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv):
     ic = v["img_cols"]
     ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
     off = (v["ip_a"] != v["ip_b"])[:, None, None]
-    S = _scatter_blocks(st, jnp.concatenate([blocks["U_img"], -Bip,
-                                             -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)]),
-                        jnp.concatenate([ic, ca, cb]), jnp.concatenate([ic, cb, ca]))
+    vals = jnp.concatenate([blocks["U_img"], -Bip, -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)])
+    rows, cols = jnp.concatenate([ic, ca, cb]), jnp.concatenate([ic, cb, ca])
+    if band:
+        return _band_blocks(st, blocks, v, lam, vals, rows, cols)
+    S = _scatter_blocks(st, vals, rows, cols)
     S = S + _block_diag_prior(st, blocks["Hpos"], blocks["Hintr"])
     Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
     return S + jnp.diag(lam * Dc + (1.0 - blocks["cmask"]))
@@ -362,10 +366,11 @@ def schur_step(st: Static, blocks, v, lam):
     if st.n_c == 0:
         dc = b
     elif st.linear_solver == "cholesky":
-        S = schur_matrix(st, blocks, v, lam, Vinv)
         if st.band:
-            dc = _band_solve(st, S, v["band_perm"], b)
+            D, B = schur_matrix(st, blocks, v, lam, Vinv, band=True)
+            dc = _band_solve(st, D, B, v["band_perm"], b)
         else:
+            S = schur_matrix(st, blocks, v, lam, Vinv)
             L = jnp.linalg.cholesky(S)
             dc = jax.scipy.linalg.cho_solve((L, True), b)
     else:
@@ -379,18 +384,58 @@ def schur_step(st: Static, blocks, v, lam):
     return dc, dp
 
 
-def _band_solve(st: Static, S, perm, b):
-    """Solve S x = b with S block tridiagonal in the column order `perm` (blocks of st.band,
-    the last one padded with identity): block Cholesky and the two triangular sweeps as scans."""
+def _band_blocks(st: Static, blocks, v, lam, vals, rows, cols):
+    """Scatter the (n, m, m) blocks `vals` at flat rows x cols, the priors and the damped
+    diagonal straight into block-tridiagonal storage in the order perm = v["band_perm"]:
+    D (nb, bs, bs) diagonal blocks (padding: identity), B (nb, bs, bs) with B[k] = S_{k+1,k}
+    (B[nb-1] = 0). Entries above the block diagonal are dropped (S is symmetric)."""
+    bs, n = st.band, st.n_c
+    nb = -(-n // bs)
+    dtype = vals.dtype
+    perm = v["band_perm"]
+    inv = jnp.full(n + 1, -1, jnp.int32).at[perm].set(jnp.arange(n, dtype=jnp.int32))
+    r = [jnp.broadcast_to(rows[:, :, None], vals.shape).reshape(-1)]
+    c = [jnp.broadcast_to(cols[:, None, :], vals.shape).reshape(-1)]
+    x = [vals.reshape(-1)]
+    if st.has_pos_prior and st.n_fi:
+        i = jnp.arange(st.n_fi)[:, None, None] * 6
+        r.append(jnp.broadcast_to(i + jnp.arange(6)[None, :, None], (st.n_fi, 6, 6)).reshape(-1))
+        c.append(jnp.broadcast_to(i + jnp.arange(6)[None, None, :], (st.n_fi, 6, 6)).reshape(-1))
+        x.append(blocks["Hpos"].reshape(-1))
+    if st.has_intr_prior and st.n_fc:
+        k = st.k
+        g = 6 * st.n_fi + jnp.arange(st.n_fc)[:, None, None] * k
+        r.append(jnp.broadcast_to(g + jnp.arange(k)[None, :, None], (st.n_fc, k, k)).reshape(-1))
+        c.append(jnp.broadcast_to(g + jnp.arange(k)[None, None, :], (st.n_fc, k, k)).reshape(-1))
+        x.append(blocks["Hintr"].reshape(-1))
+    Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
+    r.append(jnp.arange(n))
+    c.append(jnp.arange(n))
+    x.append(lam * Dc + (1.0 - blocks["cmask"]))
+    r = jnp.concatenate([a.astype(jnp.int32) for a in r])
+    c = jnp.concatenate([a.astype(jnp.int32) for a in c])
+    pr, pc = inv[r], inv[c]
+    kr, kc = pr // bs, pc // bs
+    within = (pr % bs) * bs + pc % bs
+    nd = nb * bs * bs
+    slot = jnp.where(kr == kc, kr * bs * bs + within, nd + kc * bs * bs + within)
+    slot = jnp.where((pr < 0) | (pc < 0) | (kr < kc) | (kr > kc + 1), 2 * nd, slot)
+    out = jax.ops.segment_sum(jnp.concatenate(x), slot, num_segments=2 * nd + 1)
+    D = out[:nd].reshape(nb, bs, bs)
+    B = out[nd:2 * nd].reshape(nb, bs, bs)
+    pad = nb * bs - n
+    D = D + jax.vmap(jnp.diag)(jnp.pad(jnp.zeros(n, dtype), (0, pad), constant_values=1.0)
+                               .reshape(nb, bs))
+    return D, B
+
+
+def _band_solve(st: Static, D, B, perm, b):
+    """Solve S x = b with S block tridiagonal in the column order `perm` (blocks D, B from
+    `_band_blocks`): block Cholesky and the two triangular sweeps as scans."""
     bs, n = st.band, st.n_c
     nb = -(-n // bs)
     pad = nb * bs - n
-    P = jnp.pad(perm, (0, pad)).reshape(nb, bs)
-    mk = jnp.pad(jnp.ones(n, S.dtype), (0, pad)).reshape(nb, bs)
-    mm = mk[:, :, None] * mk[:, None, :]
-    D = S[P[:, :, None], P[:, None, :]] * mm + jax.vmap(jnp.diag)(1.0 - mk)
-    B = S[P[1:, :, None], P[:-1, None, :]] * (mk[1:, :, None] * mk[:-1, None, :])  # S_{k+1,k}
-    B = jnp.concatenate([B, jnp.zeros((1, bs, bs), S.dtype)])
+    S = D
     tri = jax.scipy.linalg.solve_triangular
 
     def fac(Lsub, x):
