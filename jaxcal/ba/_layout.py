@@ -342,11 +342,12 @@ def make_layout(problem, refine: Refine, gauge: Gauge, options: SolveOptions) ->
                   dof_removed)
 
 
-def _band_ordering(n_c, img_cols, ip_a, ip_b):
+def _band_ordering(n_c, img_cols, ip_a, ip_b, always=False):
     """Reverse Cuthill-McKee order of the reduced camera matrix's sparsity (image pairs that
     share a point, plus each image's own columns). Returns (block size, permutation): with the
     columns in that order S is block tridiagonal in blocks of `block size`, so its Cholesky
-    costs ~n bs^2 instead of n^3 / 3. (0, []) where that is not clearly cheaper (dense S)."""
+    costs ~n bs^2 instead of n^3 / 3. (0, []) where that is not clearly cheaper (dense S),
+    unless `always`."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
@@ -365,7 +366,7 @@ def _band_ordering(n_c, img_cols, ip_a, ip_b):
     bw = int(np.max(np.abs(inv[r[keep]] - inv[c[keep]])))
     bs = max(bw, 1)
     nb = -(-n_c // bs)
-    if nb < 4 or 3.0 * nb * bs ** 3 > 0.25 * n_c ** 3 / 3.0:
+    if not always and (nb < 4 or 3.0 * nb * bs ** 3 > 0.25 * n_c ** 3 / 3.0):
         return 0, np.zeros(0, np.int64)
     return bs, perm
 
