@@ -59,6 +59,20 @@ def _check_finite(x, what: str, names: tuple[str, ...] | None = None) -> None:
         )
 
 
+def _checked_inputs(fn: str, model_name, params, x, x_name: str, x_dim: int, finite_x=False):
+    """Shared entry-point checks: the model, params (count and finiteness, named) and the last
+    axis of `x`. Returns (model, params, x) as arrays."""
+    model = get_model(model_name)
+    params, x = _as_array(params), _as_array(x)
+    model.check_params(params)
+    if x.shape[-1:] != (x_dim,):
+        raise ValueError(f"{fn}: {x_name} must have shape (..., {x_dim}), got {x.shape}.")
+    _check_finite(params, f"{fn}({model.name!r}) params", model.param_names)
+    if finite_x:
+        _check_finite(x, f"{fn}({model.name!r}) {x_name}")
+    return model, params, x
+
+
 def _broadcast_call(fn, params, pts, in_dim: int):
     """Apply single-point `fn(params, pt)` over broadcast leading dimensions."""
     batch = jnp.broadcast_shapes(params.shape[:-1], pts.shape[:-1])
@@ -93,13 +107,8 @@ def img_from_cam(
         >>> [round(float(t), 6) for t in uv], bool(ok)
         ([60.0, 60.0], True)
     """
-    model = get_model(model_name)
-    params, points_cam = _as_array(params), _as_array(points_cam)
-    model.check_params(params)
-    if points_cam.shape[-1:] != (3,):
-        raise ValueError(f"img_from_cam: points_cam must have shape (..., 3), got {points_cam.shape}.")
-    _check_finite(params, f"img_from_cam({model.name!r}) params", model.param_names)
-
+    model, params, points_cam = _checked_inputs("img_from_cam", model_name, params, points_cam,
+                                                "points_cam", 3)
     return _img_from_cam_impl(model, params, points_cam)
 
 
@@ -127,13 +136,8 @@ def cam_from_img(
     Raises:
         ValueError: unknown model, wrong parameter count, bad shapes, non-finite inputs.
     """
-    model = get_model(model_name)
-    params, pixels = _as_array(params), _as_array(pixels)
-    model.check_params(params)
-    if pixels.shape[-1:] != (2,):
-        raise ValueError(f"cam_from_img: pixels must have shape (..., 2), got {pixels.shape}.")
-    _check_finite(params, f"cam_from_img({model.name!r}) params", model.param_names)
-    _check_finite(pixels, f"cam_from_img({model.name!r}) pixels")
+    model, params, pixels = _checked_inputs("cam_from_img", model_name, params, pixels, "pixels", 2,
+                                            finite_x=True)
     return _cam_from_img_impl(model, params, pixels)
 
 
@@ -165,12 +169,7 @@ def cam_ray_from_img(
     within sqrt(eps) * (1 + |pixel|) px (so pixels outside the image circle of a fisheye, or
     past the fold of a strongly distorted polynomial, are flagged); invalid rays are finite.
     """
-    model = get_model(model_name)
-    params, pixels = _as_array(params), _as_array(pixels)
-    model.check_params(params)
-    if pixels.shape[-1:] != (2,):
-        raise ValueError(f"cam_ray_from_img: pixels must have shape (..., 2), got {pixels.shape}.")
-    _check_finite(params, f"cam_ray_from_img({model.name!r}) params", model.param_names)
+    model, params, pixels = _checked_inputs("cam_ray_from_img", model_name, params, pixels, "pixels", 2)
     return _cam_ray_from_img_impl(model, params, pixels)
 
 
