@@ -3,7 +3,8 @@
 `SchurLM` is an `optx.AbstractGaussNewton`: optimistix keeps the loop, linearisation,
 accept/reject bookkeeping and RESULTS; our `SchurDescent` builds the block normal equations
 once per accepted step (`query`) and solves the damped reduced camera system for every trial
-(`step`). Pinned to optimistix 0.1.0: `SchurLM.step` reads private `_GaussNewtonState` fields.
+(`step`). Pinned to optimistix 0.1.0: `SchurLM` re-implements `AbstractGaussNewton.step`
+(without its linearisation) on the private `_GaussNewtonState`.
 
 Unknowns (a dict y with only the non-empty leaves):
   intr (n_fc, k)   free intrinsic columns of the free groups
@@ -23,7 +24,15 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import optimistix as optx
-from optimistix._misc import sum_squares  # pinned optimistix==0.1.0
+from equinox.internal import ω
+from optimistix._misc import (  # pinned optimistix==0.1.0
+    cauchy_termination,
+    filter_cond,
+    sum_squares,
+    tree_full_like,
+    tree_where,
+)
+from optimistix._solver.gauss_newton import _GaussNewtonState
 
 from ..camera import get_model
 from ..geometry import so3
@@ -176,13 +185,9 @@ def normal_blocks(st: Static, y, v, pose_mask):
     Jl = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (st.n_img, 3, 3))
     if "rot" in y:
         Jl = Jl.at[v["free_images"]].set(jax.vmap(res.left_jacobian)(y["rot"]))
-    oi, op, cols = v["obs_img"], v["obs_pt"], v["obs_cols"]
     kern = partial(res.reprojection_jacobian, model, st.loss, st.loss_scale, st.intr_cols)
-    e, Jc, Jp = jax.vmap(kern)(intr[v["obs_grp"]], R[oi], Jl[oi], t[oi], X[op],
-                               v["obs_pixels"], v["obs_weight"])
     cmask = jnp.concatenate([pose_mask.reshape(-1), jnp.ones(k * st.n_fc, dtype)])
     cmask_ext = jnp.concatenate([cmask, jnp.zeros(1, dtype)])
-    Jc = Jc * cmask_ext[cols][:, None, :]
     ofp = v["obs_fp"]
     n_fp = st.n_fp
     # points seen by fewer than two weighted rays (and no GCP) are held: not estimable
@@ -192,12 +197,23 @@ def normal_blocks(st: Static, y, v, pose_mask):
                             v["gcp_fp"], n_fp)
     active = cnt >= 2
     active_ext = jnp.concatenate([active, jnp.zeros(1, bool)])
-    Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
 
+    oi, op = v["obs_img"], v["obs_pt"]
+    e, Jc, Jp = jax.vmap(kern)(intr[v["obs_grp"]], R[oi], Jl[oi], t[oi], X[op],
+                               v["obs_pixels"], v["obs_weight"])
+    Jc = Jc * cmask_ext[v["obs_cols"]][:, None, :]
+    Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
     gc = _to_flat(st, v, _btv(Jc, e))
     diag_c = _to_flat(st, v, jnp.sum(Jc * Jc, axis=1))
     gp = _segsum(_btv(Jp, e), ofp, n_fp)
     V = _segsum(_btb(Jp, Jp), ofp, n_fp)
+
+    def gram(i):
+        J = Jc[i]
+        return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
+
+    U_img = scan_segment_sum(gram, (jnp.arange(st.n_obs),), oi, st.n_img)
+    W = _btb(Jc, Jp)
     if st.n_gcp:
         wg = v["gcp_weight"]
         rg = (X[v["gcp_point"]] - v["gcp_xyz"]) * wg
@@ -235,48 +251,49 @@ def normal_blocks(st: Static, y, v, pose_mask):
         gc = gc.at[6 * st.n_fi:].add(jnp.einsum("gri,gr->gi", L, ei).reshape(-1))
         diag_c = diag_c.at[6 * st.n_fi:].add(jnp.einsum("gii->gi", Hintr).reshape(-1))
 
-    W = _btb(Jc, Jp)  # (N, m, 3)
-    blocks = dict(Jc=Jc, Jp=Jp, W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
-                  Hintr=Hintr, active=active)
-    if st.linear_solver == "cholesky":
-        def gram(i):
-            J = Jc[i]
-            return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
-
-        blocks["U_img"] = scan_segment_sum(gram, (jnp.arange(st.n_obs),), oi, st.n_img)
+    # The per-observation Jacobians are not kept: every later product needs only
+    # W = Jc^T Jp (N, m, 3) and the per-image camera blocks U_img = sum Jc^T Jc (n_img, m, m).
+    blocks = dict(W=W, gc=gc, gp=gp, V=V, diag_c=diag_c, cmask=cmask, Hpos=Hpos,
+                  Hintr=Hintr, active=active, U_img=U_img)
     gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
     if n_fp:
         gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
     blocks["gmax"] = gmax
-    if st.loss != "trivial":
-        blocks["e_obs"] = e  # corrected model residual r_c, for the predicted reduction
     return blocks
 
 
-def model_reduction(st: Static, blocks, v, y_diff, f_info):
-    """Predicted cost change of the step y_diff under the linear model the step was solved
-    on: observations through the corrected (r_c, J_c) blocks, the plain least-squares terms
-    (GCPs, priors) through optimistix's linearisation of residual_fn."""
+def model_reduction(st: Static, blocks, v, y_diff):
+    """Predicted cost change g^T d + d^T H d / 2 of the step y_diff under the (undamped)
+    block normal equations the step was solved on: H = J^T J with the corrected (robust)
+    residuals and Jacobians, GCP, position and intrinsic priors included. Equals
+    0.5 (|r + J d|^2 - |r|^2), Ceres's model cost change, without a Jacobian product."""
     dtype = v["translation"].dtype
-    parts = []
-    if st.n_fi:
-        parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
-    if st.n_fc and st.k:
-        parts.append(y_diff["intr"].reshape(-1))
-    dc = jnp.concatenate(parts + [jnp.zeros(1, dtype)]) * jnp.concatenate(
-        [blocks["cmask"], jnp.zeros(1, dtype)])
-    u = jnp.einsum("nri,ni->nr", blocks["Jc"], dc[v["obs_cols"]])
+    pred = jnp.zeros((), dtype)
+    if st.n_c:
+        parts = []
+        if st.n_fi:
+            parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
+        if st.n_fc and st.k:
+            parts.append(y_diff["intr"].reshape(-1))
+        dc = jnp.concatenate(parts) * blocks["cmask"]
+        dc_ext = jnp.concatenate([dc, jnp.zeros(1, dtype)])
+        dci = dc_ext[v["img_cols"]]  # (n_img, m)
+        quad = jnp.sum(dci * jnp.einsum("nij,nj->ni", blocks["U_img"], dci))
+        if st.has_pos_prior and st.n_fi:
+            d6 = dc[: 6 * st.n_fi].reshape(st.n_fi, 6)
+            quad = quad + jnp.sum(d6 * jnp.einsum("nij,nj->ni", blocks["Hpos"], d6))
+        if st.has_intr_prior and st.n_fc:
+            dk = dc[6 * st.n_fi:].reshape(st.n_fc, st.k)
+            quad = quad + jnp.sum(dk * jnp.einsum("gij,gj->gi", blocks["Hintr"], dk))
+        pred = pred + blocks["gc"] @ dc + 0.5 * quad
     if st.n_fp:
-        dp = jnp.concatenate([y_diff["pts"], jnp.zeros((1, 3), dtype)])
-        u = u + jnp.einsum("nrj,nj->nr", blocks["Jp"], dp[v["obs_fp"]])
-    e = blocks["e_obs"]
-    pred = jnp.sum(e * u) + 0.5 * jnp.sum(u * u)
-    rest = [k for k in f_info.residual if k != "obs"]
-    if rest:
-        jd = f_info.jac.mv(y_diff)
-        for k in rest:
-            r = f_info.residual[k]
-            pred = pred + 0.5 * (sum_squares(r + jd[k]) - sum_squares(r))
+        dp = jnp.where(blocks["active"][:, None], y_diff["pts"], 0.0)
+        quad = jnp.sum(dp * jnp.einsum("pij,pj->pi", blocks["V"], dp))
+        if st.n_c:
+            dp_ext = jnp.concatenate([dp, jnp.zeros((1, 3), dtype)])
+            cross = jnp.sum(dc_ext[v["obs_cols"]] * _bmv(blocks["W"], dp_ext[v["obs_fp"]]))
+            quad = quad + 2.0 * cross
+        pred = pred + jnp.sum(blocks["gp"] * dp) + 0.5 * quad
     return pred
 
 
@@ -328,6 +345,7 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv, band=False):
     ofp = v["obs_fp"]
     Vinv_ext = jnp.concatenate([Vinv, jnp.zeros((1, 3, 3), Vinv.dtype)])
     Z = _bmm(W, Vinv_ext[ofp])
+
     def pair_block(a, b):
         Za, Wb = Z[a], W[b]
         return sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
@@ -351,7 +369,7 @@ def schur_step(st: Static, blocks, v, lam):
     """Solve the damped normal equations by eliminating the points; returns (dc, dp, ok)."""
     dtype = blocks["gc"].dtype
     cols, ofp = v["obs_cols"], v["obs_fp"]
-    Jc, Jp = blocks["Jc"], blocks["Jp"]
+    W = blocks["W"]
     V = blocks["V"]
     Dp = jnp.clip(jnp.einsum("pii->pi", V), MIN_DIAGONAL, MAX_DIAGONAL)
     Vd = V + lam * jax.vmap(jnp.diag)(Dp)
@@ -360,8 +378,7 @@ def schur_step(st: Static, blocks, v, lam):
     gp = blocks["gp"]
     q = jnp.einsum("pij,pj->pi", Vinv, gp)
     q_ext = jnp.concatenate([q, zero3])
-    tmp = _bmv(Jp, q_ext[ofp])
-    Wq = _to_flat(st, v, _btv(Jc, tmp))
+    Wq = _to_flat(st, v, _bmv(W, q_ext[ofp]))
     b = -(blocks["gc"] - Wq)
     if st.n_c == 0:
         dc = b
@@ -377,8 +394,7 @@ def schur_step(st: Static, blocks, v, lam):
         dc = _pcg_solve(st, blocks, v, lam, Vinv, b)
     dc = dc * blocks["cmask"]
     dc_ext = jnp.concatenate([dc, jnp.zeros(1, dtype)])
-    u = _bmv(Jc, dc_ext[cols])
-    z = _segsum(_btv(Jp, u), ofp, st.n_fp)
+    z = _segsum(_btv(W, dc_ext[cols]), ofp, st.n_fp)
     dp = -jnp.einsum("pij,pj->pi", Vinv, gp + z)
     dp = jnp.where(blocks["active"][:, None], dp, 0.0)
     return dc, dp
@@ -468,7 +484,7 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
     """Implicit-Schur PCG with a Schur-Jacobi preconditioner; stops at |r| <= eta |b|."""
     dtype = b.dtype
     cols, ofp = v["obs_cols"], v["obs_fp"]
-    Jc, Jp, W = blocks["Jc"], blocks["Jp"], blocks["W"]
+    W, U_img, ic = blocks["W"], blocks["U_img"], v["img_cols"]
     n_c, n_fi, n_fc, k, m = st.n_c, st.n_fi, st.n_fc, st.k, st.m
     Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
     diag_extra = lam * Dc + (1.0 - blocks["cmask"])
@@ -476,13 +492,14 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
     Hpos, Hintr = blocks["Hpos"], blocks["Hintr"]
 
     def matvec(x):
+        # S x = U x + (lam D + held) x + priors - sum W V^-1 W^T x
         xe = jnp.concatenate([x, jnp.zeros(1, dtype)])
-        u = jnp.einsum("nri,ni->nr", Jc, xe[cols])
-        z = _segsum(jnp.einsum("nrj,nr->nj", Jp, u), ofp, st.n_fp)
+        xi = xe[ic]  # (n_img, m)
+        out = _segsum(jnp.einsum("nij,nj->ni", U_img, xi).reshape(-1), ic.reshape(-1), n_c)
+        z = _segsum(_btv(W, xe[cols]), ofp, st.n_fp)
         qz = jnp.einsum("pij,pj->pi", Vinv, z)
         qz_ext = jnp.concatenate([qz, jnp.zeros((1, 3), dtype)])
-        u2 = u - jnp.einsum("nrj,nj->nr", Jp, qz_ext[ofp])
-        out = _to_flat(st, v, jnp.einsum("nri,nr->ni", Jc, u2))
+        out = out - _to_flat(st, v, _bmv(W, qz_ext[ofp]))
         out = out + diag_extra * x
         if st.has_pos_prior and n_fi:
             out = out.at[: 6 * n_fi].add(
@@ -496,12 +513,11 @@ def _pcg_solve(st, blocks, v, lam, Vinv, b):
     Z = jnp.einsum("nik,nkl->nil", W, Vinv_ext[ofp])
 
     def self_block(i):
-        J, Zi, Wi = Jc[i], Z[i], W[i]
-        return (J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
-                - sum(Zi[:, :, None, j] * Wi[:, None, :, j] for j in range(3)))
+        Zi, Wi = Z[i], W[i]
+        return sum(Zi[:, :, None, j] * Wi[:, None, :, j] for j in range(3))
 
     obs = (jnp.arange(st.n_obs),)
-    Q_img = scan_segment_sum(self_block, obs, v["obs_img"], st.n_img)
+    Q_img = U_img - scan_segment_sum(self_block, obs, v["obs_img"], st.n_img)
     de = diag_extra
     # per image -> per free pose / free group (fixed images fall into the dump slots)
     img_fi = v["img_fi"]
@@ -618,7 +634,7 @@ class CeresTrustRegion(optx.AbstractSearch):
 
     min_relative_decrease: float = 1e-3
     max_step_size: float = 1e12
-    pred: jax.Array | None = None  # model cost change of the trial (robust losses), else J f
+    pred: jax.Array | None = None  # model cost change of the trial (set by SchurLM)
 
 
     def init(self, y, f_info_struct):
@@ -626,14 +642,9 @@ class CeresTrustRegion(optx.AbstractSearch):
 
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
         step_size, nu = state
-        y_diff = jax.tree_util.tree_map(lambda a, b: a - b, y_eval, y)
         if self.pred is None:
-            jd = f_info.jac.mv(y_diff)
-            pred = 0.5 * (sum_squares(jax.tree_util.tree_map(lambda a, b: a + b, jd,
-                                                             f_info.residual))
-                          - sum_squares(f_info.residual))
-        else:
-            pred = self.pred
+            raise ValueError("CeresTrustRegion needs the model's predicted cost change (pred)")
+        pred = self.pred
         actual = f_eval_info.as_min() - f_info.as_min()
         ok = jnp.isfinite(actual) & jnp.isfinite(pred) & (pred < 0)
         ratio = jnp.where(ok, actual / jnp.where(ok, pred, -1.0), -1.0)
@@ -667,19 +678,62 @@ class SchurLM(optx.AbstractGaussNewton):
     verbose: Callable
     st: Static = eqx.field(static=True)
 
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        # as optx.AbstractGaussNewton.init, with a residual-only FunctionInfo (see `step`)
+        f_info = optx.FunctionInfo.Residual(tree_full_like(f_struct, 0))
+        return _GaussNewtonState(
+            first_step=jnp.array(True), y_eval=y, search_state=self.search.init(y, None),
+            f_info=f_info, aux=tree_full_like(aux_struct, 0),
+            descent_state=self.descent.init(y, None), terminate=jnp.array(False),
+            result=optx.RESULTS.successful, num_steps=jnp.array(0),
+            num_accepted_steps=jnp.array(0), num_steps_since_acceptance=jnp.array(0))
+
+    def _gauss_newton_step(self, fn, y, args, state):
+        """optx.AbstractGaussNewton.step (0.1.0) without its `jax.linearize` of fn: the
+        descent builds its own Jacobian blocks, and the gain ratio's predicted reduction
+        comes from those blocks (`model_reduction`), so a linearisation would only cost
+        time and hold every per-observation intermediate in the loop state. `fn` itself is
+        untouched (optimistix's implicit adjoint still differentiates it)."""
+        f_eval, aux_eval = fn(state.y_eval, args)
+        f_eval_info = optx.FunctionInfo.Residual(f_eval)
+        search = self.search
+        if isinstance(search, CeresTrustRegion):
+            y_diff = (state.y_eval**ω - y**ω).ω
+            pred = model_reduction(self.st, state.descent_state, self.descent.v, y_diff)
+            search = eqx.tree_at(lambda s: s.pred, search, pred, is_leaf=lambda x: x is None)
+        step_size, accept, search_result, search_state = search.step(
+            state.first_step, y, state.y_eval, state.f_info, f_eval_info, state.search_state)
+        num_accepted_steps = state.num_accepted_steps + jnp.where(accept, 1, 0)
+        num_since = jnp.where(accept, 0, state.num_steps_since_acceptance + 1)
+
+        def accepted(descent_state):
+            descent_state = self.descent.query(state.y_eval, f_eval_info, descent_state)
+            y_diff = (state.y_eval**ω - y**ω).ω
+            f_diff = (f_eval_info.residual**ω - state.f_info.residual**ω).ω
+            terminate = cauchy_termination(self.rtol, self.atol, self.norm, state.y_eval,
+                                           y_diff, f_eval_info.residual, f_diff)
+            return state.y_eval, f_eval_info, aux_eval, descent_state, terminate
+
+        def rejected(descent_state):
+            return y, state.f_info, state.aux, descent_state, jnp.array(False)
+
+        y, f_info, aux, descent_state, terminate = filter_cond(
+            accept, accepted, rejected, state.descent_state)
+        y_descent, descent_result = self.descent.step(step_size, descent_state)
+        y_eval = (y**ω + y_descent**ω).ω
+        result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result,
+                                    search_result)
+        prev_aux = tree_where(state.first_step, aux, state.aux)
+        new_state = _GaussNewtonState(
+            first_step=jnp.array(False), y_eval=y_eval, search_state=search_state,
+            f_info=f_info, aux=aux, descent_state=descent_state, terminate=terminate,
+            result=result, num_steps=state.num_steps + 1, num_accepted_steps=num_accepted_steps,
+            num_steps_since_acceptance=num_since)
+        return y, new_state, prev_aux
+
     def step(self, fn, y, args, options, state, tags):
         st = self.st
-        solver = self
-        if st.loss != "trivial" and st.method == "lm":
-            # the step was solved on the corrected model: the gain ratio must use its
-            # predicted reduction (the true robust cost stays the acceptance measure)
-            y_diff = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
-            pred = model_reduction(st, state.descent_state, self.descent.v, y_diff,
-                                   state.f_info)
-            solver = eqx.tree_at(lambda s: s.search.pred, self, pred,
-                                 is_leaf=lambda x: x is None)
-        y_new, new_state, aux = optx.AbstractGaussNewton.step(solver, fn, y, args, options,
-                                                              state, tags)
+        y_new, new_state, aux = self._gauss_newton_step(fn, y, args, state)
         accepted = new_state.num_accepted_steps > state.num_accepted_steps
         cost_old = cost_of(state.f_info.residual)
         cost_new = cost_of(new_state.f_info.residual)
