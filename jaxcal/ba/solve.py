@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._memory import trim_heap
 from .._x64 import require_x64
 from ..camera import get_model
 from ..geometry import so3
@@ -147,6 +148,7 @@ def _run_compiled(st, gauge_free_dof, v):
         t0 = time.perf_counter()
         _COMPILED[key] = _jitted_core.lower(st, gauge_free_dof, v).compile()
         compile_s = time.perf_counter() - t0
+    trim_heap()  # the compiler's (and the layout's) freed heap, before the solve's buffers
     t0 = time.perf_counter()
     out = jax.block_until_ready(_COMPILED[key](v))
     return out, compile_s, time.perf_counter() - t0
