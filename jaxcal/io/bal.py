@@ -56,7 +56,7 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             message names the file, the line and the offending token.
         RuntimeError: JAX is not in 64-bit mode (see `jaxcal.require_x64`).
     """
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     path = Path(path)
     lines = _read_lines(path)
@@ -152,7 +152,7 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
         raise ValueError(f"read_bal(points_behind={points_behind!r}) must be 'error', 'drop' or 'keep'.")
     meta = dict(problem.meta, source=str(path))
     if points_behind != "keep":
-        p_cam = np.asarray(so3.quat_rotate(quat_wxyz[obs_image], points[obs_point])) + translation[obs_image]
+        p_cam = so3_np.quat_rotate(quat_wxyz[obs_image], points[obs_point]) + translation[obs_image]
         in_front = p_cam[:, 2] < 0.0  # BAL cameras look down -z
         n_seen = np.bincount(obs_point, minlength=n_pt)
         n_front = np.bincount(obs_point, weights=in_front, minlength=n_pt)
@@ -191,12 +191,12 @@ def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
     """
     from .._x64 import require_x64
     from ..ba.problem import BundleProblem
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     require_x64()
     cameras = np.asarray(cameras, dtype=np.float64)
     angle_axis = np.ascontiguousarray(cameras[:, 0:3])
-    quat_wxyz = np.array(so3.quat_from_axis_angle(angle_axis), dtype=np.float64)
+    quat_wxyz = so3_np.quat_from_axis_angle(angle_axis)
     return BundleProblem(
         model="BAL",
         intrinsics=np.ascontiguousarray(cameras[:, 6:9]),
@@ -214,13 +214,13 @@ def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
 def bal_arrays_from_problem(problem) -> dict:
     """The inverse of `problem_from_bal_arrays`: dict of cameras (n_img, 9), points,
     camera_index, point_index, pixels (see `write_bal` for how rotations are converted)."""
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     if problem.model != "BAL":
         raise ValueError(f"BAL files hold the 'BAL' (Snavely) camera model only, got "
                          f"model {problem.model!r}; write this problem in its own format instead.")
     quat = np.asarray(problem.quat_wxyz, dtype=np.float64)
-    angle_axis = np.array(so3.axis_angle_from_quat(quat), dtype=np.float64)
+    angle_axis = so3_np.axis_angle_from_quat(quat)
     aa0, q0 = problem.meta.get("bal_angle_axis"), problem.meta.get("bal_quat_wxyz")
     if aa0 is not None and q0 is not None and np.shape(q0) == quat.shape:
         same = np.all(np.asarray(q0) == quat, axis=1)

@@ -136,3 +136,28 @@ def test_camera_center_maps_to_the_camera_origin():
                             jnp.array([1.0, 2.0, -3.0]))
     C = camera_center(cam_from_world)
     np.testing.assert_allclose(np.asarray(cam_from_world.apply(C)), 0.0, atol=1e-12)
+
+
+def test_numpy_twins_match_scipy_and_the_jax_versions():
+    """so3_np (host-side I/O) against scipy's Rotation and so3, at 0, tiny, generic and near-pi
+    angles; quaternions compared up to sign."""
+    from jaxcal.geometry import so3_np
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(40, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    ang = np.concatenate([[0.0, 1e-12, 1e-7, 1e-5, np.pi - 1e-9, np.pi],
+                          rng.uniform(0, np.pi, 34)])
+    w = axes * ang[:, None]
+    q = so3_np.quat_from_axis_angle(w)
+    q_ref = Rotation.from_rotvec(w).as_quat(scalar_first=True)
+    sign = np.where(np.sum(q * q_ref, 1) < 0, -1.0, 1.0)[:, None]
+    np.testing.assert_allclose(q, sign * q_ref, atol=1e-14)
+    np.testing.assert_allclose(q, np.asarray(q_from_aa(w)), atol=1e-15)
+    w_back = so3_np.axis_angle_from_quat(q)
+    np.testing.assert_allclose(w_back, np.asarray(aa_from_q(q)), atol=1e-13)
+    far = ang < np.pi - 1e-6  # at pi the axis sign is arbitrary
+    np.testing.assert_allclose(w_back[far], w[far], atol=1e-12)
+    p = rng.normal(size=(40, 3))
+    np.testing.assert_allclose(so3_np.quat_rotate(q, p), Rotation.from_rotvec(w).apply(p),
+                               atol=1e-13)

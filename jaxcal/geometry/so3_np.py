@@ -1,0 +1,44 @@
+"""NumPy twins of the `so3` conversions that host-side I/O needs (same formulas, same
+conventions: Hamilton quaternions (w, x, y, z), counter-clockwise axis-angle).
+
+File readers and writers run before and after the solve, on whole arrays once; calling the
+jnp versions there eagerly dispatches and compiles one XLA kernel per operation, which cost
+~70 MB of resident memory and ~0.5 s for a 300k-observation BAL file."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .so3 import _SMALL
+
+
+def quat_from_axis_angle(omega: np.ndarray) -> np.ndarray:
+    """Unit quaternion (..., 4) (w, x, y, z) from axis-angle (..., 3) (rad)."""
+    omega = np.asarray(omega, dtype=np.float64)
+    th2 = np.sum(omega * omega, -1, keepdims=True)
+    small = th2 < _SMALL**2
+    th = np.sqrt(np.where(small, 1.0, th2))
+    s = np.where(small, 0.5 - th2 / 48, np.sin(th / 2) / th)
+    w = np.where(small, 1 - th2 / 8, np.cos(th / 2))
+    return np.concatenate([w, s * omega], -1)
+
+
+def axis_angle_from_quat(q: np.ndarray) -> np.ndarray:
+    """Axis-angle (..., 3), angle in [0, pi], from unit quaternions (..., 4) (w, x, y, z)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = np.where(q[..., :1] < 0, -q, q)  # w >= 0 -> angle in [0, pi]
+    w, v = q[..., :1], q[..., 1:]
+    s2 = np.sum(v * v, -1, keepdims=True)
+    small = s2 < _SMALL**2
+    s = np.sqrt(np.where(small, 1.0, s2))
+    with np.errstate(divide="ignore", invalid="ignore"):  # the untaken branch
+        k = np.where(small, 2.0 / w - 2.0 * s2 / (3.0 * w**3), 2.0 * np.arctan2(s, w) / s)
+    return k * v
+
+
+def quat_rotate(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Rotate points p (..., 3) by unit quaternions q (..., 4) (w, x, y, z)."""
+    q, p = np.asarray(q, dtype=np.float64), np.asarray(p, dtype=np.float64)
+    w, v = q[..., :1], q[..., 1:]
+    t = 2 * np.cross(v, p)
+    return p + w * t + np.cross(v, t)
