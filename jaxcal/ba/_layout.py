@@ -372,9 +372,10 @@ def _band_ordering(n_c, img_cols, ip_a, ip_b, always=False):
 
 
 def _track_pairs(obs_fp, n_fp, obs_img):
-    """Pairs (a, b) of observations of the same free point with image(a) <= image(b)
-    (both orders when the images are equal), sorted by image pair; plus the unique image
-    pairs: returns pair_a, pair_b, pair_ip (index into the image pairs), ip_a, ip_b."""
+    """Pairs (a, b), a != b, of observations of the same free point with image(a) <=
+    image(b) (both orders when the images are equal), sorted by image pair; plus the unique
+    image pairs: returns pair_a, pair_b, pair_ip (index into the image pairs), ip_a, ip_b.
+    The self terms (a, a) are summed per observation instead (`_schur.schur_matrix`)."""
     ok = np.flatnonzero(obs_fp < n_fp)
     order = ok[np.argsort(obs_fp[ok], kind="stable")]
     pts = obs_fp[order]
@@ -389,8 +390,10 @@ def _track_pairs(obs_fp, n_fp, obs_img):
     L = count[seg]
     a = order[start[seg] + within // L]
     b = order[start[seg] + within % L]
-    keep = obs_img[a] <= obs_img[b]
+    keep = (obs_img[a] <= obs_img[b]) & (a != b)
     a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return z, z, z, z, z
     o = np.lexsort((obs_img[b], obs_img[a]))
     a, b = a[o], b[o]
     key = obs_img[a].astype(np.int64) * (int(obs_img.max()) + 1) + obs_img[b]

@@ -350,13 +350,23 @@ def schur_matrix(st: Static, blocks, v, lam, Vinv, band=False):
         Za, Wb = Z[a], W[b]
         return sum(Za[:, :, None, j] * Wb[:, None, :, j] for j in range(3))
 
-    Bip = scan_segment_sum(pair_block, (v["pair_a"], v["pair_b"]), v["pair_ip"], st.n_ip,
-                           chunk=PAIR_CHUNK, sorted_=True)
+    def self_block(i):
+        Zi, Wi = Z[i], W[i]
+        return sum(Zi[:, :, None, j] * Wi[:, None, :, j] for j in range(3))
+
+    # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
+    D_img = blocks["U_img"] - scan_segment_sum(self_block, (jnp.arange(st.n_obs),),
+                                               v["obs_img"], st.n_img)
     ic = v["img_cols"]
-    ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
-    off = (v["ip_a"] != v["ip_b"])[:, None, None]
-    vals = jnp.concatenate([blocks["U_img"], -Bip, -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)])
-    rows, cols = jnp.concatenate([ic, ca, cb]), jnp.concatenate([ic, cb, ca])
+    if st.n_ip:
+        Bip = scan_segment_sum(pair_block, (v["pair_a"], v["pair_b"]), v["pair_ip"], st.n_ip,
+                               chunk=PAIR_CHUNK, sorted_=True)
+        ca, cb = ic[v["ip_a"]], ic[v["ip_b"]]
+        off = (v["ip_a"] != v["ip_b"])[:, None, None]  # same-image pairs hold both orders
+        vals = jnp.concatenate([D_img, -Bip, -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)])
+        rows, cols = jnp.concatenate([ic, ca, cb]), jnp.concatenate([ic, cb, ca])
+    else:
+        vals, rows, cols = D_img, ic, ic
     if band:
         return _band_blocks(st, blocks, v, lam, vals, rows, cols)
     S = _scatter_blocks(st, vals, rows, cols)
