@@ -326,6 +326,9 @@ def add_ratios(rows: list[dict]) -> None:
         r["final_cost_rel_vs_ceres"] = (r["final_cost"] - c["final_cost"]) / c["final_cost"]
         r["solve_time_ratio_vs_ceres"] = _ratio(r["solve_s"], c["solve_s"])
         r["peak_rss_ratio_vs_ceres"] = _ratio(r["peak_rss_mb"], c["peak_rss_mb"])
+        if r.get("peak_rss_mb_cached_compile") is not None:
+            r["peak_rss_cached_compile_ratio_vs_ceres"] = _ratio(r["peak_rss_mb_cached_compile"],
+                                                                 c["peak_rss_mb"])
 
 
 def _compile(r) -> str:
@@ -337,19 +340,20 @@ def _compile(r) -> str:
 
 def markdown_table(rows: list[dict]) -> str:
     head = ("| problem (cams / pts / obs) | solver | final cost | vs Ceres (rel) | iters | compile s (cached) "
-            "| solve s | solve / Ceres | peak RSS MB | RSS / Ceres | termination |")
-    lines = [head, "|" + "---|" * 11]
+            "| solve s | solve / Ceres | peak RSS MB | RSS / Ceres | RSS cached compile / Ceres | termination |")
+    lines = [head, "|" + "---|" * 12]
     f = lambda v, fmt: "—" if v is None else format(v, fmt)  # noqa: E731
     for r in rows:
         size = f"{r['problem']} ({r['num_cameras']} / {r['num_points']} / {r['num_observations']})"
         if r["status"] != "ok":
             why = f"timeout > {r['timeout_s']:.0f} s" if r["status"] == "timeout" else "error"
-            lines.append(f"| {size} | {r['solver']} | {why} |" + " |" * 9)
+            lines.append(f"| {size} | {r['solver']} | {why} |" + " |" * 10)
             continue
         lines.append(f"| {size} | {r['solver']} | {r['final_cost']:.8g} | {f(r.get('final_cost_rel_vs_ceres'), '+.1e')} "
                      f"| {r['iterations']} | {_compile(r)} | {r['solve_s']:.2f} "
                      f"| {f(r.get('solve_time_ratio_vs_ceres'), '.2f')} | {r['peak_rss_mb']:.0f} "
-                     f"| {f(r.get('peak_rss_ratio_vs_ceres'), '.2f')} | {r['termination']} |")
+                     f"| {f(r.get('peak_rss_ratio_vs_ceres'), '.2f')} "
+                     f"| {f(r.get('peak_rss_cached_compile_ratio_vs_ceres'), '.2f')} | {r['termination']} |")
     return "\n".join(lines)
 
 
@@ -386,6 +390,8 @@ def main(argv=None) -> int:
                     if r2["status"] == "ok":
                         r["compile_s_cached"] = r2["compile_s"]
                         r["solve_s_second_process"] = r2["solve_s"]
+                        # the same solve without the XLA compiler's transient memory
+                        r["peak_rss_mb_cached_compile"] = r2["peak_rss_mb"]
                 r.update(problem=name, solver=solver, **info)
                 if r["status"] != "ok":
                     print(f"[bal] {name}: {solver} {r['status']}: {r.get('stderr_tail', '')}", file=sys.stderr)
@@ -399,7 +405,8 @@ def main(argv=None) -> int:
             "host": platform.node(), "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "loadavg_start": os.getloadavg(), "ftol": FTOL, "max_iterations": MAX_ITERATIONS,
             "units": {"final_cost": "px^2 (0.5 sum r^2, recomputed by one numpy Snavely projection)",
-                      "solve_s": "s, lower is better", "compile_s": "s", "peak_rss_mb": "MiB (VmHWM of the solver process: data, imports and solve)"}}
+                      "solve_s": "s, lower is better", "compile_s": "s", "peak_rss_mb": "MiB (VmHWM of the solver process: data, imports and solve)",
+                      "peak_rss_mb_cached_compile": "MiB (VmHWM of a second jaxcal process whose compile hits the persistent cache)"}}
     out = RESULTS / f"bal-{label}.json"
     out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2, default=str) + "\n")
     print(table)

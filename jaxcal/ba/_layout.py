@@ -19,7 +19,7 @@ from .config import Gauge, Refine, SolveOptions
 # unknowns (synthetic-250), Cholesky 196 s at 9000 (synthetic-1000, 4.4 GB peak): PCG only
 # pays where the dense matrix (8 n^2 bytes, 1.15 GB at 12000) stops fitting comfortably.
 AUTO_CHOLESKY_MAX = 12000
-PAIR_CHUNK = 2048  # track pairs per scan step of the dense Schur assembly (fits in cache)
+PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (measured: 512 is ~10 % faster than 2048)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -90,7 +90,7 @@ def _btv(A, e):
     return jnp.sum(A * e[:, :, None], axis=1)
 
 
-def scan_segment_sum(fn, idx, seg, num_segments, chunk=2048, sorted_=False):
+def scan_segment_sum(fn, idx, seg, num_segments, chunk=512, sorted_=False):
     """sum_k fn(idx[k]) into segments seg[k], in cache-sized chunks (lax.scan), so the
     per-item blocks are never materialised all at once. idx: tuple of int arrays (gathered by
     fn), seg: int array; padded in-graph to whole chunks with a dump segment."""
@@ -294,6 +294,29 @@ def model_reduction(st: Static, blocks, v, y_diff):
             cross = jnp.sum(dc_ext[v["obs_cols"]] * _bmv(blocks["W"], dp_ext[v["obs_fp"]]))
             quad = quad + 2.0 * cross
         pred = pred + jnp.sum(blocks["gp"] * dp) + 0.5 * quad
+    return pred
+
+
+def damped_model_reduction(st: Static, blocks, y_diff, lam):
+    """`model_reduction` for a step that solves the damped system (H + lam D) d = -g exactly
+    (the Cholesky paths): then d^T H d = -g^T d - lam d^T D d, so the predicted change is
+    (g^T d - lam d^T D d) / 2, from the step alone (O(unknowns), not O(observations)).
+    D is the Marquardt diagonal of `schur_step`; held columns and points have d = 0."""
+    dtype = blocks["gc"].dtype
+    pred = jnp.zeros((), dtype)
+    if st.n_c:
+        parts = []
+        if st.n_fi:
+            parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
+        if st.n_fc and st.k:
+            parts.append(y_diff["intr"].reshape(-1))
+        dc = jnp.concatenate(parts) * blocks["cmask"]
+        Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
+        pred = pred + 0.5 * (blocks["gc"] @ dc - lam * jnp.sum(Dc * dc * dc))
+    if st.n_fp:
+        dp = jnp.where(blocks["active"][:, None], y_diff["pts"], 0.0)
+        Dp = jnp.clip(jnp.einsum("pii->pi", blocks["V"]), MIN_DIAGONAL, MAX_DIAGONAL)
+        pred = pred + 0.5 * (jnp.sum(blocks["gp"] * dp) - lam * jnp.sum(Dp * dp * dp))
     return pred
 
 
@@ -709,7 +732,12 @@ class SchurLM(optx.AbstractGaussNewton):
         search = self.search
         if isinstance(search, CeresTrustRegion):
             y_diff = (state.y_eval**ω - y**ω).ω
-            pred = model_reduction(self.st, state.descent_state, self.descent.v, y_diff)
+            if self.st.linear_solver == "cholesky":
+                # the trial was solved exactly with the damping of the current step size
+                lam = 1.0 / (self.st.initial_radius * state.search_state[0])
+                pred = damped_model_reduction(self.st, state.descent_state, y_diff, lam)
+            else:  # inexact PCG step: evaluate the model itself
+                pred = model_reduction(self.st, state.descent_state, self.descent.v, y_diff)
             search = eqx.tree_at(lambda s: s.pred, search, pred, is_leaf=lambda x: x is None)
         step_size, accept, search_result, search_state = search.step(
             state.first_step, y, state.y_eval, state.f_info, f_eval_info, state.search_state)

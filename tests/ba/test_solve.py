@@ -176,6 +176,33 @@ def test_schur_step_equals_dense_normal_equation_step(block, linear_solver):
     assert np.linalg.norm(step[mask] - ref) <= 1e-9 * np.linalg.norm(ref)
 
 
+def test_predicted_reduction_equals_the_dense_linear_model(block):
+    """The trust region's predicted cost change from the blocks (`model_reduction`) and from
+    the exact damped solve (`damped_model_reduction`, the Cholesky paths) both equal
+    0.5 (|r + J d|^2 - |r|^2) with the dense Jacobian."""
+    truth, start = block
+    opts = ba.SolveOptions(linear_solver="cholesky")
+    lay, v, y0, x0, unravel, r, J = _dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(),
+                                           opts)
+    st = lay.static
+    lam = 1e-3
+
+    @jax.jit
+    def preds(v, lam):
+        b = _schur.normal_blocks(st, y0, v, v["pose_mask"])
+        dc, dp = _schur.schur_step(st, b, v, lam)
+        d = _schur.split_step(st, dc, dp)
+        return (ravel_pytree(d)[0], _schur.model_reduction(st, b, v, d),
+                _schur.damped_model_reduction(st, b, d, lam))
+
+    step, p_blocks, p_damped = (np.asarray(a) for a in preds(v, lam))
+    res = np.asarray(r(x0))
+    ref = 0.5 * (np.sum((res + np.asarray(J(x0)) @ step) ** 2) - np.sum(res ** 2))
+    assert ref < 0
+    np.testing.assert_allclose(p_blocks, ref, rtol=1e-9)
+    np.testing.assert_allclose(p_damped, ref, rtol=1e-9)
+
+
 def test_fixed_parameters_come_back_bitwise_unchanged(block):
     truth, start = block
     refine = ba.Refine(intrinsics=("f", "k1"), fixed_images=(2,), fixed_points=(0, 7))
