@@ -81,12 +81,20 @@ def _btb(A, B):
 
 
 def _bmv(A, x):
-    """einsum('nri,ni->nr')."""
-    return jnp.sum(A * x[:, None, :], axis=2)
+    """einsum('nri,ni->nr'), unrolled: XLA CPU's reduce over a small inner axis is ~2x
+    slower (measured at 1.5M observations: 86 -> 52 ms)."""
+    return sum(A[:, :, i] * x[:, None, i] for i in range(A.shape[2]))
 
 
 def _btv(A, e):
-    """einsum('nri,nr->ni')."""
+    """einsum('nri,nr->ni'), unrolled (117 -> 60 ms at 1.5M observations)."""
+    return sum(A[:, r, :] * e[:, r, None] for r in range(A.shape[1]))
+
+
+def _btv_reduce(A, e):
+    """einsum('nri,nr->ni') as a reduction: for freshly computed A (the Jacobian kernel's
+    output), where the unrolled form lets XLA fuse, and so recompute, the kernel into every
+    consumer (normal_blocks +95 ms at 1.5M observations)."""
     return jnp.sum(A * e[:, :, None], axis=1)
 
 
@@ -203,9 +211,9 @@ def normal_blocks(st: Static, y, v, pose_mask):
                                v["obs_pixels"], v["obs_weight"])
     Jc = Jc * cmask_ext[v["obs_cols"]][:, None, :]
     Jp = Jp * active_ext[ofp][:, None, None].astype(dtype)
-    gc = _to_flat(st, v, _btv(Jc, e))
+    gc = _to_flat(st, v, _btv_reduce(Jc, e))
     diag_c = _to_flat(st, v, jnp.sum(Jc * Jc, axis=1))
-    gp = _segsum(_btv(Jp, e), ofp, n_fp)
+    gp = _segsum(_btv_reduce(Jp, e), ofp, n_fp)
     V = _segsum(_btb(Jp, Jp), ofp, n_fp)
 
     def gram(i):
