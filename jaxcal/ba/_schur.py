@@ -1,10 +1,12 @@
 """The structure-exploiting optimistix solve: Schur-complement descent, Ceres-like trust region.
 
-`SchurLM` is an `optx.AbstractGaussNewton`: optimistix keeps the loop, linearisation,
-accept/reject bookkeeping and RESULTS; our `SchurDescent` builds the block normal equations
+`SchurLM` is an `optx.AbstractGaussNewton`: optimistix keeps the loop, accept/reject
+bookkeeping, termination and RESULTS; our `SchurDescent` builds the block normal equations
 once per accepted step (`query`) and solves the damped reduced camera system for every trial
-(`step`). Pinned to optimistix 0.1.0: `SchurLM` re-implements `AbstractGaussNewton.step`
-(without its linearisation) on the private `_GaussNewtonState`.
+(`step`); the trust region's predicted reduction comes from those blocks, so optimistix's
+linearisation of the residuals is never formed. Pinned to optimistix 0.1.0: `SchurLM`
+re-implements `AbstractGaussNewton.step` (without `jax.linearize`) on the private
+`_GaussNewtonState`.
 
 Unknowns (a dict y with only the non-empty leaves):
   intr (n_fc, k)   free intrinsic columns of the free groups
@@ -184,8 +186,11 @@ def cost_of(r):
 
 
 def normal_blocks(st: Static, y, v, pose_mask):
-    """Block normal equations at y (undamped): per-observation Jacobians, point blocks,
-    gradients, the camera diagonal and (Cholesky) the dense camera-camera block U."""
+    """Block normal equations at y (undamped), as a dict: W = Jc^T Jp per observation
+    (N, m, 3), U_img = sum Jc^T Jc per image (n_img, m, m), point blocks V (n_fp, 3, 3),
+    gradients gc (n_c,) and gp (n_fp, 3), the camera diagonal diag_c, prior blocks Hpos /
+    Hintr, the camera mask cmask, the estimable-point flags `active` and gmax = |g|_inf.
+    The per-observation Jacobians themselves are not returned (nor kept in the loop)."""
     model = get_model(st.model)
     dtype = v["translation"].dtype
     intr, R, t, X = unpack(st, y, v)
