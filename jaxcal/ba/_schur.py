@@ -275,6 +275,17 @@ def normal_blocks(st: Static, y, v, pose_mask):
     return blocks
 
 
+def _flat_camera_step(st: Static, y_diff):
+    """The camera-side part of a y-shaped step as the flat (n_c,) vector (`split_step`'s
+    inverse)."""
+    parts = []
+    if st.n_fi:
+        parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
+    if st.n_fc and st.k:
+        parts.append(y_diff["intr"].reshape(-1))
+    return jnp.concatenate(parts)
+
+
 def model_reduction(st: Static, blocks, v, y_diff):
     """Predicted cost change g^T d + d^T H d / 2 of the step y_diff under the (undamped)
     block normal equations the step was solved on: H = J^T J with the corrected (robust)
@@ -283,12 +294,7 @@ def model_reduction(st: Static, blocks, v, y_diff):
     dtype = v["translation"].dtype
     pred = jnp.zeros((), dtype)
     if st.n_c:
-        parts = []
-        if st.n_fi:
-            parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
-        if st.n_fc and st.k:
-            parts.append(y_diff["intr"].reshape(-1))
-        dc = jnp.concatenate(parts) * blocks["cmask"]
+        dc = _flat_camera_step(st, y_diff) * blocks["cmask"]
         dc_ext = jnp.concatenate([dc, jnp.zeros(1, dtype)])
         dci = dc_ext[v["img_cols"]]  # (n_img, m)
         quad = jnp.sum(dci * jnp.einsum("nij,nj->ni", blocks["U_img"], dci))
@@ -318,12 +324,7 @@ def damped_model_reduction(st: Static, blocks, y_diff, lam):
     dtype = blocks["gc"].dtype
     pred = jnp.zeros((), dtype)
     if st.n_c:
-        parts = []
-        if st.n_fi:
-            parts.append(jnp.concatenate([y_diff["rot"], y_diff["trans"]], 1).reshape(-1))
-        if st.n_fc and st.k:
-            parts.append(y_diff["intr"].reshape(-1))
-        dc = jnp.concatenate(parts) * blocks["cmask"]
+        dc = _flat_camera_step(st, y_diff) * blocks["cmask"]
         Dc = jnp.clip(blocks["diag_c"], MIN_DIAGONAL, MAX_DIAGONAL)
         pred = pred + 0.5 * (blocks["gc"] @ dc - lam * jnp.sum(Dc * dc * dc))
     if st.n_fp:
