@@ -53,6 +53,8 @@ def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3) 
 def run_ceres(model_dir: Path, repeats: int) -> dict:
     import pycolmap
 
+    from jaxcal.commands.colmap_check import colmap_ba_config
+
     runs = []
     for _ in range(repeats):
         rec = pycolmap.Reconstruction(str(model_dir))
@@ -63,10 +65,7 @@ def run_ceres(model_dir: Path, repeats: int) -> dict:
         so.function_tolerance, so.gradient_tolerance, so.parameter_tolerance = FTOL, 1e-10, 1e-8
         so.max_num_iterations = MAX_ITERATIONS
         so.num_threads = 2
-        cfg = pycolmap.BundleAdjustmentConfig()
-        for i in sorted(i for i, im in rec.images.items() if im.has_pose):
-            cfg.add_image(i)
-        cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+        cfg = colmap_ba_config(rec)
         t0 = time.perf_counter()
         adjuster = pycolmap.create_default_ceres_bundle_adjuster(o, cfg, rec)
         cs = adjuster.solve().ceres_summary

@@ -106,6 +106,18 @@ def colmap_gauge_images(rec) -> tuple[int, int, int]:
     raise ValueError("COLMAP gauge: no second image with a non-zero baseline to the first.")
 
 
+def colmap_ba_config(rec):
+    """pycolmap BundleAdjustmentConfig: every posed image, gauge TWO_CAMS_FROM_WORLD (the
+    datum the cross-check compares in)."""
+    import pycolmap
+
+    cfg = pycolmap.BundleAdjustmentConfig()
+    for i in sorted(i for i, im in rec.images.items() if im.has_pose):
+        cfg.add_image(i)
+    cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    return cfg
+
+
 def run_colmap(rec, *, loss: str, loss_scale: float, max_steps: int, covariance: bool):
     """pycolmap BA (Ceres) with explicit options; returns (summary, time_s, covariance or None,
     cov_time_s). `rec` is adjusted in place."""
@@ -125,10 +137,7 @@ def run_colmap(rec, *, loss: str, loss_scale: float, max_steps: int, covariance:
     so.gradient_tolerance = 1e-14
     so.parameter_tolerance = 0.0
     so.max_num_iterations = int(max_steps)
-    cfg = pycolmap.BundleAdjustmentConfig()
-    for i in sorted(i for i, im in rec.images.items() if im.has_pose):
-        cfg.add_image(i)
-    cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    cfg = colmap_ba_config(rec)
     t0 = time.perf_counter()
     adjuster = pycolmap.create_default_ceres_bundle_adjuster(o, cfg, rec)
     summary = adjuster.solve()
