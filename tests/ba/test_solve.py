@@ -145,24 +145,31 @@ def test_gauss_newton_reaches_the_same_minimum_as_lm(block, lm_result):
     assert np.all(np.abs(gn.problem.intrinsics[0] - lm_result.problem.intrinsics[0]) < 0.02 * sig)
 
 
-@pytest.mark.parametrize("linear_solver", ["cholesky", "pcg"])
-def test_schur_step_equals_dense_normal_equation_step(block, linear_solver):
-    truth, start = block
-    opts = ba.SolveOptions(linear_solver=linear_solver, pcg_eta=1e-14, pcg_max_iterations=400)
+def _damped_trial(start, opts, lam):
+    """One damped Schur step from the start (gauge first_pose_and_scale), its two predicted
+    reductions, and the dense references: (lay, step, pred_blocks, pred_damped, r0, J0)."""
     lay, v, y0, x0, unravel, r, J = _dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(),
                                            opts)
     st = lay.static
-    lam = 1e-3
 
     @jax.jit
-    def schur(v, lam):
+    def trial(v, lam):
         b = _schur.normal_blocks(st, y0, v, v["pose_mask"])
-        dc, dp = _schur.schur_step(st, b, v, lam)
-        return ravel_pytree(_schur.split_step(st, dc, dp))[0]
+        d = _schur.split_step(st, *_schur.schur_step(st, b, v, lam))
+        return (ravel_pytree(d)[0], _schur.model_reduction(st, b, v, d),
+                _schur.damped_model_reduction(st, b, d, lam))
 
-    step = np.asarray(schur(v, lam))
-    Jd = np.asarray(J(x0))
-    res = np.asarray(r(x0))
+    step, p_blocks, p_damped = (np.asarray(a) for a in trial(v, lam))
+    return lay, step, p_blocks, p_damped, np.asarray(r(x0)), np.asarray(J(x0))
+
+
+@pytest.mark.parametrize("linear_solver", ["cholesky", "pcg"])
+def test_schur_step_equals_dense_normal_equation_step(block, linear_solver):
+    truth, start = block
+    lam = 1e-3
+    opts = ba.SolveOptions(linear_solver=linear_solver, pcg_eta=1e-14, pcg_max_iterations=400)
+    lay, step, _, _, res, Jd = _damped_trial(start, opts, lam)
+    st = lay.static
     # held gauge columns (first pose, one translation of the scale image) are zero
     mask = np.asarray(ravel_pytree(_schur.split_step(
         st, jnp.concatenate([jnp.asarray(lay.pose_mask).reshape(-1), jnp.ones(st.k * st.n_fc)]),
@@ -181,23 +188,9 @@ def test_predicted_reduction_equals_the_dense_linear_model(block):
     the exact damped solve (`damped_model_reduction`, the Cholesky paths) both equal
     0.5 (|r + J d|^2 - |r|^2) with the dense Jacobian."""
     truth, start = block
-    opts = ba.SolveOptions(linear_solver="cholesky")
-    lay, v, y0, x0, unravel, r, J = _dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(),
-                                           opts)
-    st = lay.static
-    lam = 1e-3
-
-    @jax.jit
-    def preds(v, lam):
-        b = _schur.normal_blocks(st, y0, v, v["pose_mask"])
-        dc, dp = _schur.schur_step(st, b, v, lam)
-        d = _schur.split_step(st, dc, dp)
-        return (ravel_pytree(d)[0], _schur.model_reduction(st, b, v, d),
-                _schur.damped_model_reduction(st, b, d, lam))
-
-    step, p_blocks, p_damped = (np.asarray(a) for a in preds(v, lam))
-    res = np.asarray(r(x0))
-    ref = 0.5 * (np.sum((res + np.asarray(J(x0)) @ step) ** 2) - np.sum(res ** 2))
+    _, step, p_blocks, p_damped, res, Jd = _damped_trial(
+        start, ba.SolveOptions(linear_solver="cholesky"), 1e-3)
+    ref = 0.5 * (np.sum((res + Jd @ step) ** 2) - np.sum(res ** 2))
     assert ref < 0
     np.testing.assert_allclose(p_blocks, ref, rtol=1e-9)
     np.testing.assert_allclose(p_damped, ref, rtol=1e-9)
