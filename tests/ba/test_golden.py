@@ -1,0 +1,45 @@
+"""The BA core reproduces the golden results recorded before its v2 refactor
+(tests/reference/ba_golden.json, made by tests/reference/make_ba_golden.py through the public
+`ba.solve`): final cost, every parameter and the posterior sigmas agree to 1e-9 relative."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import jaxcal.ba as ba
+from tests.reference.make_ba_golden import cases, record
+
+GOLDEN = json.loads((Path(__file__).parents[1] / "reference" / "ba_golden.json").read_text())
+CASES = cases()
+RTOL = 1e-9
+
+
+def _close(got, want, what):
+    got, want = np.asarray(got, float), np.asarray(want, float)
+    scale = max(float(np.max(np.abs(want))), 1e-300)
+    err = float(np.max(np.abs(got - want))) / scale
+    assert err <= RTOL, f"{what}: max relative difference {err:.2e} > {RTOL:.0e}"
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN["cases"]))
+def test_core_reproduces_the_pre_refactor_golden_result(name):
+    problem, refine, gauge, options = CASES[name]
+    res = ba.solve(problem, refine=refine, gauge=gauge, options=options, throw=False)
+    got, want = record(res), GOLDEN["cases"][name]
+    assert got["termination"] == want["termination"]
+    assert got["num_outliers_rejected"] == want["num_outliers_rejected"]
+    for key in ("final_cost", "initial_cost", "intrinsics", "translation", "points"):
+        _close(got[key], want[key], f"{name}.{key}")
+    # quaternions up to sign
+    q, q0 = np.asarray(got["quat_wxyz"]), np.asarray(want["quat_wxyz"])
+    q = q * np.sign(np.sum(q * q0, axis=1, keepdims=True))
+    _close(q, q0, f"{name}.quat_wxyz")
+    if want.get("sigma0") is not None:
+        _close(got["sigma0"], want["sigma0"], f"{name}.sigma0")
+    if "intrinsics_sigma" in want:
+        _close(np.concatenate(got["intrinsics_sigma"]), np.concatenate(want["intrinsics_sigma"]),
+               f"{name}.intrinsics_sigma")
