@@ -1,15 +1,44 @@
-"""Self-calibrating bundle adjustment (problem data, options, the optimistix Schur solve).
+"""Self-calibrating bundle adjustment: problem -> plan -> solve.
 
+    plan = ba.analyze(problem, refine, gauge, options)          # host, once (optional)
     result = ba.solve(problem, refine=ba.Refine(...), gauge=ba.Gauge.controlled(),
                       options=ba.SolveOptions(...), throw=True)
-    core = ba.make_core(problem, refine, gauge, options); out = jax.vmap(core, ...)(values)
+    core = ba.make_core(problem, refine, gauge, options); out = jax.vmap(core, ...)(data)
 
-The solve is `optx.least_squares` with `SchurLM` (an `optx.AbstractGaussNewton` whose
-`SchurDescent` eliminates the 3x3 point blocks; dense Cholesky or Schur-Jacobi PCG on the
-reduced camera system) and Ceres's trust-region schedule and stopping rules.
+Modules: problem (BundleProblem), config (Refine, Gauge, SolveOptions), plan (analyze,
+Structure, Plan), gauge (datum analysis), data (ProblemData, Unknowns), terms (AbstractTerm
+and the reprojection / GCP / camera-position / intrinsic terms), normal (block normal
+equations), linear (the reduced camera system as a lineax operator and its solvers), lm (the
+optimistix solver and Termination), adjustment (solve, make_core), result (Summary, BundleResult).
+
+The solver modules import optimistix and build the compiled solve; they load on first use of
+one of their names, so `from jaxcal.ba.problem import BundleProblem` (what `io` does) stays
+light.
 """
 
+from .config import Gauge as Gauge, Refine as Refine, SolveOptions as SolveOptions
 from .problem import BundleProblem as BundleProblem
-from .config import Refine as Refine, Gauge as Gauge, SolveOptions as SolveOptions
-from .solve import solve as solve, make_core as make_core, Core as Core
-from .solve import BundleResult as BundleResult, Summary as Summary, SolveError as SolveError
+
+_LAZY = {
+    "solve": "adjustment", "make_core": "adjustment", "Core": "adjustment",
+    "problem_data": "adjustment",
+    "num_compiled": "adjustment",
+    "BundleResult": "result", "Summary": "result", "SolveError": "result",
+    "Termination": "lm", "SchurLevenbergMarquardt": "lm",
+    "analyze": "plan", "Plan": "plan", "Structure": "plan",
+    "AbstractTerm": "terms", "TermBlocks": "terms", "ReprojectionTerm": "terms",
+    "PointPrior": "terms", "CameraPositionPrior": "terms", "IntrinsicPrior": "terms",
+    "ReducedCameraSystem": "linear", "BandedCholesky": "linear", "SchurJacobiPCG": "linear",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

@@ -10,8 +10,8 @@ import dataclasses
 from typing import Literal
 
 LOSSES = ("trivial", "huber", "cauchy", "soft_l1")
-METHODS = ("lm", "gn", "dogleg")
-LINEAR_SOLVERS = ("auto", "cholesky", "pcg")
+METHODS = ("lm", "gn")
+LINEAR_SOLVERS = ("auto", "cholesky", "dense_cholesky", "banded_cholesky", "pcg")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,26 +84,29 @@ class Gauge:
 class SolveOptions:
     """Solver settings (Ceres-like defaults).
 
-    method: "lm" (Levenberg-Marquardt, Marquardt diagonal damping), "gn", "dogleg".
+    method: "lm" (Levenberg-Marquardt, Marquardt diagonal damping) or "gn" (Gauss-Newton).
     loss / loss_scale_px: robust loss on the reprojection error (in sigma-scaled pixels).
     max_steps: maximum iterations. ftol: stop when |d cost| / cost < ftol on an accepted step.
     xtol, gtol: step-size and gradient tolerances (Ceres parameter_tolerance, gradient_tolerance).
-    linear_solver: reduced camera system by "cholesky" (dense), "pcg" (Schur-Jacobi PCG),
-        or "auto" (Cholesky up to a size threshold).
+    linear_solver: how the reduced camera system is solved (jaxcal.ba.linear):
+        "dense_cholesky" (lineax Cholesky), "banded_cholesky" (block-tridiagonal in reverse
+        Cuthill-McKee order), "pcg" (Schur-Jacobi PCG), "cholesky" (banded where the camera
+        graph's band makes that clearly cheaper, else dense) or "auto" ("cholesky" up to
+        12000 camera-side unknowns, else "pcg"; thresholds measured in benchmarks/bal.py).
     outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.
     verbose: print one line per iteration (cost, step norm, lambda).
     """
 
-    method: Literal["lm", "gn", "dogleg"] = "lm"
+    method: Literal["lm", "gn"] = "lm"
     loss: Literal["trivial", "huber", "cauchy", "soft_l1"] = "trivial"
     loss_scale_px: float = 1.0
     max_steps: int = 100
     ftol: float = 1e-6
     xtol: float = 1e-8
     gtol: float = 1e-10
-    linear_solver: Literal["auto", "cholesky", "pcg"] = "auto"
+    linear_solver: Literal["auto", "cholesky", "dense_cholesky", "banded_cholesky", "pcg"] = "auto"
     outlier_sigma: float = 0.0
     outlier_rounds: int = 0
     covariance: bool = True

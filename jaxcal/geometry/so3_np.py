@@ -42,3 +42,13 @@ def quat_rotate(q: np.ndarray, p: np.ndarray) -> np.ndarray:
     w, v = q[..., :1], q[..., 1:]
     t = 2 * np.cross(v, p)
     return p + w * t + np.cross(v, t)
+
+
+def matrix_from_quat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of unit Hamilton quaternions q (n, 4) wxyz."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
