@@ -1,0 +1,375 @@
+"""The reduced camera system S dc = b and its lineax solvers.
+
+After the 3x3 point blocks are eliminated, the damped normal equations leave
+S = U + lam D_c - W V^-1 W^T (+ camera-side prior blocks, + 1 on held columns), n_c x n_c.
+`ReducedCameraSystem` is that S as a `lineax.AbstractLinearOperator` (symmetric positive
+definite): `mv` is the implicit product (two gathers and segment sums over observations, S is
+never formed), `as_matrix` the dense assembly, `band_blocks` its block-tridiagonal storage and
+`block_jacobi` the Schur-Jacobi preconditioner blocks. Three solvers take it:
+
+* `lx.Cholesky()`: dense (lineax's own; Ceres DENSE_SCHUR), up to a few thousand unknowns;
+* `BandedCholesky`: block-tridiagonal Cholesky in reverse Cuthill-McKee order, for sequential
+  blocks whose camera graph is banded (n bs^2 instead of n^3 / 3);
+* `SchurJacobiPCG`: preconditioned CG with Ceres's Nash-Sofer forcing (ITERATIVE_SCHUR +
+  SCHUR_JACOBI), O(observations) memory.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+from jaxtyping import Array, Float
+
+from . import _kernels as K
+from .data import ProblemData
+from .normal import NormalBlocks, to_flat
+from .plan import PAIR_CHUNK, Structure
+
+PCG_DEBUG = False
+
+
+class ReducedCameraSystem(lx.AbstractLinearOperator):
+    """S = U + lam D_c - W V_lam^-1 W^T + priors + (1 - cmask) I (see module docstring)."""
+
+    blocks: NormalBlocks
+    Vinv: Float[Array, "n_pt 3 3"]  # (V + lam D_p)^-1
+    lam: Float[Array, ""]
+    data: ProblemData
+    st: Structure = eqx.field(static=True)
+
+    @property
+    def diag_extra(self):
+        return self.lam * self.blocks.Dc + (1.0 - self.blocks.cmask)
+
+    def mv(self, x):
+        st, b, idx = self.st, self.blocks, self.data.index
+        xe = K.ext(x)
+        xi = xe[idx.img_cols]  # (n_img, m)
+        out = K.segsum(jnp.einsum("nij,nj->ni", b.U_img, xi).reshape(-1),
+                       idx.img_cols.reshape(-1), st.n_c)
+        z = K.segsum(K.btv(b.W, xe[idx.obs_cols]), idx.obs_pt, st.n_pt)
+        qz = jnp.einsum("pij,pj->pi", self.Vinv, z)
+        out = out - to_flat(st, self.data, K.bmv(b.W, qz[idx.obs_pt]))
+        out = out + self.diag_extra * x
+        for cb in b.camera_terms:
+            hx = jnp.einsum("nij,nj->ni", cb.H, xe[cb.cols])
+            out = out + K.segsum(hx.reshape(-1), cb.cols.reshape(-1), st.n_c)
+        return out
+
+    def _entries(self):
+        """S as (values (n, a, a), rows (n, a), cols (n, a)) block lists: per image its own
+        blocks, per image pair the coupling (camera-pair-level assembly: per track pair the
+        block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum), and the
+        camera-side prior blocks; the damped diagonal is added by the callers."""
+        st, b, idx = self.st, self.blocks, self.data.index
+        Z = K.bmm(b.W, self.Vinv[idx.obs_pt])
+
+        def pair_block(a, c):
+            return K.outer_sum3(Z[a], b.W[c])
+
+        def self_block(i):
+            return K.outer_sum3(Z[i], b.W[i])
+
+        # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
+        D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
+                                             st.n_img)
+        ic = idx.img_cols
+        vals, rows, cols = [D_img], [ic], [ic]
+        if st.n_ip:
+            Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b), idx.pair_ip, st.n_ip,
+                                     chunk=PAIR_CHUNK, sorted_=True)
+            ca, cb_ = ic[idx.ip_a], ic[idx.ip_b]
+            off = (idx.ip_a != idx.ip_b)[:, None, None]  # same-image pairs hold both orders
+            vals += [-Bip, -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)]
+            rows += [ca, cb_]
+            cols += [cb_, ca]
+        out = [(jnp.concatenate(vals), jnp.concatenate(rows), jnp.concatenate(cols))]
+        for t in b.camera_terms:
+            out.append((t.H, t.cols, t.cols))
+        return out
+
+    def as_matrix(self):
+        n = self.st.n_c + 1
+        S = jnp.zeros(n * n, self.lam.dtype)
+        for vals, rows, cols in self._entries():
+            idx = (rows[:, :, None] * n + cols[:, None, :]).reshape(-1)
+            S = S + jax.ops.segment_sum(vals.reshape(-1), idx, num_segments=n * n)
+        S = S.reshape(n, n)[:-1, :-1]
+        return S + jnp.diag(self.diag_extra)
+
+    def band_blocks(self):
+        """S's blocks in block-tridiagonal storage in the order perm = index.band_perm:
+        D (nb, bs, bs) diagonal blocks (padding: identity), B (nb, bs, bs) with B[k] =
+        S_{k+1,k} (B[nb-1] = 0). Entries above the block diagonal are dropped (symmetric)."""
+        st = self.st
+        bs, n = st.band, st.n_c
+        nb = -(-n // bs)
+        dtype = self.lam.dtype
+        perm = self.data.index.band_perm
+        inv = jnp.full(n + 1, -1, jnp.int32).at[perm].set(jnp.arange(n, dtype=jnp.int32))
+        r, c, x = [], [], []
+        for vals, rows, cols in self._entries():
+            r.append(jnp.broadcast_to(rows[:, :, None], vals.shape).reshape(-1))
+            c.append(jnp.broadcast_to(cols[:, None, :], vals.shape).reshape(-1))
+            x.append(vals.reshape(-1))
+        r.append(jnp.arange(n))
+        c.append(jnp.arange(n))
+        x.append(self.diag_extra)
+        r = jnp.concatenate([a.astype(jnp.int32) for a in r])
+        c = jnp.concatenate([a.astype(jnp.int32) for a in c])
+        pr, pc = inv[r], inv[c]
+        kr, kc = pr // bs, pc // bs
+        within = (pr % bs) * bs + pc % bs
+        nd = nb * bs * bs
+        slot = jnp.where(kr == kc, kr * bs * bs + within, nd + kc * bs * bs + within)
+        slot = jnp.where((pr < 0) | (pc < 0) | (kr < kc) | (kr > kc + 1), 2 * nd, slot)
+        out = jax.ops.segment_sum(jnp.concatenate(x), slot, num_segments=2 * nd + 1)
+        D = out[:nd].reshape(nb, bs, bs)
+        B = out[nd:2 * nd].reshape(nb, bs, bs)
+        pad = nb * bs - n
+        D = D + jax.vmap(jnp.diag)(jnp.pad(jnp.zeros(n, dtype), (0, pad), constant_values=1.0)
+                                   .reshape(nb, bs))
+        return D, B
+
+    def block_jacobi(self):
+        """Schur-Jacobi preconditioner: the inverse diagonal blocks of S (per image its 6x6
+        pose block, per group its k x k block; merged into one (6 + k) block per image when
+        every group has one image), as a `BlockJacobi` (r -> M^-1 r)."""
+        st, b, idx = self.st, self.blocks, self.data.index
+        n_img, n_cam, k = st.n_img, st.n_cam, st.k
+        Z = jnp.einsum("nik,nkl->nil", b.W, self.Vinv[idx.obs_pt])
+
+        def self_block(i):
+            return K.outer_sum3(Z[i], b.W[i])
+
+        Q_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
+                                             n_img)
+        de = self.diag_extra
+        Pp = Q_img[:, :6, :6] + jax.vmap(jnp.diag)(de[: 6 * n_img].reshape(n_img, 6))
+        Pi = K.segsum(Q_img[:, 6:, 6:], idx.img_grp, n_cam)
+        Pi = Pi + jax.vmap(jnp.diag)(de[6 * n_img:].reshape(n_cam, k))
+        Pc = Q_img[:, :6, 6:]
+        Pp, Pi, Pc = _add_term_diagonal_blocks(st, b.camera_terms, idx, Pp, Pi, Pc)
+        if st.merged_blocks:
+            M = jnp.concatenate([jnp.concatenate([Pp, Pc], 2),
+                                 jnp.concatenate([jnp.swapaxes(Pc, 1, 2), Pi[idx.img_grp]], 2)], 1)
+            return BlockJacobi(pose=None, intr=None, merged=jnp.linalg.inv(M), img_grp=idx.img_grp,
+                               st=st)
+        return BlockJacobi(pose=jnp.linalg.inv(Pp), intr=jnp.linalg.inv(Pi) if k else Pi,
+                           merged=None, img_grp=idx.img_grp, st=st)
+
+    def transpose(self):
+        return self
+
+    def in_structure(self):
+        return jax.ShapeDtypeStruct((self.st.n_c,), self.lam.dtype)
+
+    def out_structure(self):
+        return self.in_structure()
+
+
+class BlockJacobi(eqx.Module):
+    """Inverse diagonal blocks of S: per image (6, 6) and per group (k, k), or merged
+    per image (6 + k, 6 + k) when every group has exactly one image."""
+
+    pose: Float[Array, "n_img 6 6"] | None
+    intr: Float[Array, "n_cam k k"] | None
+    merged: Float[Array, "n_img m m"] | None
+    img_grp: Array
+    st: Structure = eqx.field(static=True)
+
+    def __call__(self, r):
+        n_img, n_cam, k = self.st.n_img, self.st.n_cam, self.st.k
+        rp = r[: 6 * n_img].reshape(n_img, 6)
+        ri = r[6 * n_img:].reshape(n_cam, k)
+        if self.merged is not None:
+            gs = self.img_grp
+            z = jnp.einsum("nij,nj->ni", self.merged, jnp.concatenate([rp, ri[gs]], 1))
+            zi = jnp.zeros((n_cam, k), r.dtype).at[gs].set(z[:, 6:])
+            return jnp.concatenate([z[:, :6].reshape(-1), zi.reshape(-1)])
+        zp = jnp.einsum("nij,nj->ni", self.pose, rp).reshape(-1)
+        zi = jnp.einsum("gij,gj->gi", self.intr, ri).reshape(-1)
+        return jnp.concatenate([zp, zi])
+
+
+def _add_term_diagonal_blocks(st, camera_terms, idx, Pp, Pi, Pc):
+    """Add the parts of camera-side term blocks that fall inside the preconditioner's
+    diagonal blocks: pose-pose of one image, intrinsic-intrinsic of one group, and (merged)
+    pose-intrinsic of an image and its own group."""
+    n6 = 6 * st.n_img
+    k = st.k
+    for t in camera_terms:
+        n, c = t.cols.shape
+        ra = jnp.broadcast_to(t.cols[:, :, None], (n, c, c)).reshape(-1)
+        ca = jnp.broadcast_to(t.cols[:, None, :], (n, c, c)).reshape(-1)
+        v = t.H.reshape(-1)
+        valid = (ra < st.n_c) & (ca < st.n_c)
+        pose_r, pose_c = ra < n6, ca < n6
+        same_pose = valid & pose_r & pose_c & (ra // 6 == ca // 6)
+        slot = jnp.where(same_pose, (ra // 6) * 36 + (ra % 6) * 6 + ca % 6, st.n_img * 36)
+        Pp = Pp + K.segsum(v, slot, st.n_img * 36).reshape(st.n_img, 6, 6)
+        if k:
+            gr, gc = (ra - n6) // k, (ca - n6) // k
+            same_grp = valid & ~pose_r & ~pose_c & (gr == gc)
+            slot = jnp.where(same_grp, gr * k * k + ((ra - n6) % k) * k + (ca - n6) % k,
+                             st.n_cam * k * k)
+            Pi = Pi + K.segsum(v, slot, st.n_cam * k * k).reshape(st.n_cam, k, k)
+            if st.merged_blocks:
+                img = ra // 6
+                own = valid & pose_r & ~pose_c & (idx.img_grp[jnp.minimum(img, st.n_img - 1)] == gc)
+                slot = jnp.where(own, img * 6 * k + (ra % 6) * k + (ca - n6) % k,
+                                 st.n_img * 6 * k)
+                Pc = Pc + K.segsum(v, slot, st.n_img * 6 * k).reshape(st.n_img, 6, k)
+    return Pp, Pi, Pc
+
+
+for _f, _v in ((lx.is_symmetric, True), (lx.is_positive_semidefinite, True),
+               (lx.is_negative_semidefinite, False), (lx.is_diagonal, False),
+               (lx.is_tridiagonal, False), (lx.has_unit_diagonal, False),
+               (lx.is_lower_triangular, False), (lx.is_upper_triangular, False)):
+    _f.register(ReducedCameraSystem)(lambda op, _v=_v: _v)
+lx.linearise.register(ReducedCameraSystem)(lambda op: op)
+lx.materialise.register(ReducedCameraSystem)(
+    lambda op: lx.MatrixLinearOperator(op.as_matrix(), lx.positive_semidefinite_tag))
+lx.diagonal.register(ReducedCameraSystem)(lambda op: jnp.diag(op.as_matrix()))
+
+
+class _SymmetricSolver(lx.AbstractLinearSolver):
+    """Shared lineax boilerplate of the solvers of the (symmetric) reduced camera system."""
+
+    def transpose(self, state, options):
+        return state, options
+
+    def conj(self, state, options):
+        return state, options
+
+    def assume_full_rank(self):
+        return True
+
+
+class BandedCholesky(_SymmetricSolver):
+    """Block-tridiagonal Cholesky of a `ReducedCameraSystem` in its plan's band order:
+    factorisation and both triangular sweeps as lax.scans."""
+
+    def init(self, operator, options: dict[str, Any]):
+        if not isinstance(operator, ReducedCameraSystem) or not operator.st.band:
+            raise ValueError("BandedCholesky needs a ReducedCameraSystem planned with a band "
+                             "(SolveOptions(linear_solver='banded_cholesky')).")
+        D, B = operator.band_blocks()
+        tri = jax.scipy.linalg.solve_triangular
+        bs = operator.st.band
+
+        def fac(Lsub, x):
+            Dk, Bk = x
+            Lkk = jnp.linalg.cholesky(Dk - Lsub @ Lsub.T, symmetrize_input=False)
+            Lnext = tri(Lkk, Bk.T, lower=True).T  # B_k L_kk^-T
+            return Lnext, (Lkk, Lnext)
+
+        _, (Ld, Ls) = jax.lax.scan(fac, jnp.zeros((bs, bs), D.dtype), (D, B))
+        return Ld, Ls, operator.data.index.band_perm, bs, operator.st.n_c
+
+    def compute(self, state, vector, options):
+        Ld, Ls, perm, bs, n = state
+        nb = Ld.shape[0]
+        tri = jax.scipy.linalg.solve_triangular
+        dtype = Ld.dtype
+        bp = jnp.pad(vector[perm], (0, nb * bs - n)).reshape(nb, bs)
+        Ls_prev = jnp.concatenate([jnp.zeros((1, bs, bs), dtype), Ls[:-1]])  # L_{k,k-1}
+
+        def fwd(yprev, x):
+            Lkk, Lkm, bk = x
+            yk = tri(Lkk, bk - Lkm @ yprev, lower=True)
+            return yk, yk
+
+        _, yb = jax.lax.scan(fwd, jnp.zeros(bs, dtype), (Ld, Ls_prev, bp))
+
+        def bwd(xnext, x):
+            Lkk, Lnk, yk = x  # L_{k+1,k}
+            xk = tri(Lkk, yk - Lnk.T @ xnext, lower=True, trans=1)
+            return xk, xk
+
+        _, xb = jax.lax.scan(bwd, jnp.zeros(bs, dtype), (Ld, Ls, yb), reverse=True)
+        x = jnp.zeros(n, dtype).at[perm].set(xb.reshape(-1)[:n])
+        return x, lx.RESULTS.successful, {}
+
+
+class SchurJacobiPCG(_SymmetricSolver):
+    """Preconditioned CG on a `ReducedCameraSystem` with its Schur-Jacobi preconditioner.
+    Stops on Ceres's LM forcing (Nash & Sofer): i (Q_i - Q_{i-1}) / Q_i < eta with the
+    quadratic model Q(x) = x^T S x / 2 - b^T x, or |r| <= eta |b|, or `max_steps`. An inexact
+    step is the point of it, so reaching max_steps is not a failure."""
+
+    eta: float = 0.1
+    max_steps: int = 500
+
+    def init(self, operator, options: dict[str, Any]):
+        if not isinstance(operator, ReducedCameraSystem):
+            raise ValueError("SchurJacobiPCG needs a ReducedCameraSystem operator.")
+        return operator, operator.block_jacobi()
+
+    def compute(self, state, vector, options):
+        operator, precond = state
+        b = vector
+        dtype = b.dtype
+        bnorm = jnp.sqrt(b @ b)
+        eta = self.eta
+
+        def cond(c):
+            it, x, r, z, p, rz, q0, done = c
+            return (it < self.max_steps) & ~done
+
+        def body(c):
+            it, x, r, z, p, rz, q0, done = c
+            Ap = operator.mv(p)
+            pAp = p @ Ap
+            ok = pAp > 0
+            alpha = jnp.where(ok, rz / jnp.where(ok, pAp, 1.0), 0.0)
+            x = x + alpha * p
+            r = r - alpha * Ap
+            z = precond(r)
+            rz_new = r @ z
+            beta = rz_new / jnp.where(rz != 0, rz, 1.0)
+            q1 = -0.5 * (x @ (b + r))
+            it = it + 1
+            zeta = it * (q1 - q0) / jnp.where(q1 != 0, q1, -1.0)
+            done = ~ok | (zeta < eta) | (jnp.sqrt(r @ r) <= eta * bnorm)
+            return it, x, r, z, z + beta * p, rz_new, q1, done
+
+        z0 = precond(b)
+        zero = jnp.zeros((), dtype)
+        init = (jnp.array(0), jnp.zeros_like(b), b, z0, z0, b @ z0, zero, bnorm == 0)
+        its, x, r, *_ = jax.lax.while_loop(cond, body, init)
+        if PCG_DEBUG:
+            jax.debug.print("pcg its {i} |r|/|b| {q}", i=its, q=jnp.sqrt(r @ r) / bnorm)
+        return x, lx.RESULTS.successful, {"num_steps": its}
+
+
+def make_linear_solver(st: Structure, options) -> lx.AbstractLinearSolver:
+    """The lineax solver of the plan's reduced camera system."""
+    if st.linear_solver == "dense_cholesky":
+        return lx.Cholesky()
+    if st.linear_solver == "banded_cholesky":
+        return BandedCholesky()
+    return SchurJacobiPCG(eta=float(options.pcg_eta), max_steps=int(options.pcg_max_iterations))
+
+
+def schur_step(st: Structure, blocks: NormalBlocks, data: ProblemData, lam, solver):
+    """Solve the damped normal equations by eliminating the points; returns (dc, dp)."""
+    idx = data.index
+    Vd = blocks.V + lam * jax.vmap(jnp.diag)(blocks.Dp)
+    Vinv = K.inv3(Vd)
+    q = jnp.einsum("pij,pj->pi", Vinv, blocks.gp)
+    b = -(blocks.gc - to_flat(st, data, K.bmv(blocks.W, q[idx.obs_pt])))
+    op = ReducedCameraSystem(blocks=blocks, Vinv=Vinv, lam=lam, data=data, st=st)
+    # a singular / non-finite solve is not an error here: the trial is rejected by the trust
+    # region (non-finite cost), or ends a Gauss-Newton solve as "nonfinite"
+    dc = lx.linear_solve(op, b, solver, throw=False).value
+    dc = dc * blocks.cmask
+    z = K.segsum(K.btv(blocks.W, K.ext(dc)[idx.obs_cols]), idx.obs_pt, st.n_pt)
+    dp = -jnp.einsum("pij,pj->pi", Vinv, blocks.gp + z)
+    dp = jnp.where(blocks.active[:, None], dp, 0.0)
+    return dc, dp

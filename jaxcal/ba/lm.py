@@ -1,0 +1,298 @@
+"""The structure-exploiting Levenberg-Marquardt solve on optimistix's public API.
+
+`SchurLevenbergMarquardt` is an `optx.AbstractLeastSquaresSolver` composed as optimistix
+composes its own: a descent (`SchurDescent`, an `optx.AbstractDescent`: the block normal
+equations once per accepted step in `query`, the damped Schur step for every trial in `step`,
+the reduced camera system solved by a `lineax` solver), a search (`CeresTrustRegion`, an
+`optx.AbstractSearch` with Ceres's radius schedule, or `optx.LearningRate(1)` for
+Gauss-Newton) and its own typed state. optimistix runs the loop (`optx.least_squares`),
+max_steps, `throw` and RESULTS; the solver adds Ceres's stopping rules (relative cost decrease
+< ftol, gradient max-norm < gtol, minimum radius) and records why it stopped as a
+`Termination` code.
+
+The predicted reduction of the gain ratio comes from the descent's blocks
+(`normal.damped_model_reduction` after an exact Cholesky solve, `normal.model_reduction`
+after an inexact PCG one): optimistix's linearisation of the residuals is never formed.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+import optimistix as optx
+from jaxtyping import Array, Bool, Float, Int
+
+from .data import ProblemData, Unknowns
+from .linear import schur_step
+from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
+                     normal_blocks, split_step)
+from .plan import Structure
+
+MAX_RADIUS, MIN_RADIUS = 1e16, 1e-32
+
+
+class Termination(enum.IntEnum):
+    """Why a solve stopped (stored as an int32 in the solver state)."""
+
+    RUNNING = 0
+    FTOL = 1
+    GTOL = 2
+    XTOL = 3
+    RADIUS = 4
+    NONFINITE = 5
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Termination.RUNNING: "maximum number of steps reached",
+    Termination.FTOL: "relative cost decrease below ftol",
+    Termination.GTOL: "gradient max-norm below gtol",
+    Termination.XTOL: "step and residual change below xtol (Cauchy test)",
+    Termination.RADIUS: "trust region radius below 1e-32: no further decrease possible",
+    Termination.NONFINITE: ("non-finite cost or step: the normal equations are singular or the "
+                            "residuals overflow; check the datum (gauge) and weakly observed "
+                            "parameters, or use method='lm'"),
+}
+
+
+class SchurDescentState(eqx.Module):
+    """The block normal equations at the current point."""
+
+    blocks: NormalBlocks
+
+
+class SchurDescent(optx.AbstractDescent):
+    """Damped Gauss-Newton step through the Schur complement: Marquardt diagonal damping
+    lambda = 1 / (initial_radius * step_size), D = clip(diag(J^T J), 1e-6, 1e32);
+    lambda = 0 for Gauss-Newton."""
+
+    st: Structure = eqx.field(static=True)
+    data: ProblemData
+    linear_solver: lx.AbstractLinearSolver
+    initial_radius: float = eqx.field(static=True)
+    gauss_newton: bool = eqx.field(static=True)
+
+    def init(self, y, f_info_struct):
+        struct = eqx.filter_eval_shape(normal_blocks, self.st, y, self.data, self.data.pose_mask)
+        zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
+        return SchurDescentState(blocks=zeros)
+
+    def query(self, y, f_info, state):
+        return SchurDescentState(blocks=normal_blocks(self.st, y, self.data, self.data.pose_mask))
+
+    def damping(self, step_size):
+        if self.gauss_newton:
+            return jnp.zeros((), jnp.result_type(step_size, float))
+        return 1.0 / (self.initial_radius * step_size)
+
+    def step(self, step_size, state):
+        lam = self.damping(step_size)
+        dc, dp = schur_step(self.st, state.blocks, self.data, lam, self.linear_solver)
+        return split_step(self.st, dc, dp), optx.RESULTS.successful
+
+
+class TrustRegionState(eqx.Module):
+    step_size: Float[Array, ""]  # radius / initial_radius
+    nu: Float[Array, ""]
+    predicted: Float[Array, ""]  # model cost change of the pending trial (set by the solver)
+
+
+class CeresTrustRegion(optx.AbstractSearch):
+    """Ceres's LM radius schedule: accept when the gain ratio exceeds 1e-3; on success
+    radius /= max(1/3, 1 - (2 rho - 1)^3), on failure radius /= nu, nu *= 2."""
+
+    min_relative_decrease: float = 1e-3
+    max_step_size: float = 1e12
+
+    def init(self, y, f_info_struct):
+        return TrustRegionState(jnp.array(1.0), jnp.array(2.0), jnp.array(0.0))
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        pred = state.predicted
+        actual = f_eval_info.as_min() - f_info.as_min()
+        ok = jnp.isfinite(actual) & jnp.isfinite(pred) & (pred < 0)
+        ratio = jnp.where(ok, actual / jnp.where(ok, pred, -1.0), -1.0)
+        accept = first_step | (ok & (ratio > self.min_relative_decrease))
+        grow = 1.0 / jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3)
+        new_step = jnp.where(accept, jnp.minimum(state.step_size * grow, self.max_step_size),
+                             state.step_size / state.nu)
+        new_step = jnp.where(first_step, state.step_size, new_step)
+        new_nu = jnp.where(accept, 2.0, 2.0 * state.nu)
+        return (new_step, accept, optx.RESULTS.successful,
+                TrustRegionState(new_step, new_nu, state.predicted))
+
+
+class SchurLMState(eqx.Module):
+    """Loop state: the point and residual of the last accepted step, the pending trial, the
+    descent's blocks, the search state and the stop reason."""
+
+    first_step: Bool[Array, ""]
+    y_eval: Unknowns  # the pending trial point
+    residual: tuple  # residual rows at the accepted point
+    search_state: object
+    descent_state: SchurDescentState
+    terminate: Bool[Array, ""]
+    termination: Int[Array, ""]  # a Termination code
+    result: optx.RESULTS
+    num_steps: Int[Array, ""]
+    num_accepted_steps: Int[Array, ""]
+
+
+def _tree_where(pred, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+def _cauchy_converged(rtol, atol, norm, y, y_diff, f, f_diff):
+    """|dy| < atol + rtol |y| and |df| < atol + rtol |f| in `norm` (optimistix's test)."""
+    ys = jax.tree_util.tree_map(lambda d, v: jnp.abs(d) / (atol + rtol * jnp.abs(v)), y_diff, y)
+    fs = jax.tree_util.tree_map(lambda d, v: jnp.abs(d) / (atol + rtol * jnp.abs(v)), f_diff, f)
+    return (norm(ys) < 1) & (norm(fs) < 1)
+
+
+def _print_step(step, accepted, cost, step_norm, lam):
+    print(f"  iter {int(step):4d}  cost {float(cost):.6e}  {'accepted' if accepted else 'rejected'}"
+          f"  |next step| {float(step_norm):.3e}  lambda {float(lam):.3e}", flush=True)
+
+
+class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
+    """Levenberg-Marquardt (or Gauss-Newton) with the Schur descent (see module docstring).
+    rtol / atol: the Cauchy step/residual test (Ceres parameter_tolerance); ftol: relative
+    cost decrease; gtol: gradient max-norm."""
+
+    rtol: float
+    atol: float
+    norm: Callable
+    descent: SchurDescent
+    search: optx.AbstractSearch
+    ftol: float = eqx.field(static=True)
+    gtol: float = eqx.field(static=True)
+    exact_linear_solve: bool = eqx.field(static=True)
+    verbose: bool = eqx.field(static=True)
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        residual = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), f_struct)
+        return SchurLMState(
+            first_step=jnp.array(True), y_eval=y, residual=residual,
+            search_state=self.search.init(y, None), descent_state=self.descent.init(y, None),
+            terminate=jnp.array(False), termination=jnp.array(int(Termination.RUNNING)),
+            result=optx.RESULTS.successful, num_steps=jnp.array(0),
+            num_accepted_steps=jnp.array(0))
+
+    def _predicted(self, y, state):
+        d = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
+        blocks = state.descent_state.blocks
+        if self.exact_linear_solve:
+            # the trial solved the damped system of the current step size exactly
+            lam = self.descent.damping(state.search_state.step_size)
+            return damped_model_reduction(self.descent.st, blocks, d, lam)
+        return model_reduction(self.descent.st, blocks, self.descent.data, d)
+
+    def step(self, fn, y, args, options, state, tags):
+        f_eval, _ = fn(state.y_eval, args)
+        f_eval_info = optx.FunctionInfo.Residual(f_eval)
+        f_info = optx.FunctionInfo.Residual(state.residual)
+        search_state = state.search_state
+        if isinstance(search_state, TrustRegionState):
+            search_state = TrustRegionState(search_state.step_size, search_state.nu,
+                                            self._predicted(y, state))
+        step_size, accept, search_result, search_state = self.search.step(
+            state.first_step, y, state.y_eval, f_info, f_eval_info, search_state)
+
+        def accepted(ds):
+            ds = self.descent.query(state.y_eval, f_eval_info, ds)
+            y_diff = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
+            f_diff = jax.tree_util.tree_map(lambda a, b: a - b, f_eval, state.residual)
+            stop = _cauchy_converged(self.rtol, self.atol, self.norm, state.y_eval, y_diff,
+                                     f_eval, f_diff)
+            return state.y_eval, f_eval, ds, stop
+
+        def rejected(ds):
+            return y, state.residual, ds, jnp.array(False)
+
+        y_new, residual, descent_state, x_stop = jax.lax.cond(
+            accept, accepted, rejected, state.descent_state)
+        y_diff, descent_result = self.descent.step(step_size, descent_state)
+        y_eval = jax.tree_util.tree_map(lambda a, b: a + b, y_new, y_diff)
+        result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result,
+                                    search_result)
+
+        # Ceres's stopping rules on top of the Cauchy test
+        took = accept & ~state.first_step
+        cost_old, cost_new = cost_of(state.residual), cost_of(residual)
+        f_stop = took & (cost_old - cost_new <= self.ftol * cost_old)
+        g_stop = accept & (descent_state.blocks.gmax <= self.gtol)
+        leaves = jax.tree_util.tree_leaves(y_eval)
+        trial_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+        if self.descent.gauss_newton:
+            r_stop = jnp.array(False)
+            nonfinite = ~trial_finite | ~jnp.isfinite(cost_new)
+        else:
+            r_stop = self.descent.initial_radius * search_state.step_size < MIN_RADIUS
+            nonfinite = (r_stop & ~trial_finite) | (accept & ~jnp.isfinite(cost_new))
+        code = state.termination
+        for flag, reason in ((r_stop, Termination.RADIUS), (x_stop, Termination.XTOL),
+                             (g_stop, Termination.GTOL), (f_stop, Termination.FTOL)):
+            code = jnp.where(flag & (code == Termination.RUNNING), int(reason), code)
+        code = jnp.where(nonfinite, int(Termination.NONFINITE), code)
+        result = optx.RESULTS.where(nonfinite, optx.RESULTS.nonfinite, result)
+        if self.verbose:
+            step_norm = jnp.sqrt(sum(jnp.sum((a - b) ** 2) for a, b in zip(
+                leaves, jax.tree_util.tree_leaves(y_new))))
+            jax.debug.callback(_print_step, state.num_steps, took, cost_new, step_norm,
+                               self.descent.damping(step_size), ordered=True)
+        new_state = SchurLMState(
+            first_step=jnp.array(False), y_eval=y_eval, residual=residual,
+            search_state=search_state, descent_state=descent_state,
+            terminate=x_stop | f_stop | g_stop | r_stop | nonfinite, termination=code,
+            result=result, num_steps=state.num_steps + 1,
+            num_accepted_steps=state.num_accepted_steps + jnp.where(accept, 1, 0))
+        return y_new, new_state, None
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return state.terminate, state.result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
+
+
+def make_solver(st: Structure, data: ProblemData, options) -> SchurLevenbergMarquardt:
+    """The solver for a plan's structure and SolveOptions."""
+    from .linear import make_linear_solver
+
+    gn = options.method == "gn"
+    search = optx.LearningRate(1.0) if gn else CeresTrustRegion()
+    descent = SchurDescent(st=st, data=data, linear_solver=make_linear_solver(st, options),
+                           initial_radius=float(options.initial_radius), gauss_newton=gn)
+    return SchurLevenbergMarquardt(
+        rtol=float(options.xtol), atol=float(options.xtol), norm=optx.max_norm, descent=descent,
+        search=search, ftol=float(options.ftol), gtol=float(options.gtol),
+        exact_linear_solve=st.linear_solver != "pcg", verbose=bool(options.verbose))
+
+
+def run_solve(st: Structure, options, data: ProblemData):
+    """The whole solve for one problem (pure; jit- and vmap-able). Returns a dict."""
+    from .data import initial_unknowns
+    from .normal import residual_fn
+
+    y0 = initial_unknowns(st, data)
+    fn = lambda y, a: (residual_fn(st, y, a), None)  # noqa: E731
+    cost0 = cost_of(residual_fn(st, y0, data))
+    solver = make_solver(st, data, options)
+    # +1: the first step evaluates the start (no trial step)
+    sol = optx.least_squares(fn, solver, y0, args=data, max_steps=options.max_steps + 1,
+                             has_aux=True, throw=False)
+    y = sol.value
+    return dict(y=y, initial_cost=cost0, final_cost=cost_of(residual_fn(st, y, data)),
+                num_steps=sol.stats["num_steps"], num_accepted=sol.state.num_accepted_steps,
+                termination=sol.state.termination,
+                max_steps_reached=sol.result == optx.RESULTS.nonlinear_max_steps_reached,
+                nonfinite=sol.result == optx.RESULTS.nonfinite,
+                successful=sol.result == optx.RESULTS.successful)

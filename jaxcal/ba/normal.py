@@ -1,0 +1,180 @@
+"""Residuals, block normal equations and the model's predicted cost change.
+
+`normal_blocks` linearises every term once per accepted step and keeps only what the
+reduced-camera-system solvers need (`NormalBlocks`): W = Jc^T Jp per observation, the
+per-image camera blocks U_img = sum Jc^T Jc, the point blocks V, the gradients and, per
+camera-side prior term, its J^T J blocks. Held unknowns (masks) have zero Jacobian columns.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from . import _kernels as K
+from .data import ProblemData, Unknowns, frame
+from .plan import Structure
+from .terms import TermBlocks
+
+MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32  # Ceres LM diagonal clamp
+
+
+class CameraBlocks(eqx.Module):
+    """One camera-side term's contribution: H = J^T J blocks (n, c, c) at flat columns
+    cols (n, c), and its rows' linearisation (for the predicted reduction)."""
+
+    H: Float[Array, "n c c"]
+    cols: Int[Array, "n c"]
+    jac: Float[Array, "n r c"]
+    residual: Float[Array, "n r"]
+
+
+class NormalBlocks(eqx.Module):
+    """Undamped block normal equations at one linearisation point (see module docstring)."""
+
+    W: Float[Array, "n_obs m 3"]
+    U_img: Float[Array, "n_img m m"]
+    V: Float[Array, "n_pt 3 3"]  # identity on held / inestimable points
+    gc: Float[Array, " n_c"]
+    gp: Float[Array, "n_pt 3"]
+    diag_c: Float[Array, " n_c"]  # diag(J^T J), camera side
+    cmask: Float[Array, " n_c"]  # 1 free, 0 held camera-side column
+    active: Bool[Array, " n_pt"]  # free and estimable points
+    camera_terms: tuple  # CameraBlocks per camera-side prior term
+    gmax: Float[Array, ""]  # |g|_inf
+
+    @property
+    def Dc(self):
+        return jnp.clip(self.diag_c, MIN_DIAGONAL, MAX_DIAGONAL)
+
+    @property
+    def Dp(self):
+        return jnp.clip(jnp.einsum("pii->pi", self.V), MIN_DIAGONAL, MAX_DIAGONAL)
+
+
+def residual_fn(st: Structure, y: Unknowns, data: ProblemData):
+    """Residual pytree (reprojection, then each prior term); cost = 0.5 |.|^2."""
+    fr = frame(st, y, data)
+    return (data.reprojection.residual(st, fr),) + tuple(t.residual(st, fr) for t in data.priors)
+
+
+def cost_of(r) -> Float[Array, ""]:
+    return 0.5 * sum(jnp.sum(a * a) for a in jax.tree_util.tree_leaves(r))
+
+
+def camera_mask(st: Structure, data: ProblemData, pose_mask) -> Float[Array, " n_c"]:
+    return jnp.concatenate([pose_mask.reshape(-1), data.intr_mask.reshape(-1)])
+
+
+def to_flat(st: Structure, data: ProblemData, per_obs):
+    """Sum per-observation camera-side rows (N, m) into the flat camera vector (n_c,):
+    first per image (row segment sum, fast), then a small scatter through img_cols."""
+    per_img = jax.ops.segment_sum(per_obs, data.index.obs_img, num_segments=st.n_img)
+    return K.segsum(per_img.reshape(-1), data.index.img_cols.reshape(-1), st.n_c)
+
+
+def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> NormalBlocks:
+    """The block normal equations at y with the camera mask of `pose_mask` (the solve's or
+    the covariance's)."""
+    dtype = data.translation.dtype
+    n_c, n_pt = st.n_c, st.n_pt
+    fr = frame(st, y, data)
+    cmask = camera_mask(st, data, pose_mask)
+    cmask_ext = K.ext(cmask)
+    pmask = data.point_mask
+    idx = data.index
+    rep: TermBlocks = data.reprojection.linearize(st, fr)
+    priors = [t.linearize(st, fr) for t in data.priors]
+
+    # points seen by fewer than two weighted rays (and no 3-D prior) are held: not estimable
+    cnt = K.segsum(rep.pt_support, idx.obs_pt, n_pt)
+    for b in priors:
+        if b.pt_jac is not None:
+            cnt = cnt + K.segsum(b.pt_support, b.pt_idx, n_pt)
+    active = (cnt >= 2) & (pmask > 0)
+    act = active.astype(dtype)
+
+    e = rep.residual
+    Jc = rep.cam_jac * cmask_ext[idx.obs_cols][:, None, :]
+    Jp = rep.pt_jac * act[idx.obs_pt][:, None, None]
+    gc = to_flat(st, data, K.btv_reduce(Jc, e))
+    diag_c = to_flat(st, data, jnp.sum(Jc * Jc, axis=1))
+    gp = K.segsum(K.btv_reduce(Jp, e), idx.obs_pt, n_pt)
+    V = K.segsum(K.btb(Jp, Jp), idx.obs_pt, n_pt)
+
+    def gram(i):
+        J = Jc[i]
+        return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
+
+    U_img = K.scan_segment_sum(gram, (jnp.arange(st.n_obs),), idx.obs_img, st.n_img)
+    W = K.btb(Jc, Jp)
+
+    camera_terms = []
+    for b in priors:
+        if b.pt_jac is not None:
+            Jt = b.pt_jac * act[b.pt_idx][:, None, None]
+            V = V + K.segsum(jnp.einsum("nri,nrj->nij", Jt, Jt), b.pt_idx, n_pt)
+            gp = gp + K.segsum(jnp.einsum("nri,nr->ni", Jt, b.residual), b.pt_idx, n_pt)
+        if b.cam_jac is not None:
+            Jt = b.cam_jac * cmask_ext[b.cam_cols][:, None, :]
+            H = jnp.einsum("nri,nrj->nij", Jt, Jt)
+            gc = gc + K.segsum(jnp.einsum("nri,nr->ni", Jt, b.residual).reshape(-1),
+                               b.cam_cols.reshape(-1), n_c)
+            diag_c = diag_c + K.segsum(jnp.einsum("nii->ni", H).reshape(-1),
+                                       b.cam_cols.reshape(-1), n_c)
+            camera_terms.append(CameraBlocks(H=H, cols=b.cam_cols, jac=Jt, residual=b.residual))
+    V = jnp.where(active[:, None, None], V, jnp.eye(3, dtype=dtype))
+    gp = jnp.where(active[:, None], gp, 0.0)
+    gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
+    if n_pt:
+        gmax = jnp.maximum(gmax, jnp.max(jnp.abs(gp)))
+    return NormalBlocks(W=W, U_img=U_img, V=V, gc=gc, gp=gp, diag_c=diag_c, cmask=cmask,
+                        active=active, camera_terms=tuple(camera_terms), gmax=gmax)
+
+
+def flat_camera_step(st: Structure, d: Unknowns):
+    """The camera-side part of a step as the flat (n_c,) vector."""
+    parts = [jnp.concatenate([d.rot, d.trans], 1).reshape(-1)]
+    if d.intr is not None:
+        parts.append(d.intr.reshape(-1))
+    return jnp.concatenate(parts)
+
+
+def split_step(st: Structure, dc, dp) -> Unknowns:
+    """Flat camera step + point step -> Unknowns-shaped step."""
+    pose = dc[: 6 * st.n_img].reshape(st.n_img, 6)
+    intr = dc[6 * st.n_img:].reshape(st.n_cam, st.k) if st.k else None
+    return Unknowns(rot=pose[:, :3], trans=pose[:, 3:], intr=intr, pts=dp)
+
+
+def model_reduction(st: Structure, blocks: NormalBlocks, data: ProblemData, d: Unknowns):
+    """Predicted cost change g^T d + d^T H d / 2 of step d under the (undamped) block normal
+    equations it was solved on (corrected robust residuals, priors included). Equals
+    0.5 (|r + J d|^2 - |r|^2), Ceres's model cost change, without a Jacobian product."""
+    dtype = data.translation.dtype
+    idx = data.index
+    dc = flat_camera_step(st, d) * blocks.cmask
+    dc_ext = K.ext(dc)
+    dci = dc_ext[idx.img_cols]  # (n_img, m)
+    quad = jnp.sum(dci * jnp.einsum("nij,nj->ni", blocks.U_img, dci))
+    for cb in blocks.camera_terms:
+        x = dc_ext[cb.cols]
+        quad = quad + jnp.sum(x * jnp.einsum("nij,nj->ni", cb.H, x))
+    pred = blocks.gc @ dc + 0.5 * quad
+    dp = jnp.where(blocks.active[:, None], d.pts, 0.0)
+    quad = jnp.sum(dp * jnp.einsum("pij,pj->pi", blocks.V, dp))
+    cross = jnp.sum(dc_ext[idx.obs_cols] * K.bmv(blocks.W, dp[idx.obs_pt]))
+    quad = quad + 2.0 * cross
+    return pred + jnp.sum(blocks.gp * dp) + 0.5 * quad + jnp.zeros((), dtype)
+
+
+def damped_model_reduction(st: Structure, blocks: NormalBlocks, d: Unknowns, lam):
+    """`model_reduction` of a step that solves the damped system (H + lam D) d = -g exactly
+    (the Cholesky solvers): then d^T H d = -g^T d - lam d^T D d, so the predicted change is
+    (g^T d - lam d^T D d) / 2, from the step alone (O(unknowns), not O(observations))."""
+    dc = flat_camera_step(st, d) * blocks.cmask
+    pred = 0.5 * (blocks.gc @ dc - lam * jnp.sum(blocks.Dc * dc * dc))
+    dp = jnp.where(blocks.active[:, None], d.pts, 0.0)
+    return pred + 0.5 * (jnp.sum(blocks.gp * dp) - lam * jnp.sum(blocks.Dp * dp * dp))

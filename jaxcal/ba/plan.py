@@ -1,0 +1,271 @@
+"""`analyze(problem, refine, gauge, options) -> Plan`: the host-side structure of a solve,
+built once (numpy).
+
+A `Plan` splits what shapes the compiled solve from what does not:
+* `Structure` (hashable, static): sizes, the intrinsic columns in the solve, the track-pair
+  and band structure of the reduced camera system, the linear solver. One compile serves
+  every problem with the same Structure and SolveOptions.
+* dynamic arrays: the index maps (`index`) and the free/fixed masks (`pose_mask`,
+  `intr_mask`, `point_mask`). Free/fixed is data: every intrinsic column, image and point is
+  an unknown of the compiled solve, and a held one has a zero Jacobian column, a unit
+  diagonal and so a step of exactly zero; it comes back bitwise unchanged.
+
+Camera-side unknowns, flat order: image i's (omega, t) at 6 i .. 6 i + 5, then intrinsic
+group g's `k` columns at 6 n_img + k g ...; the dump column n_c stands for "no unknown".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..camera import get_model
+from .config import Gauge, Refine, SolveOptions
+from .gauge import GaugeMasks, gauge_masks
+
+# Reduced camera systems up to this many unknowns use Cholesky under linear_solver="auto".
+# Measured (benchmarks/bal.py, 2-core CPU): Cholesky 8 s vs Schur-Jacobi PCG 111 s at 2250
+# unknowns (synthetic-250), dense Cholesky 196 s at 9000 (synthetic-1000, 4.4 GB peak): PCG
+# only pays where the dense matrix (8 n^2 bytes, 1.15 GB at 12000) stops fitting comfortably.
+AUTO_CHOLESKY_MAX = 12000
+PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (512 ~10 % faster than 2048)
+RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "pcg")
+
+
+@dataclasses.dataclass(frozen=True)
+class Structure:
+    """Everything about the problem that shapes the compiled solve (hashable)."""
+
+    model: str
+    intr_cols: tuple[int, ...]  # model parameter columns that are unknowns of the solve
+    n_cam: int  # intrinsic groups
+    n_img: int
+    n_pt: int
+    n_obs: int
+    n_pairs: int  # track pairs (a != b) of observations of one point
+    n_ip: int  # image pairs (a <= b) sharing a point
+    merged_blocks: bool  # every intrinsic group has exactly one image (BAL)
+    linear_solver: str  # one of RESOLVED_SOLVERS
+    band: int = 0  # block size of the block-tridiagonal Cholesky (banded_cholesky)
+
+    @property
+    def k(self) -> int:
+        return len(self.intr_cols)
+
+    @property
+    def m(self) -> int:
+        """Camera-side unknowns of one observation: its pose (6) and its group (k)."""
+        return 6 + self.k
+
+    @property
+    def n_c(self) -> int:
+        return 6 * self.n_img + self.k * self.n_cam
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Plan:
+    """Structure, index arrays and masks of one solve (see module docstring)."""
+
+    structure: Structure
+    options: SolveOptions
+    index: dict  # name -> np int32 array (PlanIndex fields)
+    pose_mask: np.ndarray  # (n_img, 6) 1 free, 0 held (Refine and gauge)
+    cov_pose_mask: np.ndarray  # (n_img, 6) the covariance's mask (always fixes a datum)
+    intr_mask: np.ndarray  # (n_cam, k) 1 free, 0 held
+    point_mask: np.ndarray  # (n_pt,) 1 free, 0 held
+    gauge: GaugeMasks
+    terms: tuple[str, ...]  # prior terms present: "gcp", "position", "intrinsic"
+
+    @property
+    def image_free(self) -> np.ndarray:
+        return np.any(self.pose_mask > 0, axis=1) | np.any(self.cov_pose_mask > 0, axis=1)
+
+    def free_intrinsic_names(self, group: int) -> list[str]:
+        names = get_model(self.structure.model).param_names
+        return [names[c] for c, f in zip(self.structure.intr_cols, self.intr_mask[group]) if f]
+
+
+def solve_columns(model_name: str) -> tuple[int, ...]:
+    """Model parameter columns that are unknowns of the solve: all but metadata (e.g.
+    METASHAPE_FRAME's image size, which rides in the vector but is never refined)."""
+    model = get_model(model_name)
+    meta = set(getattr(model, "metadata_names", ()))
+    return tuple(i for i, n in enumerate(model.param_names) if n not in meta)
+
+
+def free_intrinsic_columns(model_name: str, refine: Refine) -> tuple[int, ...]:
+    """Model parameter columns that `refine` frees (a subset of `solve_columns`)."""
+    model = get_model(model_name)
+    meta = set(getattr(model, "metadata_names", ()))
+    if refine.intrinsics == "all":
+        return solve_columns(model_name)
+    if isinstance(refine.intrinsics, str):
+        raise ValueError(f"Refine(intrinsics={refine.intrinsics!r}) must be 'all' or a tuple of "
+                         f"parameter names from {list(model.param_names)}.")
+    bad = [n for n in refine.intrinsics if n in meta]
+    if bad:
+        raise ValueError(f"Refine(intrinsics=...) names {bad}, which are fixed metadata of model "
+                         f"{model.name!r} (image size), not parameters that can be refined.")
+    return tuple(sorted({model.index(n) for n in refine.intrinsics}))
+
+
+def _check_index_list(name, idx, n, what):
+    for i in idx:
+        if not 0 <= i < n:
+            raise ValueError(f"Refine({name}=...) contains {i}, out of range: there are {n} {what}.")
+
+
+def refine_masks(problem, refine: Refine):
+    """(group_free (n_cam,), intr_mask (n_cam, k), image_free (n_img,), point_free (n_pt,))."""
+    n_cam, n_img, n_pt = problem.num_cameras, problem.num_images, problem.num_points
+    _check_index_list("fixed_cameras", refine.fixed_cameras, n_cam, "intrinsic groups")
+    _check_index_list("fixed_images", refine.fixed_images, n_img, "images")
+    _check_index_list("fixed_points", refine.fixed_points, n_pt, "points")
+    cols = solve_columns(problem.model)
+    free_cols = set(free_intrinsic_columns(problem.model, refine))
+    group_free = np.ones(n_cam, bool)
+    group_free[list(refine.fixed_cameras)] = False
+    if not free_cols:
+        group_free[:] = False
+    intr_mask = group_free[:, None] & np.array([c in free_cols for c in cols])[None, :]
+    image_free = np.full(n_img, bool(refine.poses))
+    image_free[list(refine.fixed_images)] = False
+    point_free = np.full(n_pt, bool(refine.points))
+    point_free[list(refine.fixed_points)] = False
+    return group_free, intr_mask, image_free, point_free
+
+
+def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions) -> Plan:
+    """The Plan of a solve (see module docstring). Raises ValueError for unobserved free
+    parameters and undefined datums, naming the image, group or missing DOF."""
+    n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
+                                 problem.num_observations)
+    cols = solve_columns(problem.model)
+    k = len(cols)
+    group_free, intr_mask, image_free, point_free = refine_masks(problem, refine)
+    image_camera = np.asarray(problem.image_camera, dtype=np.int64)
+    obs_img = np.asarray(problem.obs_image, dtype=np.int64)
+    obs_pt = np.asarray(problem.obs_point, dtype=np.int64)
+
+    # free parameters without any observation make the normal equations singular
+    seen_img = np.bincount(obs_img, minlength=n_img) > 0
+    bad = np.flatnonzero(image_free & ~seen_img)
+    if bad.size:
+        raise ValueError(f"image {int(bad[0])} has no observations, so its pose is undetermined "
+                         f"(rank-deficient normal equations; {bad.size} such images). Hold it "
+                         f"with Refine(fixed_images=({int(bad[0])},)) or remove it.")
+    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
+    bad = np.flatnonzero(group_free & ~seen_grp)
+    if bad.size:
+        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
+                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+
+    terms = []
+    gcp_ok = pos_ok = None
+    if problem.gcp_point is not None and len(problem.gcp_point):
+        terms.append("gcp")
+        gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
+        gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+    if problem.position_prior_xyz is not None:
+        sig = np.asarray(problem.position_prior_sigma, float)
+        ok = np.all(np.isfinite(sig) & (sig > 0), axis=1)
+        pos_ok = ok & image_free
+        if ok.any():
+            terms.append("position")
+    if problem.intrinsic_prior_mean is not None:
+        terms.append("intrinsic")
+    gm = gauge_masks(problem, gauge, options.method, image_free, point_free, gcp_ok, pos_ok)
+    pose_mask = gm.solve * image_free[:, None]
+    cov_pose_mask = gm.covariance * image_free[:, None]
+
+    n_c = 6 * n_img + k * n_cam
+    img_cols = np.concatenate([6 * np.arange(n_img)[:, None] + np.arange(6),
+                               6 * n_img + k * image_camera[:, None] + np.arange(k)], axis=1)
+    obs_cols = img_cols[obs_img]
+
+    linear_solver = options.linear_solver
+    if linear_solver == "auto":
+        linear_solver = "cholesky" if n_c <= AUTO_CHOLESKY_MAX else "pcg"
+    if linear_solver != "pcg" or options.covariance:
+        pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
+    else:
+        pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
+    band, band_perm = 0, np.zeros(0, np.int64)
+    if linear_solver in ("cholesky", "banded_cholesky") and n_c:
+        band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
+                                        always=linear_solver == "banded_cholesky")
+    if linear_solver in ("cholesky", "banded_cholesky"):
+        linear_solver = "banded_cholesky" if band else "dense_cholesky"
+    merged = bool(k and n_cam == n_img and np.array_equal(np.sort(image_camera), np.arange(n_img)))
+
+    i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
+    index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
+                 obs_cols=i32(obs_cols), img_cols=i32(img_cols), img_grp=i32(image_camera),
+                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip), ip_a=i32(ip_a),
+                 ip_b=i32(ip_b), band_perm=i32(band_perm))
+    structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
+                          n_pt=n_pt, n_obs=n_obs, n_pairs=len(pair_a), n_ip=len(ip_a),
+                          merged_blocks=merged, linear_solver=linear_solver, band=band)
+    return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
+                cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
+                point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
+
+
+def band_ordering(n_c, img_cols, ip_a, ip_b, always=False):
+    """Reverse Cuthill-McKee order of the reduced camera matrix's sparsity (image pairs that
+    share a point, plus each image's own columns). Returns (block size, permutation): with the
+    columns in that order S is block tridiagonal in blocks of `block size`, so its Cholesky
+    costs ~n bs^2 instead of n^3 / 3. (0, []) where that is not clearly cheaper (dense S),
+    unless `always`."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    m = img_cols.shape[1]
+    a = img_cols[ip_a][:, :, None].repeat(m, 2).reshape(-1)
+    b = img_cols[ip_b][:, None, :].repeat(m, 1).reshape(-1)
+    ii = img_cols[:, :, None].repeat(m, 2).reshape(-1)  # within-image (and its group's) columns
+    jj = img_cols[:, None, :].repeat(m, 1).reshape(-1)
+    r = np.concatenate([a, b, ii, np.arange(n_c)])
+    c = np.concatenate([b, a, jj, np.arange(n_c)])
+    keep = (r < n_c) & (c < n_c)
+    pat = sp.coo_matrix((np.ones(int(keep.sum())), (r[keep], c[keep])), shape=(n_c, n_c)).tocsr()
+    perm = np.asarray(reverse_cuthill_mckee(pat, symmetric_mode=True), np.int64)
+    inv = np.empty(n_c, np.int64)
+    inv[perm] = np.arange(n_c)
+    bw = int(np.max(np.abs(inv[r[keep]] - inv[c[keep]])))
+    bs = max(bw, 1)
+    nb = -(-n_c // bs)
+    if not always and (nb < 4 or 3.0 * nb * bs ** 3 > 0.25 * n_c ** 3 / 3.0):
+        return 0, np.zeros(0, np.int64)
+    return bs, perm
+
+
+def track_pairs(obs_pt, n_pt, obs_img):
+    """Pairs (a, b), a != b, of observations of the same point with image(a) <= image(b)
+    (both orders when the images are equal), sorted by image pair; plus the unique image
+    pairs: returns pair_a, pair_b, pair_ip (index into the image pairs), ip_a, ip_b. The self
+    terms (a, a) are summed per observation instead (`linear.ReducedCameraSystem`)."""
+    ok = np.flatnonzero(obs_pt < n_pt)
+    order = ok[np.argsort(obs_pt[ok], kind="stable")]
+    pts = obs_pt[order]
+    z = np.zeros(0, np.int64)
+    if len(order) == 0:
+        return z, z, z, z, z
+    _, start, count = np.unique(pts, return_index=True, return_counts=True)
+    sq = count * count
+    total = int(sq.sum())
+    seg = np.repeat(np.arange(len(count)), sq)
+    within = np.arange(total) - np.repeat(np.cumsum(sq) - sq, sq)
+    L = count[seg]
+    a = order[start[seg] + within // L]
+    b = order[start[seg] + within % L]
+    keep = (obs_img[a] <= obs_img[b]) & (a != b)
+    a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return z, z, z, z, z
+    o = np.lexsort((obs_img[b], obs_img[a]))
+    a, b = a[o], b[o]
+    key = obs_img[a].astype(np.int64) * (int(obs_img.max()) + 1) + obs_img[b]
+    _, first, pair_ip = np.unique(key, return_index=True, return_inverse=True)
+    return a, b, pair_ip.reshape(-1), obs_img[a[first]], obs_img[b[first]]

@@ -1,0 +1,342 @@
+"""What a solve returns: `Summary` (Ceres-like), `BundleResult` (adjusted problem, per-image
+and intrinsic reports, covariances, check points) and the host-side steps that build them."""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..camera import get_model
+from ..geometry import so3
+from .gauge import projection_centres
+from .lm import Termination
+from .plan import Plan
+from .problem import BundleProblem
+
+
+class SolveError(RuntimeError):
+    """Raised by solve(..., throw=True) when the solve did not converge."""
+
+
+@dataclasses.dataclass
+class Summary:
+    """Outcome of a solve. Costs are 0.5 * sum of squared weighted (robustified) residuals;
+    solve_time_s is the solve alone (covariance included only when `covariance_time_s` is
+    None, i.e. not measured apart)."""
+
+    method: str
+    initial_cost: float
+    final_cost: float
+    rms_px: float
+    iterations: int
+    accepted_steps: int
+    termination: str
+    termination_message: str
+    compile_time_s: float
+    solve_time_s: float
+    sigma0: float | None
+    num_outliers_rejected: int
+    num_invalid: int
+    num_cameras: int
+    num_images: int
+    num_points: int
+    num_observations: int
+    linear_solver: str
+
+    @property
+    def success(self) -> bool:
+        return self.termination == "converged"
+
+    def brief(self) -> str:
+        return (f"{self.method.upper()}: {self.iterations} steps, cost {self.initial_cost:.6e} -> "
+                f"{self.final_cost:.6e}, rms {self.rms_px:.4f} px, {self.termination} "
+                f"({self.termination_message})")
+
+    def full(self) -> str:
+        lines = [self.brief()]
+        for f in dataclasses.fields(self):
+            lines.append(f"  {f.name}: {getattr(self, f.name)}")
+        return "\n".join(lines)
+
+
+@dataclasses.dataclass
+class BundleResult:
+    """Adjusted problem, summary and diagnostics."""
+
+    problem: BundleProblem
+    summary: Summary
+    intrinsics_report: list | None
+    per_image: dict
+    check_points: dict | None
+    _cov: dict | None = dataclasses.field(default=None, repr=False)
+    _plan: Plan | None = dataclasses.field(default=None, repr=False)
+
+    @property
+    def state(self) -> BundleProblem:
+        return self.problem
+
+    def _free_camera_columns(self):
+        plan = self._plan
+        st = plan.structure
+        model = get_model(self.problem.model)
+        cols, labels = [], []
+        for i in np.flatnonzero(plan.image_free):
+            cols += list(range(6 * i, 6 * i + 6))
+            labels += [f"image{i}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+        for g in range(st.n_cam):
+            for j, c in enumerate(st.intr_cols):
+                if plan.intr_mask[g, j] > 0:
+                    cols.append(6 * st.n_img + st.k * g + j)
+                    labels.append(f"camera{g}.{model.param_names[c]}")
+        return np.asarray(cols, np.int64), labels
+
+    def camera_covariance(self) -> dict:
+        """Posterior covariance of the free camera-side unknowns: dict(cov (n, n), labels).
+        Order: per free image (omega_x, omega_y, omega_z, t_x, t_y, t_z) -- omega is a left
+        rotation increment in rad -- then per intrinsic group its free intrinsics."""
+        if self._cov is None:
+            raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
+        cols, labels = self._free_camera_columns()
+        C = self._cov["sigma0_sq"] * self._cov["camera_cov_unscaled"]
+        return dict(cov=C[np.ix_(cols, cols)], labels=labels)
+
+    def point_covariance(self, idx) -> np.ndarray:
+        """(len(idx), 3, 3) posterior covariance of points idx (held points: zeros):
+        V^-1 + V^-1 W^T Sigma_c W V^-1, times sigma0^2."""
+        if self._cov is None:
+            raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
+        c = self._cov
+        index = self._plan.index
+        cols, obs_pt = index["obs_cols"], index["obs_pt"]
+        Sc = np.pad(c["camera_cov_unscaled"], ((0, 1), (0, 1)))
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        out = np.zeros((len(idx), 3, 3))
+        for j, p in enumerate(idx):
+            if not c["active"][p]:
+                continue
+            Vi = c["Vinv"][p]
+            obs = np.flatnonzero(obs_pt == p)
+            Wp = c["W"][obs]  # (n, m, 3)
+            cc = cols[obs]
+            M = np.zeros((3, 3))
+            for a in range(len(obs)):
+                for b in range(len(obs)):
+                    M += Wp[a].T @ Sc[np.ix_(cc[a], cc[b])] @ Wp[b]
+            out[j] = c["sigma0_sq"] * (Vi + Vi @ M @ Vi)
+        return out
+
+    def report(self) -> dict:
+        """JSON-able dict (what report.json holds)."""
+        s = self.summary
+        d = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+        d["per_image"] = {k: np.asarray(v).tolist() for k, v in self.per_image.items()}
+        d["intrinsics"] = self.intrinsics_report
+        d["check_points"] = None if self.check_points is None else {
+            k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in self.check_points.items()}
+        return _jsonable(d)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def termination_of(plan: Plan, out) -> tuple[str, str]:
+    """(termination name, message) of a core output."""
+    code = Termination(int(out["termination"]))
+    if bool(out["max_steps_reached"]):
+        return "max_steps", Termination.RUNNING.message
+    if bool(out["nonfinite"]) or code == Termination.NONFINITE or not np.isfinite(
+            float(out["final_cost"])):
+        return "nonfinite", Termination.NONFINITE.message
+    if not bool(out["successful"]):
+        return "failed", "the optimistix solve did not succeed"
+    if plan.options.method == "gn" and float(out["final_cost"]) > float(out["initial_cost"]) * (
+            1 + 1e-9):
+        return "diverged", "Gauss-Newton increased the cost"
+    if code == Termination.RUNNING:
+        return "max_steps", code.message
+    return "converged", code.message
+
+
+def apply_solution(plan: Plan, cur: BundleProblem, orig: BundleProblem, out) -> BundleProblem:
+    """Write the free unknowns back; held entries are copied from `orig` bitwise."""
+    st = plan.structure
+    intr = np.array(orig.intrinsics, dtype=np.float64, copy=True)
+    cols = np.asarray(st.intr_cols, dtype=np.int64)
+    if len(cols):
+        sub = intr[:, cols]
+        intr[:, cols] = np.where(plan.intr_mask > 0, out["intrinsics"][:, cols], sub)
+    q = np.array(orig.quat_wxyz, dtype=np.float64, copy=True)
+    t = np.array(orig.translation, dtype=np.float64, copy=True)
+    # a rotation increment of exactly zero (a held pose) keeps the input quaternion
+    moved = ~np.all(np.asarray(out["y"].rot) == 0, axis=1)
+    q[moved] = out["quat_wxyz"][moved]
+    tmask = plan.image_free
+    t[tmask] = out["translation"][tmask]
+    X = np.array(orig.points, dtype=np.float64, copy=True)
+    pf = plan.point_mask > 0
+    X[pf] = out["points"][pf]
+    return cur.replace(intrinsics=intr, quat_wxyz=q, translation=t, points=X)
+
+
+@partial(jax.jit, static_argnums=0)
+def _project_jit(model_name, intr, quat, t, X, obs_cam, obs_img, obs_pt):
+    model = get_model(model_name)
+    R = so3.matrix_from_quat(quat / jnp.linalg.norm(quat, axis=1, keepdims=True))
+    pc = jnp.einsum("nij,nj->ni", R[obs_img], X[obs_pt]) + t[obs_img]
+    return jax.vmap(model.project)(intr[obs_cam], pc)
+
+
+def project_all(problem: BundleProblem):
+    """Pixels (n_obs, 2) and valid flags of every observation at the problem's state."""
+    uv, valid = _project_jit(problem.model, jnp.asarray(problem.intrinsics, jnp.float64),
+                             jnp.asarray(problem.quat_wxyz, jnp.float64),
+                             jnp.asarray(problem.translation, jnp.float64),
+                             jnp.asarray(problem.points, jnp.float64),
+                             jnp.asarray(np.asarray(problem.image_camera)[problem.obs_image]),
+                             jnp.asarray(problem.obs_image), jnp.asarray(problem.obs_point))
+    return np.asarray(uv), np.asarray(valid)
+
+
+def normalized_residuals(cur: BundleProblem, orig: BundleProblem):
+    uv, _ = project_all(cur)
+    sigma = orig.obs_sigma_px if orig.obs_sigma_px is not None else np.ones(cur.num_observations)
+    return (uv - np.asarray(cur.obs_pixels)) / np.asarray(sigma)[:, None]
+
+
+def sigma0_plain(cur, inlier):
+    nr = normalized_residuals(cur, cur)[inlier]
+    return float(np.sqrt(np.sum(nr * nr) / max(nr.size - 1, 1)))
+
+
+def similarity_to_initial(cur: BundleProblem, orig: BundleProblem):
+    """Inner constraints: the similarity X' = s Q X + T that maps the adjusted points and
+    centres onto the initial ones in least squares (Umeyama), applied to points and poses."""
+    from ..geometry.so3_np import matrix_from_quat
+
+    A = np.concatenate([np.asarray(cur.points), projection_centres(cur.quat_wxyz, cur.translation)])
+    B = np.concatenate([np.asarray(orig.points),
+                        projection_centres(orig.quat_wxyz, orig.translation)])
+    ma, mb = A.mean(0), B.mean(0)
+    A0, B0 = A - ma, B - mb
+    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(U @ Vt))
+    Q = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / (np.sum(A0 * A0) / len(A))
+    T = mb - s * Q @ ma
+    X = s * np.asarray(cur.points) @ Q.T + T
+    q = np.asarray(cur.quat_wxyz, float)
+    R = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
+    Rn = R @ Q.T
+    tn = s * np.asarray(cur.translation) - np.einsum("nij,j->ni", Rn, T)
+    qn = np.asarray(jax.jit(so3.quat_from_matrix)(jnp.asarray(Rn)))
+    return cur.replace(points=X, quat_wxyz=qn, translation=tn)
+
+
+def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accepted, compile_s,
+                 solve_s) -> BundleResult:
+    st = plan.structure
+    termination, message = termination_of(plan, out)
+    uv, valid = project_all(cur)
+    err = uv - np.asarray(cur.obs_pixels)
+    e2 = np.sum(err * err, axis=1)
+    rms = float(np.sqrt(np.mean(e2[inlier]))) if inlier.any() else float("nan")
+    n_img = cur.num_images
+    cnt = np.bincount(cur.obs_image[inlier], minlength=n_img)
+    ssum = np.bincount(cur.obs_image[inlier], weights=e2[inlier], minlength=n_img)
+    per_image = dict(rms_px=np.where(cnt > 0, np.sqrt(ssum / np.maximum(cnt, 1)), np.nan),
+                     num_obs=cnt)
+    sigma0 = float(out["sigma0"]) if "sigma0" in out else None
+    cov = intr_report = None
+    if "intrinsics_cov" in out:
+        cov = dict(camera_cov_unscaled=out["camera_cov_unscaled"], W=out["W"], Vinv=out["Vinv"],
+                   active=out["active"], sigma0_sq=sigma0 ** 2)
+        intr_report = intrinsics_report(plan, cur, out["intrinsics_cov"], bool(out["pd"]))
+    summary = Summary(
+        method=plan.options.method, initial_cost=float(initial_cost),
+        final_cost=float(out["final_cost"]), rms_px=rms, iterations=steps,
+        accepted_steps=accepted, termination=termination, termination_message=message,
+        compile_time_s=compile_s, solve_time_s=solve_s, sigma0=sigma0,
+        num_outliers_rejected=int((~inlier).sum()), num_invalid=int((~valid).sum()),
+        num_cameras=cur.num_cameras, num_images=n_img, num_points=cur.num_points,
+        num_observations=cur.num_observations, linear_solver=st.linear_solver)
+    check = (check_points(cur) if cur.check_xyz is not None and cur.check_obs_pixels is not None
+             and len(cur.check_obs_pixels) else None)
+    return BundleResult(problem=cur, summary=summary, intrinsics_report=intr_report,
+                        per_image=per_image, check_points=check, _cov=cov, _plan=plan)
+
+
+def intrinsics_report(plan: Plan, cur, C, pd):
+    """Per intrinsic group with free parameters: values, sigma, correlation, t-statistics and
+    warnings (|rho| > 0.9, |t| < 2, covariance invalid)."""
+    st = plan.structure
+    model = get_model(cur.model)
+    k = st.k
+    groups = []
+    for g in range(st.n_cam):
+        free = np.flatnonzero(plan.intr_mask[g] > 0)
+        if not free.size:
+            continue
+        cols = [st.intr_cols[j] for j in free]
+        names = [model.param_names[c] for c in cols]
+        vals = np.asarray(cur.intrinsics[g])[cols]
+        sl = g * k + free
+        Cg = C[np.ix_(sl, sl)]
+        sig = np.sqrt(np.maximum(np.diag(Cg), 0.0))
+        corr = Cg / np.outer(np.where(sig > 0, sig, 1), np.where(sig > 0, sig, 1))
+        t = vals / np.where(sig > 0, sig, np.inf)
+        warn = []
+        if not pd:
+            warn.append("normal matrix not positive definite at the solution: covariance invalid")
+        for a in range(len(free)):
+            for b in range(a + 1, len(free)):
+                if abs(corr[a, b]) > 0.9:
+                    warn.append(f"|rho({names[a]}, {names[b]})| = {abs(corr[a, b]):.3f} > 0.9")
+            if abs(t[a]) < 2.0:
+                warn.append(f"{names[a]} insignificant: |t| = {abs(t[a]):.2f} < 2")
+        groups.append(dict(camera=int(g), names=names, values=vals, sigma=sig, correlation=corr,
+                           t_stat=t, warnings=warn))
+    return groups
+
+
+def check_points(cur: BundleProblem):
+    """Check points triangulated from the adjusted cameras and compared with their surveyed
+    coordinates (evaluation only: they never enter the adjustment)."""
+    from ..geometry.triangulate import triangulate
+    img = np.asarray(cur.check_obs_image)
+    params = jnp.asarray(np.asarray(cur.intrinsics, float)[np.asarray(cur.image_camera)[img]])
+    q = np.asarray(cur.quat_wxyz)[img]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    n_chk = len(cur.check_xyz)
+    tri = triangulate(cur.model, params, jnp.asarray(q),
+                      jnp.asarray(np.asarray(cur.translation, float)[img]),
+                      jnp.asarray(cur.check_obs_pixels, jnp.float64),
+                      jnp.asarray(cur.check_obs_point), n_chk)
+    X = np.asarray(tri["points"])
+    ok = np.asarray(tri["valid"])
+    resid = X - np.asarray(cur.check_xyz)
+    r = resid[ok]
+    rmse = np.sqrt(np.mean(r * r, axis=0)) if len(r) else np.full(3, np.nan)
+    return dict(names=list(cur.check_names) if cur.check_names else None, xyz=X, residuals=resid,
+                valid=ok, num_views=np.asarray(tri["num_views"]), rmse_x=float(rmse[0]),
+                rmse_y=float(rmse[1]), rmse_z=float(rmse[2]),
+                rmse_3d=float(np.sqrt(np.sum(rmse ** 2))))
