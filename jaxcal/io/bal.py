@@ -26,7 +26,7 @@ import numpy as np
 
 from .._fileio import atomic_write_bytes
 
-from . import FormatError
+from ._errors import FormatError
 
 _CAMERA_FIELDS = ("r0", "r1", "r2", "t0", "t1", "t2", "f", "k1", "k2")
 

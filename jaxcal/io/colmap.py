@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import FormatError
+from ._errors import FormatError
 
 INVALID_POINT3D_ID = 2**64 - 1
 
