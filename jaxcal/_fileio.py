@@ -8,6 +8,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from ._json import to_json
+
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` to `path` atomically (parent directories are created)."""
@@ -30,15 +32,6 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 def atomic_write_json(path: str | os.PathLike, obj) -> None:
-    """Write `obj` as indented JSON atomically (numpy scalars and arrays are converted)."""
-    atomic_write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    """Write `obj` as indented, strict JSON atomically (through `jaxcal._json.to_json`: numpy
+    and JAX values become plain Python, NaN/inf become null)."""
+    atomic_write_text(path, json.dumps(to_json(obj), indent=2, allow_nan=False) + "\n")

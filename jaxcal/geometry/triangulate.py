@@ -63,8 +63,8 @@ def camera_rays(model_name, params, pixels):
 
 @partial(jax.jit, static_argnames=("model_name", "num_points"))
 def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, num_points,
-                sigma_px=None, iterations: int = 10):
-    """Linear + refined multi-view triangulation.
+                sigma_px=None, iterations: int = 10, points0=None):
+    """Linear + refined multi-view triangulation (jit-compiled; batches under vmap).
 
     Args:
         model_name: registered camera model. params: (n_obs, num_params) intrinsics of each
@@ -72,6 +72,8 @@ def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, n
             of each observation's image. pixels: (n_obs, 2). point_idx: (n_obs,) in
             [0, num_points). sigma_px: optional (n_obs,) pixel standard deviations.
         iterations: Gauss-Newton iterations on the reprojection error after the linear start.
+        points0: optional (num_points, 3) start for Gauss-Newton instead of the linear ray
+            intersection (e.g. the previous estimate of points that moved little).
     Returns:
         dict(points (num_points, 3), num_views (num_points,), rms_px (num_points,) final RMS
         reprojection error per point (2D norm), valid (num_points,) >= 2 views and finite).
@@ -79,10 +81,13 @@ def triangulate(model_name, params, quat_wxyz, translation, pixels, point_idx, n
     model = get_model(model_name)
     dtype = translation.dtype
     R = so3.matrix_from_quat(quat_wxyz)
-    centers = -jnp.einsum("nji,nj->ni", R, translation)
-    rays_cam = camera_rays(model_name, params, pixels)
-    dirs = jnp.einsum("nji,nj->ni", R, rays_cam)
-    X = triangulate_rays(centers, dirs, point_idx, num_points)
+    if points0 is None:
+        centers = -jnp.einsum("nji,nj->ni", R, translation)
+        rays_cam = camera_rays(model_name, params, pixels)
+        dirs = jnp.einsum("nji,nj->ni", R, rays_cam)
+        X = triangulate_rays(centers, dirs, point_idx, num_points)
+    else:
+        X = jnp.asarray(points0, dtype)
     w = jnp.ones(pixels.shape[0], dtype) if sigma_px is None else 1.0 / sigma_px
 
     def res(x, p, r, t, uv, wk):

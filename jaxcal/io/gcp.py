@@ -38,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import FormatError
+from ..geometry.similarity import umeyama
+from ..geometry.triangulate import triangulate_rays
+from ._errors import FormatError
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -278,31 +280,6 @@ def _rays_world(problem, image_idx, pixels):
     return centre, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def triangulate_rays(centres, dirs) -> np.ndarray:
-    """Least-squares intersection (midpoint) of rays C + s d: solves sum (I - d d^T) X = ..."""
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    for c, d in zip(centres, dirs):
-        P = np.eye(3) - np.outer(d, d)
-        A += P
-        b += P @ c
-    return np.linalg.solve(A, b)
-
-
-def umeyama(src, dst):
-    """Similarity dst ~ s R src + t (Umeyama 1991) -> (s, R, t); src, dst (n, 3), n >= 3."""
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    U, S, Vt = np.linalg.svd(xd.T @ xs / len(src))
-    D = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        D[2, 2] = -1
-    R = U @ D @ Vt
-    var = np.mean(np.sum(xs**2, 1))
-    s = np.trace(np.diag(S) @ D) / var
-    return s, R, mu_d - s * R @ mu_s
-
-
 def transform_problem(problem, s, R, t):
     """The problem in the frame X' = s R X + t (poses: R_i' = R_i R^T, t_i' = s t_i - R_i' t)."""
     from ..geometry import so3
@@ -342,7 +319,7 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
         ks = np.flatnonzero((control.obs_point == g) & found)
         if len(np.unique(img_idx[ks])) >= 2:
             c, d = _rays_world(problem, img_idx[ks], control.obs_pixels[ks])
-            tri[g] = triangulate_rays(c, d)
+            tri[g] = np.asarray(triangulate_rays(c, d, np.zeros(len(c), np.int64), 1))[0]
             used.append(g)
     if not used:
         raise ValueError(f"attach_control: no GCP is observed in two or more of the problem's images "

@@ -10,7 +10,8 @@ import pytest
 from jaxcal.camera import img_from_cam
 from jaxcal.geometry import so3
 from jaxcal.io import FormatError
-from jaxcal.io.gcp import attach_control, read_gcp_file, read_odm_gcp_list, umeyama
+from jaxcal.geometry.similarity import umeyama
+from jaxcal.io.gcp import attach_control, read_gcp_file, read_odm_gcp_list
 
 ODM = Path("/work/shared/data/odm_gcp_examples")
 needs_odm = pytest.mark.skipif(not ODM.is_dir(), reason="shared ODM examples not mounted")
