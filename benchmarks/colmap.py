@@ -53,7 +53,7 @@ def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3) 
 def run_ceres(model_dir: Path, repeats: int) -> dict:
     import pycolmap
 
-    from jaxcal.commands.colmap_check import colmap_ba_config
+    from jaxcal.validate.colmap import colmap_ba_config
 
     runs = []
     for _ in range(repeats):
@@ -85,7 +85,7 @@ def run_jaxcal(model_dir: Path, repeats: int) -> dict:
 
     import jaxcal.ba as ba
     from jaxcal.camera import get_model
-    from jaxcal.commands.colmap_check import colmap_gauge_images
+    from jaxcal.validate.colmap import colmap_gauge_images
     from jaxcal.io.colmap import read_colmap
 
     rec = pycolmap.Reconstruction(str(model_dir))

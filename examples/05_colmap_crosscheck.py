@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     enable_x64_and_cache()  # float64 + persistent compilation cache (the solve compiles once)
     import pycolmap
 
-    from jaxcal.commands.colmap_check import crosscheck
+    from jaxcal.validate.colmap import crosscheck
 
     out = Path(args.out or tempfile.mkdtemp(prefix="jaxcal-05-"))
     out.mkdir(parents=True, exist_ok=True)

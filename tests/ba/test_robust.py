@@ -149,7 +149,7 @@ def test_cauchy_colmap_crosscheck_reaches_the_ceres_cost(tmp_path):
     from pathlib import Path
 
     pytest.importorskip("pycolmap")
-    from jaxcal.commands.colmap_check import crosscheck
+    from jaxcal.validate.colmap import crosscheck
 
     root = Path(__file__).parents[2]
     subprocess.run([sys.executable, str(root / "examples" / "05_colmap_crosscheck.py"), "--quick",

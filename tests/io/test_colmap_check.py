@@ -11,7 +11,7 @@ import pytest
 pycolmap = pytest.importorskip("pycolmap")
 
 from jaxcal.cli import main  # noqa: E402
-from jaxcal.commands.colmap_check import crosscheck, s_transform  # noqa: E402
+from jaxcal.validate.colmap import crosscheck, s_transform  # noqa: E402
 from jaxcal.io.colmap import read_colmap  # noqa: E402
 
 CUP = Path(__file__).parents[1] / "data" / "colmap" / "cup"
@@ -52,13 +52,13 @@ def test_cup_model_crosscheck_passes_all_tolerances(tmp_path):
     rep = crosscheck(CUP, tmp_path, progress=lambda m: None)
     _check_report(tmp_path)
     # the adjusted model, re-read by pycolmap and re-projected by pycolmap, has jaxcal's RMS
-    from jaxcal.commands.colmap_check import _reprojection_rms
+    from jaxcal.validate.colmap import reprojection_rms
 
     adj = read_colmap(tmp_path / "model")
     assert adj.num_points == rep["info"]["num_points"]
     rms = next(q for q in rep["quantities"] if q["name"].startswith("RMS"))
     rec = pycolmap.Reconstruction(str(tmp_path / "model"))
-    np.testing.assert_allclose(_reprojection_rms(rec)[0], rms["jaxcal"], rtol=1e-9)
+    np.testing.assert_allclose(reprojection_rms(rec)[0], rms["jaxcal"], rtol=1e-9)
 
 
 @pytest.mark.colmap
@@ -102,7 +102,7 @@ def test_cli_refuses_a_non_empty_out_and_reports_bad_models_in_one_line(tmp_path
 
 @pytest.mark.colmap
 def test_extras_model_change_and_gcps_write_a_new_colmap_model(tmp_path):
-    from jaxcal.commands.colmap_check import extras
+    from jaxcal.validate.colmap import extras
 
     opts = pycolmap.SyntheticDatasetOptions(
         num_rigs=1, num_cameras_per_rig=1, num_frames_per_rig=6, num_points3D=80,

@@ -1,0 +1,1 @@
+"""Cross-checks of jaxcal against other implementations (COLMAP's bundle adjuster in colmap.py)."""
