@@ -1,29 +1,14 @@
 """`jaxcal sfm IMAGES_DIR --out DIR`: COLMAP structure from motion, then jaxcal's adjuster.
 
-Stages (progress on stderr): EXIF camera prior (focal from focal length in mm and sensor size,
-see jaxcal.io.exif), pycolmap SIFT extraction (one shared camera, --max-size caps the image side
-used for detection; keypoints stay in full-resolution pixels), matching (exhaustive up to
---exhaustive-max images, else spatial on EXIF GPS when every image has it, else sequential),
-incremental mapping, then a jaxcal self-calibrating adjustment of the largest model (all
-intrinsics of the camera model refined, Cauchy loss 2 px): with EXIF GPS in every image the
-camera positions become priors (--gps-sigma, default 5 m / 10 m) in a local east-north-up frame
-and the datum is Gauge.controlled(); otherwise a free network (Gauge.first_pose_and_scale).
-
-Writes DIR/database.db, DIR/sparse/ (COLMAP's models), DIR/model/ (jaxcal-adjusted, binary)
-and DIR/sfm.json (images registered, points, observations, RMS before/after, stage times).
+Argument parsing and printing only (progress on stderr): the pipeline, its stages and the files
+it writes are `jaxcal.sfm.sfm`.
 """
 
 from __future__ import annotations
 
 import sys
-import time
-from pathlib import Path
 
-import numpy as np
-
-from ._common import CLIError, atomic_write_json, prepare_out_dir
-
-IMAGE_EXT = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
+from ._common import CLIError, prepare_out_dir
 
 
 def register(sub) -> None:
@@ -55,12 +40,15 @@ def _progress(msg: str) -> None:
 
 
 def run(args) -> int:
+    from ..sfm import sfm
+
     out = prepare_out_dir(args.out, args.overwrite)
     try:
         report = sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
                      camera_model=args.camera_model, matcher=args.matcher,
                      exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
-                     gps_sigma=None if args.no_gps else tuple(args.gps_sigma))
+                     gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
+                     progress=_progress)
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(f"sfm: {report['images_registered']}/{report['images_total']} images, {report['points']} points, "
@@ -68,143 +56,3 @@ def run(args) -> int:
           + (f" -> {report['rms_px_jaxcal']:.3f} px (jaxcal)" if "rms_px_jaxcal" in report else "")
           + f", {report['time_s']['total']:.1f} s -> {out}")
     return 0
-
-
-def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="SIMPLE_RADIAL",
-        matcher="auto", exhaustive_max=40, threads=-1, adjust=True, gps_sigma=(5.0, 10.0),
-        progress=_progress) -> dict:
-    """Run the pipeline of the module docstring; returns the sfm.json dict."""
-    import pycolmap
-
-    from ..io.exif import read_exif_prior
-
-    images_dir, out = Path(images_dir), Path(out_dir)
-    if not images_dir.is_dir():
-        raise ValueError(f"IMAGES_DIR {images_dir} is not a folder.")
-    names = sorted(p.name for p in images_dir.iterdir() if p.suffix.lower() in IMAGE_EXT)
-    if len(names) < 2:
-        raise ValueError(f"{images_dir}: found {len(names)} images ({', '.join(IMAGE_EXT)}); SfM needs >= 2.")
-    times = {}
-    t_all = time.perf_counter()
-
-    priors = [read_exif_prior(images_dir / n) for n in names]
-    sizes = {(p.width, p.height) for p in priors}
-    if len(sizes) > 1:
-        raise ValueError(f"{images_dir}: images have several sizes {sorted(sizes)}; one shared camera "
-                         f"needs one size (split the folder by camera).")
-    w, h = priors[0].width, priors[0].height
-    focal = [p.focal_px for p in priors if p.focal_px]
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = camera_model
-    prior = {"focal_px": None, "source": "none (COLMAP default 1.2 * max side)"}
-    if focal:
-        f = float(np.median(focal))
-        cam = pycolmap.Camera.create_from_model_name(1, camera_model, f, w, h)
-        reader.camera_params = ",".join(repr(float(v)) for v in cam.params)
-        prior = {"focal_px": f, "source": priors[0].focal_source, "focal_mm": priors[0].focal_mm,
-                 "camera": priors[0].model}
-    has_gps = all(p.lat_deg is not None and p.lon_deg is not None for p in priors)
-    progress(f"{len(names)} images {w}x{h}, camera {priors[0].make} {priors[0].model}; focal prior "
-             f"{prior['focal_px'] and round(prior['focal_px'], 1)} px ({prior['source']}); GPS: {has_gps}")
-
-    db = out / "database.db"
-    if db.exists():
-        db.unlink()
-    ext = pycolmap.FeatureExtractionOptions()
-    ext.max_image_size = int(max_size)
-    ext.num_threads = int(threads)
-    ext.sift.max_num_features = int(max_features)
-    progress(f"SIFT extraction (max side {max_size} px, {max_features} features) ...")
-    t0 = time.perf_counter()
-    pycolmap.extract_features(db, images_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=ext, device=pycolmap.Device.cpu)
-    times["extraction"] = time.perf_counter() - t0
-
-    if matcher == "auto":
-        matcher = "exhaustive" if len(names) <= exhaustive_max else ("spatial" if has_gps else "sequential")
-    mo = pycolmap.FeatureMatchingOptions()
-    mo.num_threads = int(threads)
-    progress(f"{matcher} matching ...")
-    t0 = time.perf_counter()
-    if matcher == "exhaustive":
-        pycolmap.match_exhaustive(db, matching_options=mo, device=pycolmap.Device.cpu)
-    elif matcher == "spatial":
-        if not has_gps:
-            raise ValueError("--matcher spatial needs EXIF GPS in every image.")
-        pycolmap.match_spatial(db, matching_options=mo, device=pycolmap.Device.cpu)
-    else:
-        pycolmap.match_sequential(db, matching_options=mo, device=pycolmap.Device.cpu)
-    times["matching"] = time.perf_counter() - t0
-
-    progress("incremental mapping ...")
-    t0 = time.perf_counter()
-    sparse = out / "sparse"
-    sparse.mkdir(exist_ok=True)
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = int(threads)
-    models = pycolmap.incremental_mapping(db, images_dir, sparse, opts)
-    times["mapping"] = time.perf_counter() - t0
-    if not models:
-        raise ValueError(f"{images_dir}: COLMAP registered no image pair (too little overlap or texture); "
-                         f"try --max-size -1 or more features.")
-    best_key = max(models, key=lambda k: models[k].num_reg_images())
-    rec = models[best_key]
-    rec.write_binary(str(sparse / str(best_key)))
-    report = {"images_dir": str(images_dir), "images_total": len(names),
-              "images_registered": int(rec.num_reg_images()), "num_models": len(models),
-              "points": int(rec.num_points3D()), "observations": int(rec.compute_num_observations()),
-              "rms_px_colmap": _rms(rec), "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()),
-              "matcher": matcher, "max_size": max_size, "camera_prior": prior,
-              "colmap_camera": {c.model.name: list(map(float, c.params)) for c in rec.cameras.values()},
-              "colmap_model": str(sparse / str(best_key))}
-    progress(f"COLMAP: {report['images_registered']}/{len(names)} images, {report['points']} points, "
-             f"RMS {report['rms_px_colmap']:.3f} px")
-
-    if adjust:
-        from .. import ba
-        from ..io.colmap import read_colmap, write_colmap
-
-        t0 = time.perf_counter()
-        problem = read_colmap(sparse / str(best_key))
-        gauge = ba.Gauge.first_pose_and_scale(0, 1)
-        by_name = dict(zip(names, priors))
-        if gps_sigma is not None and has_gps:
-            from ..io.gcp import attach_position_priors
-
-            pri = [by_name[n] for n in problem.image_names]
-            problem = attach_position_priors(problem, [p.lat_deg for p in pri], [p.lon_deg for p in pri],
-                                             [p.alt_m for p in pri], sigma_xy_m=gps_sigma[0],
-                                             sigma_z_m=gps_sigma[1])
-            gauge = ba.Gauge.controlled()
-            report["georeferenced"] = {"frame": "local ENU (m), WGS84 tangent plane",
-                                       "origin_lat_lon_h": problem.meta["control"]["enu_origin_llh"],
-                                       "gps_sigma_m": list(gps_sigma)}
-        progress(f"jaxcal self-calibrating adjustment ({problem.model}, all intrinsics, gauge {gauge.kind}) ...")
-        result = ba.solve(problem, refine=ba.Refine(intrinsics="all"), gauge=gauge,
-                          options=ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100), throw=False)
-        write_colmap(result.problem, out / "model", "bin", reference=sparse / str(best_key))
-        times["jaxcal_adjust"] = time.perf_counter() - t0
-        s = result.summary
-        report.update({"rms_px_jaxcal": float(s.rms_px), "jaxcal_summary": s.brief(),
-                       "jaxcal_intrinsics": dict(zip(_param_names(problem.model), map(float, result.problem.intrinsics[0]))),
-                       "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination)})
-        if result.intrinsics_report:
-            g = result.intrinsics_report[0]
-            report["jaxcal_intrinsics_sigma"] = dict(zip(g["names"], map(float, g["sigma"])))
-        progress(f"jaxcal: {s.brief()}")
-    times["total"] = time.perf_counter() - t_all
-    report["time_s"] = times
-    atomic_write_json(out / "sfm.json", report)
-    return report
-
-
-def _param_names(model):
-    from ..camera import get_model
-
-    return get_model(model).param_names
-
-
-def _rms(rec) -> float:
-    from .colmap_check import _reprojection_rms
-
-    return float(_reprojection_rms(rec)[0])
