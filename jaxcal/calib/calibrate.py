@@ -20,14 +20,11 @@ import numpy as np
 
 from .._x64 import require_x64
 from ..camera import get_model
+from ..io.calibration import PIXEL_ORIGIN as PIXEL_ORIGIN
 from . import zhang
 from ._refine import Refined, refine, unproject
 from .checkerboard import Board, Detection, _touches_edge, detect_images
 
-PIXEL_ORIGIN = "opencv"
-PIXEL_ORIGIN_NOTE = ("OpenCV convention: the centre of the top-left pixel is (0, 0). For COLMAP "
-                     "(centre at (0.5, 0.5)) add 0.5 to cx, cy: jaxcal.camera.shift_pixel_origin"
-                     "(model, params, +0.5).")
 HOLDOUT_SIGMA_PX = 1e4  # held-out views stay in the problem with this sigma (same shapes, no recompile)
 OUTLIER_FACTOR = 2.0
 

@@ -1,5 +1,6 @@
-"""Writers for a CalibrationResult: jaxcal JSON, OpenCV FileStorage YAML, ROS camera_info
-YAML, a COLMAP cameras.txt line and a Metashape-style calibration XML.
+"""Writers for a CalibrationResult: jaxcal's calibration.json (`jaxcal.io.calibration`, where its
+reader is too), OpenCV FileStorage YAML, ROS camera_info YAML, a COLMAP cameras.txt line and a
+Metashape-style calibration XML.
 
 Pixel origin: the result is in OpenCV's convention (top-left pixel centre at (0, 0)); the JSON,
 OpenCV and ROS files keep it. The COLMAP line and the Metashape XML use a corner origin (pixel
@@ -7,7 +8,7 @@ centre at (0.5, 0.5)): cx, cy + 0.5 via `jaxcal.camera.shift_pixel_origin`; Meta
 are further offsets from the image centre (w/2, h/2).
 
 OpenCV distCoeffs order (k1, k2, p1, p2[, k3[, k4, k5, k6]]) differs from COLMAP's parameter
-order for FULL_OPENCV; the mapping is `opencv_distortion`.
+order for FULL_OPENCV; the mapping is `jaxcal.io.opencv.opencv_distortion`.
 """
 
 from __future__ import annotations
@@ -18,99 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import get_model, shift_pixel_origin
-from .calibrate import PIXEL_ORIGIN, PIXEL_ORIGIN_NOTE, CalibrationResult, pinhole_of
-
-RMS_CONVENTION = "sqrt(sum |r|^2 / n_points) over 2-D points, as cv2.calibrateCamera"
-SIGMA_CONVENTION = ("sigma0^2 = sum r^2 / (2 n_points - n_free), n_free = free intrinsics + 6 per "
-                    "view; Cov = sigma0^2 (J^T J)^-1 (as cv2.calibrateCameraExtended)")
-
-
-def opencv_distortion(model, params) -> tuple[str, np.ndarray] | None:
-    """("pinhole" | "fisheye", distCoeffs) in OpenCV's order, or None when the model has no
-    OpenCV equivalent. "pinhole" coefficients have at least 5 entries (k3 = 0 added).
-    The mapping itself is jaxcal.io.opencv.opencv_from_params."""
-    from ..io.opencv import opencv_from_params
-
-    try:
-        _, dist, fisheye = opencv_from_params(model, params, pixel_origin="opencv")
-    except ValueError:
-        return None
-    return ("fisheye" if fisheye else "pinhole"), np.asarray(dist, np.float64)
-
-
-def camera_matrix(result: CalibrationResult) -> np.ndarray:
-    fx, fy, cx, cy = result.pinhole()
-    return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-
-
-def _versions() -> dict:
-    import jax
-
-    from .. import __version__
-
-    out = {"jaxcal": __version__, "jax": jax.__version__}
-    try:
-        import cv2
-
-        out["opencv"] = cv2.__version__
-    except ImportError:  # pragma: no cover
-        pass
-    return out
-
-
-def calibration_dict(result: CalibrationResult, sensor_size_mm=None) -> dict:
-    """The calibration.json content. Contract keys: model, width, height, params, sigma,
-    rms_px, per_image; plus covariance / correlation (order `param_names`), pixel_origin."""
-    m = get_model(result.model)
-    names = list(m.param_names)
-    d = {
-        "model": m.name,
-        "width": result.width,
-        "height": result.height,
-        "param_names": names,
-        "params": {n: float(v) for n, v in zip(names, result.params)},
-        "sigma": {n: float(v) for n, v in zip(names, result.sigma)},
-        "fixed": list(result.fixed),
-        "covariance": result.covariance.tolist(),
-        "correlation": result.correlation.tolist(),
-        "t_stat": {n: float(v) for n, v in zip(names, result.t_stat)},
-        "pixel_origin": PIXEL_ORIGIN,
-        "pixel_origin_note": PIXEL_ORIGIN_NOTE,
-        "params_colmap_origin": {n: float(v) for n, v in
-                                 zip(names, shift_pixel_origin(m, result.params, 0.5))},
-        "camera_matrix": camera_matrix(result).tolist(),
-        "rms_px": result.rms_px,
-        "rms_convention": RMS_CONVENTION,
-        "sigma0_px": result.sigma0,
-        "sigma_convention": SIGMA_CONVENTION,
-        "num_views_used": len(result.used_views()),
-        "num_points_used": int(sum(len(v.pixels) for v in result.used_views())),
-        "per_image": result.per_image,
-        "warnings": result.warnings,
-        "validation": result.validation,
-        "initial_params": {n: float(v) for n, v in zip(names, result.initial_params)},
-        "solver": {"engine": result.engine, "iterations": result.iterations,
-                   "termination": result.termination, "solve_time_s": result.solve_time_s,
-                   "compile_time_s": result.compile_time_s},
-        "date": result.date,
-        "software": _versions(),
-    }
-    dist = opencv_distortion(m, result.params)
-    if dist is not None:
-        d["opencv"] = {"kind": dist[0], "dist_coeffs": dist[1].tolist()}
-    if result.board is not None:
-        b = result.board
-        d["board"] = {"pattern": b.pattern, "cols": b.cols, "rows": b.rows, "square_m": b.square_m,
-                      "marker_m": b.marker_m, "dictionary": b.dictionary}
-    if sensor_size_mm is not None:
-        sw, sh = sensor_size_mm
-        fx, fy, _, _ = result.pinhole()
-        d["sensor_size_mm"] = [float(sw), float(sh)]
-        d["focal_mm"] = {"fx": fx * sw / result.width, "fy": fy * sh / result.height}
-        fxi, fyi = m.index(m.focal_names[0]), m.index(m.focal_names[-1])
-        d["focal_mm_sigma"] = {"fx": float(result.sigma[fxi]) * sw / result.width,
-                               "fy": float(result.sigma[fyi]) * sh / result.height}
-    return d
+from ..io.calibration import (PIXEL_ORIGIN, PIXEL_ORIGIN_NOTE, RMS_CONVENTION, calibration_dict,
+                              camera_matrix, software_versions, write_calibration)
+from ..io.opencv import opencv_distortion
+from . import plots as cp
+from .calibrate import CalibrationResult, pinhole_of
 
 
 def opencv_yaml_text(result: CalibrationResult) -> str | None:
@@ -209,12 +122,10 @@ def write_calibration_files(result: CalibrationResult, out_dir: str | os.PathLik
     """Write calibration.json, calibration_opencv.yml, camera_info.yaml (ROS),
     colmap_cameras.txt and calibration_metashape.xml (the last four when the model maps);
     returns {kind: path}."""
-    from .._fileio import atomic_write_json, atomic_write_text
+    from .._fileio import atomic_write_text
 
     out = Path(out_dir)
-    written = {}
-    atomic_write_json(out / "calibration.json", calibration_dict(result, sensor_size_mm))
-    written["json"] = out / "calibration.json"
+    written = {"json": write_calibration(out / "calibration.json", calibration_dict(result, sensor_size_mm))}
     for kind, fname, text in (
         ("opencv", "calibration_opencv.yml", opencv_yaml_text(result)),
         ("ros", "camera_info.yaml", ros_yaml_text(result)),
@@ -331,8 +242,6 @@ def _imwrite(path: Path, img) -> None:
 
 def write_plots(result: CalibrationResult, out_dir) -> dict[str, Path]:
     """allcorners.png, residuals.png, distortion.png, error_histogram.png, per_image_rms.png."""
-    from ..report import calib_plots as cp
-
     out = Path(out_dir)
     files = {"coverage": out / "allcorners.png", "residuals": out / "residuals.png",
              "distortion": out / "distortion.png", "histogram": out / "error_histogram.png",
@@ -393,8 +302,9 @@ def report_markdown(result: CalibrationResult, sensor_size_mm=None) -> str:
 
 
 def write_outputs(result: CalibrationResult, out_dir, detections=None, image_paths=None,
-                  sensor_size_mm=None, images: bool = True) -> dict[str, Path]:
-    """Everything `jaxcal calibrate` writes into `out_dir`."""
+                  sensor_size_mm=None, images: bool = True, scale_to=None) -> dict[str, Path]:
+    """Everything `jaxcal calibrate` writes into `out_dir`; with `scale_to` (w, h) also
+    calibration_WxH.json for that resolution of the same sensor (`scaled_calibration_dict`)."""
     from .._fileio import atomic_write_text
 
     out = Path(out_dir)
@@ -404,6 +314,9 @@ def write_outputs(result: CalibrationResult, out_dir, detections=None, image_pat
         write_images(result, detections, image_paths, out)
     atomic_write_text(out / "report.md", report_markdown(result, sensor_size_mm))
     files["report"] = out / "report.md"
+    if scale_to:
+        files["scaled"] = write_calibration(out / f"calibration_{scale_to[0]}x{scale_to[1]}.json",
+                                            scaled_calibration_dict(result, scale_to))
     return files
 
 
@@ -428,4 +341,4 @@ def scaled_calibration_dict(result: CalibrationResult, to_size) -> dict:
             "pixel_origin_note": PIXEL_ORIGIN_NOTE,
             "scaled_from": {"width": result.width, "height": result.height},
             "rms_px": result.rms_px * float(np.sqrt(w2 * h2 / (result.width * result.height))),
-            "per_image": [], "date": result.date, "software": _versions()}
+            "per_image": [], "date": result.date, "software": software_versions()}

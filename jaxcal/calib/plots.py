@@ -9,6 +9,8 @@ import os
 
 import numpy as np
 
+from .calibrate import undistort_pixels
+
 
 def _fig(w=6.4, h=4.8):
     import matplotlib
@@ -64,8 +66,6 @@ def plot_residual_vectors(result, path, scale: float | None = None) -> None:
 def plot_distortion_field(result, path, n: int = 20) -> None:
     """Distortion displacement (distorted - ideal pinhole pixel) over the frame, with its
     magnitude as contours."""
-    from ..calib.calibrate import undistort_pixels
-
     plt, fig, ax = _fig()
     u, v = np.meshgrid(np.linspace(0, result.width - 1, n), np.linspace(0, result.height - 1, n))
     pix = np.stack([u.ravel(), v.ravel()], -1)

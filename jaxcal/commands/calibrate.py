@@ -102,14 +102,8 @@ def run(args) -> int:
                                               holdout=args.holdout, log=print)
     except ValueError as e:
         raise CLIError(str(e)) from None
-    write_outputs(result, out, dets, paths, sensor_size_mm=sensor, images=not args.no_images)
-    if scale_to:
-        from ..calib.outputs import scaled_calibration_dict
-        from ._common import atomic_write_json
-
-        atomic_write_json(out / f"calibration_{scale_to[0]}x{scale_to[1]}.json",
-                          scaled_calibration_dict(result, scale_to))
-    fx, fy, cx, cy = result.pinhole()
+    write_outputs(result, out, dets, paths, sensor_size_mm=sensor, images=not args.no_images,
+                  scale_to=scale_to)
     print(f"{m.name}: " + ", ".join(f"{n} {v:.6g} +- {s:.2g}" for n, v, s in
                                      zip(m.param_names, result.params, result.sigma)))
     print(f"RMS {result.rms_px:.4f} px over {len(result.used_views())} views "

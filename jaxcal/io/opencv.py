@@ -95,6 +95,17 @@ def opencv_from_params(model_name, params, *, pixel_origin: str):
     return K, dist, fisheye
 
 
+def opencv_distortion(model, params) -> tuple[str, np.ndarray] | None:
+    """("pinhole" | "fisheye", distCoeffs) in OpenCV's order, or None when the model has no
+    OpenCV equivalent. "pinhole" coefficients have at least 5 entries (k3 = 0 added).
+    The mapping itself is `opencv_from_params`."""
+    try:
+        _, dist, fisheye = opencv_from_params(model, params, pixel_origin="opencv")
+    except ValueError:
+        return None
+    return ("fisheye" if fisheye else "pinhole"), np.asarray(dist, np.float64)
+
+
 def read_opencv_yaml(path: str | os.PathLike) -> dict:
     """Read a cv2.FileStorage YAML/XML/JSON calibration: {"camera_matrix": (3, 3),
     "dist_coeffs": (n,), "width": int | None, "height": int | None}. Keys accepted:
@@ -105,7 +116,7 @@ def read_opencv_yaml(path: str | os.PathLike) -> dict:
     """
     import cv2
 
-    from . import FormatError
+    from ._errors import FormatError
 
     path = Path(path)
     if not path.is_file():

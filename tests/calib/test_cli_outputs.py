@@ -149,12 +149,12 @@ def test_metashape_xml_with_its_own_formula_projects_like_cv2(cli_run):
 
 
 def test_calibration_json_loads_into_jaxcal_adjust(cli_run):
-    from jaxcal.commands.adjust import _calibration_arrays, apply_calibration, load_calibration
+    from jaxcal.io.calibration import apply_calibration, calibration_arrays, load_calibration
     from jaxcal.ba import BundleProblem
 
     _, out, _, _ = cli_run
     calib = load_calibration(out / "calibration.json")
-    mean, cov, sigma = _calibration_arrays(calib)
+    mean, cov, sigma = calibration_arrays(calib)
     d = json.loads((out / "calibration.json").read_text())
     np.testing.assert_array_equal(mean, list(d["params"].values()))
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), sigma)
