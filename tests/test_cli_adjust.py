@@ -157,7 +157,7 @@ def _cup_calibration(tmp_path, problem, sigma_scale=1.0):
 
 
 def test_calibration_fixed_and_prior_set_intrinsics_and_prior_of_every_group(tmp_path):
-    from jaxcal.commands.adjust import apply_calibration, load_calibration
+    from jaxcal.io.calibration import apply_calibration, load_calibration
     from jaxcal.io.colmap import read_colmap
 
     problem = read_colmap(DATA / "colmap" / "cup")

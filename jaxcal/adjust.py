@@ -1,0 +1,194 @@
+"""Adjust a problem file (BAL or COLMAP model) and write the results: what `jaxcal adjust` runs.
+
+`adjust_file(path, out_dir, ...)` reads the problem (`input_kind`, `read_problem`), optionally
+applies a calibration.json (`jaxcal.io.calibration`), picks the datum (`choose_gauge`) and the
+refined intrinsics (`default_refine_intrinsics`), solves with `jaxcal.ba.solve`, and writes
+out_dir/report.json (`build_report`: costs in the Ceres convention, 0.5 * sum of squared
+weighted residuals, px^2; RMS in px; iterations; termination; compile and solve time; sizes;
+the solver's full report), the adjusted problem in the input's format (out_dir/adjusted.txt
+for BAL, out_dir/adjusted/ for COLMAP) and out_dir/summary.txt.
+
+Errors about the input or the options are ValueErrors of one line naming the file (a
+`jaxcal.io.FormatError` for malformed files).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ._fileio import atomic_write_json, atomic_write_text
+from ._json import to_json
+from .io import FormatError
+from .io.calibration import apply_calibration, load_calibration
+
+def input_kind(path: Path) -> str:
+    """"bal" for .txt/.txt.bz2/.bz2 files, "colmap" for folders; ValueError otherwise."""
+    if not path.exists():
+        raise ValueError(f"PROBLEM {path} does not exist; give a BAL file (.txt, .txt.bz2) or a COLMAP model folder.")
+    if path.is_dir():
+        return "colmap"
+    name = path.name.lower()
+    if name.endswith((".txt", ".txt.bz2", ".bz2")):
+        return "bal"
+    raise ValueError(f"PROBLEM {path}: unknown input type (suffix {path.suffix!r}); expected a BAL file "
+                     f"(.txt or .txt.bz2) or a COLMAP sparse model folder (cameras/images/points3D).")
+
+
+def read_problem(path: Path, kind: str, points_behind: str = "drop"):
+    """(problem, notes) from a BAL file or COLMAP folder (`kind` from `input_kind`); notes are
+    one-line remarks on what the reader changed (points dropped)."""
+    notes = []
+    try:
+        if kind == "bal":
+            from .io.bal import read_bal
+
+            problem = read_bal(path, points_behind=points_behind)
+            dropped = problem.meta.get("dropped_points")
+            if dropped is not None and len(dropped):
+                notes.append(f"dropped {len(dropped)} points behind all their cameras at the start "
+                             f"({problem.meta['dropped_observations']} observations); "
+                             f"--points-behind keep|error to change")
+            return problem, notes
+        from .io.colmap import read_colmap
+
+        return read_colmap(path), notes
+    except FormatError:
+        raise
+    except (FileNotFoundError, ValueError) as e:
+        raise ValueError(f"PROBLEM {path}: {e}") from None
+
+
+def write_problem(problem, out: Path, kind: str) -> Path:
+    """The adjusted problem in the input's format: out/adjusted.txt (BAL) or out/adjusted/ (COLMAP)."""
+    if kind == "bal":
+        from .io.bal import write_bal
+
+        write_bal(out / "adjusted.txt", problem)
+        return out / "adjusted.txt"
+    from .io.colmap import write_colmap
+
+    return write_colmap(problem, out / "adjusted")
+
+
+def choose_gauge(problem):
+    """The datum: control (GCPs, position priors) when present, else a free network (no gauge,
+    LM damping: what Ceres's BAL example does)."""
+    from . import ba
+
+    if problem.gcp_point is not None or problem.position_prior_xyz is not None:
+        return ba.Gauge.controlled()
+    return ba.Gauge.free()
+
+
+def default_refine_intrinsics(problem, kind: str):
+    """BAL: everything (Ceres's BAL example refines all 9 camera parameters). COLMAP: all but
+    the principal point (as COLMAP's bundle adjuster)."""
+    from .camera import get_model
+
+    if kind == "bal":
+        return "all"
+    model = get_model(problem.model)
+    return tuple(n for n in model.param_names if n not in model.principal_point_names)
+
+
+def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, options, notes, calib, mode) -> dict:
+    """report.json: the Contract keys first, then inputs, then the solver's full report."""
+    s = result.summary
+    rep = {
+        "initial_cost": float(s.initial_cost),
+        "final_cost": float(s.final_cost),
+        "rms_px": float(s.rms_px),
+        "iterations": int(s.iterations),
+        "termination": str(s.termination),
+        "termination_message": str(s.termination_message),
+        "compile_time_s": float(s.compile_time_s),
+        "solve_time_s": float(s.solve_time_s),
+        "num_cameras": problem.num_cameras,
+        "num_images": problem.num_images,
+        "num_points": problem.num_points,
+        "num_observations": problem.num_observations,
+        "cost_convention": "0.5 * sum of squared weighted residuals (px^2), incl. prior terms",
+        "input": {"path": str(path), "format": kind, "model": problem.model, "notes": notes},
+        "settings": {"refine_intrinsics": refine_intrinsics, "gauge": gauge.kind, "loss": options.loss,
+                     "loss_scale_px": options.loss_scale_px, "max_iterations": options.max_steps,
+                     "linear_solver": str(s.linear_solver),
+                     "linear_solver_requested": options.linear_solver,
+                     "calibration": None if calib is None else {"path": calib["_path"], "mode": mode}},
+        "solver": result.report(),
+    }
+    return to_json(rep)
+
+
+@dataclasses.dataclass(frozen=True)
+class AdjustOutcome:
+    """What `adjust_file` produced: the solver's BundleResult, the report.json dict and the
+    files written (report, adjusted, summary)."""
+
+    result: object
+    report: dict
+    report_path: Path
+    adjusted_path: Path
+    summary_path: Path
+
+
+def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", loss_scale_px: float = 1.0,
+                linear_solver: str = "auto", calibration=None, calibration_mode: str | None = None,
+                points_behind: str = "drop", covariance: bool = True, verbose: bool = True,
+                log: Callable[[str], None] | None = None,
+                note: Callable[[str], None] | None = None) -> AdjustOutcome:
+    """Read, adjust and write one problem (see the module docstring).
+
+    Args:
+        path: BAL file (.txt, .txt.bz2) or COLMAP sparse model folder.
+        out_dir: output folder, created after a successful solve (nothing is written before).
+        max_steps, loss, loss_scale_px, linear_solver, covariance, verbose: `ba.SolveOptions`.
+        calibration, calibration_mode: a calibration.json path and "fixed" | "prior" (both or
+            neither), applied to every intrinsic group.
+        points_behind: BAL points behind all their cameras at the start: "drop", "error", "keep".
+        log: receives the problem's size line before the solve; note: each reader note.
+    Returns:
+        AdjustOutcome. Raises ValueError (one line) for bad input, options or datum.
+    """
+    from . import ba
+    from .report.summary import format_summary
+
+    log = log or (lambda msg: None)
+    note = note or (lambda msg: None)
+    path, out = Path(path), Path(out_dir)
+    kind = input_kind(path)
+    calib = load_calibration(calibration) if calibration is not None else None
+    t0 = time.perf_counter()
+    problem, notes = read_problem(path, kind, points_behind)
+    read_s = time.perf_counter() - t0
+    refine_intrinsics = default_refine_intrinsics(problem, kind)
+    if calib is not None:
+        problem, refine_intrinsics = apply_calibration(problem, calib, calibration_mode)
+    try:
+        problem.validate()
+    except ValueError as e:
+        raise ValueError(f"PROBLEM {path}: {e}") from None
+    for n in notes:
+        note(n)
+    log(f"{path}: {problem.num_images} images, {problem.num_cameras} intrinsic groups "
+        f"({problem.model}), {problem.num_points} points, {problem.num_observations} observations "
+        f"(read in {read_s:.2f} s)")
+
+    gauge = choose_gauge(problem)
+    refine = ba.Refine(intrinsics=refine_intrinsics)
+    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps,
+                              linear_solver=linear_solver, covariance=covariance, verbose=verbose)
+    try:
+        result = ba.solve(problem, refine=refine, gauge=gauge, options=options, throw=False)
+    except ValueError as e:  # datum / rank / option problems named by the solver
+        raise ValueError(f"cannot adjust {path}: {e}") from None
+
+    out.mkdir(parents=True, exist_ok=True)
+    report = build_report(result, problem, path=path, kind=kind, refine_intrinsics=refine_intrinsics,
+                          gauge=gauge, options=options, notes=notes, calib=calib, mode=calibration_mode)
+    adjusted = write_problem(result.problem, out, kind)
+    atomic_write_json(out / "report.json", report)
+    atomic_write_text(out / "summary.txt", format_summary(report, result.summary.full()))
+    return AdjustOutcome(result, report, out / "report.json", adjusted, out / "summary.txt")
