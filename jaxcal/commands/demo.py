@@ -17,24 +17,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-
-
-def fast_compile() -> None:
-    """Ask XLA:CPU for quick, unoptimised compiles. Pays off when a run is dominated by
-    compiling one solve per block structure (`demo --quick`: 96 s -> 57 s CPU on the 2-core
-    machine) and not when it solves many trials per compile (default demo: compile 100 -> 70 s
-    but solves 121 -> 209 s). Only effective before JAX's backend starts;
-    JAXCAL_XLA_OPTIMIZE=1 keeps XLA's defaults."""
-    import os
-
-    if os.environ.get("JAXCAL_XLA_OPTIMIZE") == "1":
-        return
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {FAST_COMPILE_FLAGS}".strip()
-
-
 def progress_printer():
     t0 = time.perf_counter()
 
@@ -45,8 +27,9 @@ def progress_printer():
 
 
 def run(args) -> int:
-    from ..report.markdown import write_report
+    from .._compile import fast_compile
     from ..sim.dome import demo_suite, run_suite
+    from ..sim.report import write_report
     from ._common import CLIError, prepare_out_dir
 
     if args.trials is not None and args.trials < 1:

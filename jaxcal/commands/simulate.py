@@ -14,9 +14,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..report.markdown import write_report
     from ..sim.config import load_suite
     from ..sim.dome import run_suite
+    from ..sim.report import write_report
     from ._common import CLIError, prepare_out_dir
     from .demo import print_summary, progress_printer
 

@@ -3,10 +3,11 @@ plus the simulated block's exports (COLMAP model, GCP/check-point file, truth)."
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
+
+from .block import draw_noise, make_problem
 
 PLOTS = {
     "flight_plan": "flight_plan.png",
@@ -27,7 +28,7 @@ def _f(v, fmt="{:.3f}"):
 
 def write_plots(out: Path, suite_out: dict) -> dict:
     """All PNGs of the suite into `out`; returns {key: file name}."""
-    from . import plots
+    from ..report import plots
 
     rep = suite_out["report"]
     res = suite_out["results"] + suite_out["dome_results"]
@@ -215,8 +216,6 @@ def write_report(out: str | Path, suite_out: dict, *, export: bool = True) -> di
     files = write_plots(out, suite_out)
     if export and suite_out["results"]:
         r0 = suite_out["results"][0]
-        from ..sim.block import draw_noise, make_problem
-
         prob = make_problem(r0.block, r0.scenario.noise, draws=draw_noise(r0.block, r0.scenario.noise, [r0.scenario.seed, 0]),
                             perturb_init=False)
         files.update(export_block(out, r0.block, prob))
@@ -224,5 +223,4 @@ def write_report(out: str | Path, suite_out: dict, *, export: bool = True) -> di
     rep["files"] = files
     atomic_write_json(out / "report.json", rep)
     atomic_write_text(out / "report.md", markdown(rep, files))
-    json.dumps(rep, default=str)
     return files
