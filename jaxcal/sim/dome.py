@@ -19,9 +19,12 @@ import time
 
 import numpy as np
 
+from .._json import to_json
 from ..report import metrics as M
 from .terrain import Terrain
 from .block import BlockDesign, NoiseSpec, SimBlock, draw_noise, make_problem, simulate_block
+from .checkpoints import checkpoint_triangulator, evaluate
+from .montecarlo import run_trials
 from .precal import CheckerboardSession, PreCalibration, simulate_precalibration
 
 MODES = ("self", "precal_fixed", "precal_prior", "dk1_fixed", "truth_fixed")
@@ -192,39 +195,6 @@ def scenario_inputs(sc: Scenario, block: SimBlock, precal: PreCalibration | None
     return p, (p.copy(), np.diag(sig**2)), free
 
 
-def evaluate(block: SimBlock, intrinsics, check_xyz_est) -> tuple[dict, np.ndarray]:
-    """Check-point metrics of one adjusted block: RMSE, mean Z error, dome fit, intrinsics
-    error (estimated - true). Returns (dict, (n_chk, 3) errors est - true)."""
-    from ..camera import get_model
-
-    X = np.asarray(check_xyz_est, float)
-    err = X - block.check_xyz
-    out = M.checkpoint_errors(X, block.check_xyz)
-    out.update(M.dome_metrics(block.check_xyz, err[:, 2], block.design.width_m, block.design.height_m))
-    m = get_model(block.model)
-    meta = set(getattr(m, "metadata_names", ()))
-    out["intrinsics_error"] = {n: float(intrinsics[i] - block.intrinsics[i])
-                               for i, n in enumerate(m.param_names) if n not in meta}
-    return out, err
-
-
-def checkpoint_triangulator(block: SimBlock):
-    """jit-compiled (intrinsics, quat, trans, check_pixels) -> check XYZ for this block."""
-    import jax
-    import jax.numpy as jnp
-
-    from ._triangulate import triangulate_points
-
-    img, pt = jnp.asarray(block.check_obs_image), jnp.asarray(block.check_obs_point)
-    x0 = jnp.asarray(block.check_xyz)
-
-    @jax.jit
-    def tri(intr, quat, trans, pix):
-        return triangulate_points(block.model, intr, quat, trans, pix, img, pt, x0)
-
-    return tri
-
-
 def _corr(names, cov, a, b):
     if a not in names or b not in names:
         return None
@@ -263,7 +233,7 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         position_sigma_m=sc.noise.position_sigma_m, width_m=sc.design.width_m,
         height_m=sc.design.height_m, rms_px=out.rms_px, termination=out.termination,
         iterations=out.iterations, sigma0=out.sigma0,
-        compile_time_s=float(getattr(out.result.summary, "compile_time_s", np.nan)),
+        compile_time_s=float(out.result.summary.compile_time_s),
         solve_time_s=out.solve_time_s,
         corr_f_k1=_corr(out.cov_names, out.intrinsic_cov, fn, "k1") if estimated else None,
         corr_k1_k2=_corr(out.cov_names, out.intrinsic_cov, "k1", "k2") if estimated else None,
@@ -281,8 +251,6 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         met["xy_sigma_posterior_m"] = float(np.sqrt(np.mean(out.point_cov[:, 0, 0] + out.point_cov[:, 1, 1])))
     trial_metrics = [dict(met)]
     if sc.trials > 1 and monte_carlo:
-        from .montecarlo import run_trials
-
         say(f"  {sc.name}: Monte Carlo, {sc.trials} trials")
         mc = run_trials(block, sc, intr0, prior, names, sc.trials, triangulate=tri, method=sc.mc_method)
         trial_metrics = mc["trials"]
@@ -478,9 +446,9 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers
     report = {
         "title": suite.title,
         "description": suite.description,
-        "scenarios": [_json_metrics(r.metrics) for r in results],
+        "scenarios": [to_json(r.metrics) for r in results],
         "dome_law": law,
-        "dome_law_scenarios": [_json_metrics(r.metrics) for r in dome_results],
+        "dome_law_scenarios": [to_json(r.metrics) for r in dome_results],
         "findings": findings(by_name, law),
         "precalibration": None if precal is None else {
             "params": precal.params.tolist(), "names": list(precal.names),
@@ -501,18 +469,3 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers
         blocks.setdefault(r.scenario.design, (r.scenario.name, r.block))
     return {"report": report, "results": results, "dome_results": dome_results,
             "blocks": {name: b for name, b in blocks.values()}}
-
-
-def _json_metrics(m: dict) -> dict:
-    """Metrics with numpy scalars turned into floats (nested)."""
-    def conv(v):
-        if isinstance(v, dict):
-            return {k: conv(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [conv(x) for x in v]
-        if isinstance(v, np.generic):
-            return v.item()
-        if isinstance(v, float) and not np.isfinite(v):
-            return None
-        return v
-    return conv(m)

@@ -11,24 +11,15 @@ import time
 import numpy as np
 
 from .block import draw_noise, make_problem
+from .checkpoints import checkpoint_triangulator, evaluate
 
 _SUMMARY_KEYS = ("z_rmse_m", "xy_rmse_m", "x_rmse_m", "y_rmse_m", "z_mean_m", "dome_amplitude_m",
                  "dome_percent_of_height")
 
 
-def _get(out, *names):
-    """First present field of a core output (dict, namedtuple or module)."""
-    for n in names:
-        if isinstance(out, dict) and n in out:
-            return out[n]
-        if hasattr(out, n):
-            return getattr(out, n)
-    raise KeyError(f"core output has none of {names}: {type(out).__name__}")
-
-
-def final_state(out) -> dict:
-    """intrinsics, quat_wxyz, translation, points of a core output (batched or not)."""
-    return {k: np.asarray(_get(out, k)) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
+def final_state(out: dict) -> dict:
+    """intrinsics, quat_wxyz, translation, points of a `ba.Core` output dict (batched or not)."""
+    return {k: np.asarray(out[k]) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
 
 
 def trial_problems(block, sc, intr0, prior, n_trials: int):
@@ -74,12 +65,10 @@ def solve_trials(problems, names, method: str = "vmap", loss: str = "trivial"):
     the compiled solve of a single problem, so it needs no extra compile). Returns (states, info)."""
     import jax
 
-    from .. import ba
-
     if method not in ("vmap", "loop"):
         raise ValueError(f"Monte Carlo method must be 'vmap' or 'loop', got {method!r}.")
     t0 = time.perf_counter()
-    if method == "vmap" and hasattr(ba, "make_core"):
+    if method == "vmap":
         core = make_core(problems[0], names, loss=loss)
         vals, in_axes = batch_values(core, problems)
         out = jax.block_until_ready(vmapped(core, in_axes)(vals))
@@ -102,10 +91,8 @@ def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=Non
     import jax
     import jax.numpy as jnp
 
-    from .dome import checkpoint_triangulator, evaluate
-
     problems = trial_problems(block, sc, intr0, prior, n_trials)
-    states, info = solve_trials(problems, names, method, getattr(sc, "loss", "trivial"))
+    states, info = solve_trials(problems, names, method, sc.loss)
     tri = triangulate or checkpoint_triangulator(block)
     pix = np.stack([p.check_obs_pixels for p in problems])
     X = np.asarray(jax.vmap(tri)(jnp.asarray(states["intrinsics"]), jnp.asarray(states["quat_wxyz"]),

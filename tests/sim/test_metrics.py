@@ -87,10 +87,13 @@ def test_a_wrong_k1_is_absorbed_by_a_sphere_of_radius_h_over_2dk1(dk1):
 def test_checkpoint_triangulation_recovers_noise_free_points():
     import jax.numpy as jnp
 
-    from jaxcal.sim._triangulate import triangulate_points
+    from jaxcal.geometry.triangulate import triangulate
+    from jaxcal.sim.checkpoints import CHECKPOINT_ITERATIONS
 
     b = simulate_block(BlockDesign(width_m=120.0, length_m=120.0, height_m=80.0, num_tie_points=100, check_per_side=3))
-    X = triangulate_points(b.model, jnp.asarray(b.intrinsics), jnp.asarray(b.quat_wxyz), jnp.asarray(b.translation),
-                           jnp.asarray(b.check_obs_pixels), jnp.asarray(b.check_obs_image),
-                           jnp.asarray(b.check_obs_point), jnp.asarray(b.check_xyz) + 0.7)
+    img = np.asarray(b.check_obs_image)
+    params = np.broadcast_to(b.intrinsics, (len(img), len(b.intrinsics)))
+    X = triangulate(b.model, jnp.asarray(params), jnp.asarray(b.quat_wxyz)[img], jnp.asarray(b.translation)[img],
+                    jnp.asarray(b.check_obs_pixels), jnp.asarray(b.check_obs_point), len(b.check_xyz),
+                    iterations=CHECKPOINT_ITERATIONS, points0=jnp.asarray(b.check_xyz) + 0.7)["points"]
     np.testing.assert_allclose(np.asarray(X), b.check_xyz, atol=1e-8)
