@@ -15,7 +15,9 @@ Parameter groups: ``focal_names``, ``principal_point_names``, ``metadata_names``
 size carried in the vector, e.g. EQUIRECTANGULAR's w, h -- never refine these) and the rest,
 ``extra_names`` (distortion).
 
-Batching, jit and autodiff are added once for every model in ``_project.py``.
+Batching, jit and autodiff are added once for every model in ``_project.py``. This module imports
+no model: the model files register themselves when `jaxcal.camera` (its ``__init__``, through
+``_models``) imports them, which happens before any of its modules can be used.
 """
 
 from __future__ import annotations
@@ -115,7 +117,6 @@ def get_model(name: "str | CameraModel") -> CameraModel:
     """The registered model called `name` (a CameraModel passes through)."""
     if isinstance(name, CameraModel):
         return name
-    _ensure_loaded()
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
@@ -126,10 +127,4 @@ def get_model(name: "str | CameraModel") -> CameraModel:
 
 def list_models() -> list[CameraModel]:
     """All registered models, sorted by name."""
-    _ensure_loaded()
     return [_REGISTRY[k] for k in sorted(_REGISTRY)]
-
-
-def _ensure_loaded() -> None:
-    # Model files register themselves on import; importing the package imports them all.
-    from . import _models  # noqa: F401
