@@ -14,7 +14,6 @@ are in the model's order (`jaxcal models`), pixel origin as estimated, no shift 
 
 from __future__ import annotations
 
-import io
 import sys
 from pathlib import Path
 
@@ -60,86 +59,40 @@ def _model_and_params(args):
 
 
 def _read(path: str, ncol: int) -> np.ndarray:
+    from ..io.points import read_points
     from ._common import CLIError
 
-    p = Path(path)
-    if not p.is_file():
-        raise CLIError(f"{path}: no such file.")
-    if p.suffix.lower() == ".npy":
-        try:
-            a = np.load(p, allow_pickle=False)
-        except ValueError as e:
-            raise CLIError(f"{path}: not a readable .npy array ({e}).") from None
-        if a.ndim != 2 or a.shape[1] != ncol:
-            raise CLIError(f"{path}: expected an array of shape (N, {ncol}), got {a.shape}.")
-        a = np.asarray(a, dtype=np.float64)
-        rows = np.flatnonzero(~np.isfinite(a).all(1))
-        if rows.size:
-            raise CLIError(f"{path}: row {rows[0]} contains NaN/inf: {a[rows[0]].tolist()}.")
-        return a
-    out = []
-    for lineno, line in enumerate(p.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        fields = [f for f in s.replace(";", ",").replace("\t", ",").replace(" ", ",").split(",") if f]
-        try:
-            vals = [float(f) for f in fields]
-        except ValueError:
-            if not out:  # a header row
-                continue
-            raise CLIError(f"{path}:{lineno}: expected {ncol} numbers, got {s!r}.") from None
-        if len(vals) != ncol:
-            raise CLIError(f"{path}:{lineno}: expected {ncol} values per row, got {len(vals)} ({s!r}).")
-        if not np.isfinite(vals).all():
-            raise CLIError(f"{path}:{lineno}: NaN/inf in {s!r}; pass finite coordinates.")
-        out.append(vals)
-    if not out:
-        raise CLIError(f"{path}: no data rows.")
-    return np.array(out, dtype=np.float64)
+    try:
+        return read_points(path, ncol)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
 
 
 def _write(args, data: np.ndarray, header: str) -> None:
-    from ._common import CLIError, atomic_write_text
+    from ..io.points import table_csv, write_points
+    from ._common import CLIError
 
     if args.out is None:
-        np.savetxt(sys.stdout, data, delimiter=",", header=header, comments="", fmt="%.17g")
+        sys.stdout.write(table_csv(data, header))
         return
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise CLIError(f"--out {out} exists; pass --overwrite to replace it.")
-    if out.suffix.lower() == ".npy":
-        buf = io.BytesIO()
-        np.save(buf, data)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_bytes(buf.getvalue())
-        tmp.replace(out)
-    else:
-        s = io.StringIO()
-        np.savetxt(s, data, delimiter=",", header=header, comments="", fmt="%.17g")
-        atomic_write_text(out, s.getvalue())
+    write_points(out, data, header)
     print(f"wrote {len(data)} rows to {out}", file=sys.stderr)
 
 
 def run_project(args) -> int:
-    from ..camera import img_from_cam
+    from ..io.points import project_table
 
     model, params = _model_and_params(args)
-    pts = _read(args.input, 3)
-    uv, valid = img_from_cam(model, params, pts)
-    _write(args, np.column_stack([np.asarray(uv), np.asarray(valid, dtype=np.float64)]), "u,v,valid")
+    _write(args, project_table(model, params, _read(args.input, 3)), "u,v,valid")
     return 0
 
 
 def run_unproject(args) -> int:
-    from ..camera import cam_ray_from_img
+    from ..io.points import unproject_table
 
     model, params = _model_and_params(args)
-    pix = _read(args.input, 2)
-    rays, valid = cam_ray_from_img(model, params, pix)
-    rays, valid = np.asarray(rays), np.asarray(valid)
-    if model.ray_kind == "plane" and not args.unit:
-        z = np.where(valid & (rays[:, 2] > 0), rays[:, 2], 1.0)
-        rays = np.where(valid[:, None], rays / z[:, None], rays)
-    _write(args, np.column_stack([rays, valid.astype(np.float64)]), "x,y,z,valid")
+    _write(args, unproject_table(model, params, _read(args.input, 2), unit=args.unit), "x,y,z,valid")
     return 0
