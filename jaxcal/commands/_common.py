@@ -1,13 +1,9 @@
-"""Shared CLI helpers: user-facing errors, safe output directories, atomic writes."""
+"""Shared CLI helpers: user-facing errors and safe output directories."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-
-from .._fileio import atomic_write_bytes as atomic_write_bytes  # noqa: F401  (re-exported for commands)
-from .._fileio import atomic_write_json as atomic_write_json  # noqa: F401
-from .._fileio import atomic_write_text as atomic_write_text  # noqa: F401
 
 
 class CLIError(Exception):
