@@ -44,15 +44,6 @@ class Refined:
     engine: str
 
 
-def ba_available() -> bool:
-    """True once `jaxcal.ba.solve` exists (the BA engineer's solver)."""
-    try:
-        from .. import ba
-    except Exception:  # pragma: no cover
-        return False
-    return hasattr(ba, "solve")
-
-
 # ----------------------------------------------------------------------------- projections
 
 
@@ -249,7 +240,6 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
     from .. import ba
 
     model = get_model(model)
-    t_start = time.perf_counter()
     free = np.ones(model.num_params, bool) if free is None else np.asarray(free, bool)
     names = tuple(n for n, f in zip(model.param_names, free) if f)
     n_img = len(rotation0)
@@ -285,28 +275,22 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
     res = uv - np.asarray(obs_pixels)
     s = result.summary
     cov = None
-    if covariance and getattr(result, "intrinsics_report", None):
+    if covariance and result.intrinsics_report:
         rep = result.intrinsics_report[0]
-        rep = rep if isinstance(rep, dict) else dataclasses.asdict(rep) if dataclasses.is_dataclass(rep) else vars(rep)
         rnames = list(rep["names"])
         sig = np.asarray(rep["sigma"], np.float64)
         corr = np.asarray(rep["correlation"], np.float64)
         cov = np.zeros((model.num_params, model.num_params))
         idx = [model.index(n) for n in rnames]
         cov[np.ix_(idx, idx)] = corr * np.outer(sig, sig)
-    total = time.perf_counter() - t_start
-    compile_s = float(getattr(s, "compile_time_s", 0.0) or 0.0)
-    sigma0 = getattr(s, "sigma0", None)
-    return Refined(params, R, t, res, cov, float("nan") if sigma0 is None else float(sigma0),
-                   int(getattr(s, "iterations", 0)), str(getattr(s, "termination", "")),
-                   float(getattr(s, "solve_time_s", total - compile_s)), compile_s, "ba")
+    return Refined(params, R, t, res, cov, float("nan") if s.sigma0 is None else float(s.sigma0),
+                   int(s.iterations), str(s.termination), float(s.solve_time_s),
+                   float(s.compile_time_s), "ba")
 
 
 def refine(engine: str, *args, **kwargs) -> Refined:
-    """Dispatch to `refine_ba` ("ba"), `refine_dense` ("dense") or "auto" (ba when available)."""
-    if engine == "auto":
-        engine = "ba" if ba_available() else "dense"
-    if engine == "ba":
+    """Dispatch to `refine_ba` ("ba" or "auto") or `refine_dense` ("dense")."""
+    if engine in ("auto", "ba"):
         return refine_ba(*args, **kwargs)
     if engine == "dense":
         kwargs.pop("image_names", None)

@@ -257,7 +257,7 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
         width, height: image size in px.
         model: camera-model name (jaxcal registry), e.g. "OPENCV", "OPENCV_FISHEYE".
         fix: parameter names held at their initial value (0 for distortion), e.g. ("k3",).
-        engine: "auto" (jaxcal.ba.solve when present), "ba" or "dense".
+        engine: "auto" or "ba" (jaxcal.ba.solve), or "dense" (the calib module's own LM).
         reject_outliers: drop views with RMS > 2x the median and recalibrate.
         holdout: k for k-fold hold-out validation (0: off; 2 <= k <= number of views).
         image_names: all image names in input order (for `per_image`); default from views.
