@@ -118,7 +118,7 @@ def _build_colmap(arrays: dict):
     cams, pts, ci, pi, px = (arrays[k] for k in ARRAY_KEYS)
     rec = pycolmap.Reconstruction()
     order = np.lexsort((pi, ci))
-    ci_s, pi_s, px_s = ci[order], pi[order], px[order]
+    ci_s, px_s = ci[order], px[order]
     starts = np.searchsorted(ci_s, np.arange(len(cams) + 1))
     point2d_idx = np.empty(len(ci), dtype=np.int64)
     R = np.stack([np.eye(3)] * len(cams))

@@ -11,8 +11,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -42,7 +40,7 @@ def test_example_04_shows_the_dome_law(tmp_path):
 
 
 def test_example_05_crosschecks_against_colmap(tmp_path):
-    out = _run("05_colmap_crosscheck.py", "--out", str(tmp_path))
+    _run("05_colmap_crosscheck.py", "--out", str(tmp_path))
     assert (tmp_path / "crosscheck.json").is_file()
     import json
 

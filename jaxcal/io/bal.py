@@ -146,7 +146,7 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
         raise FormatError(path, obs_rows[k] + 1, f"observation {k} pixel is not finite", obs_lines[k].strip())
 
     problem = problem_from_bal_arrays(cams, points, obs_image, obs_point, obs_pixels)
-    angle_axis, quat_wxyz, translation = problem.meta["bal_angle_axis"], problem.quat_wxyz, problem.translation
+    quat_wxyz, translation = problem.quat_wxyz, problem.translation
 
     if points_behind not in ("error", "drop", "keep"):
         raise ValueError(f"read_bal(points_behind={points_behind!r}) must be 'error', 'drop' or 'keep'.")

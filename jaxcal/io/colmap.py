@@ -477,7 +477,6 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
 
     image_ids = np.array(sorted(i for i, im in rec.images.items() if im.has_pose), dtype=np.int64)
     unregistered = sorted(im.name for im in rec.images.values() if not im.has_pose)
-    image_index = {int(i): k for k, i in enumerate(image_ids)}
     point_ids = np.array(sorted(rec.points3D), dtype=np.int64)
     point_index = {int(p): k for k, p in enumerate(point_ids)}
 

@@ -381,7 +381,7 @@ def findings(scen: dict, law: list) -> dict:
     for k, (a, b) in pairs.items():
         if "drift" not in k:  # a biased (drifted) calibration has no honest posterior sigma
             f[f"z_sigma_ratio_{k}"] = _ratio(get(a, "z_sigma_posterior_m"), get(b, "z_sigma_posterior_m"))
-    f[f"z_sigma_ratio_nadir_selfcal_gcp_only_over_obliques"] = _ratio(
+    f["z_sigma_ratio_nadir_selfcal_gcp_only_over_obliques"] = _ratio(
         get("nadir_selfcal_gcp_only", "z_sigma_posterior_m"), get("selfcal_obliques", "z_sigma_posterior_m"))
     for n in ("nadir_selfcal", "nadir_selfcal_gcp_only", "selfcal_obliques", "selfcal_cross_strips", "selfcal_rtk"):
         for c in ("corr_f_k1", "corr_k1_k2", "corr_k2_k3"):

@@ -106,7 +106,7 @@ def test_colmap_camera_line_projects_like_jaxcal_shifted_by_half_a_pixel(cli_run
     import cv2
 
     _, out, _, _ = cli_run
-    line = [l for l in (out / "colmap_cameras.txt").read_text().splitlines() if not l.startswith("#")][0]
+    line = [s for s in (out / "colmap_cameras.txt").read_text().splitlines() if not s.startswith("#")][0]
     cid, model, w, h, *params = line.split()
     cam = pycolmap.Camera(model=model, width=int(w), height=int(h), params=[float(x) for x in params])
     d = json.loads((out / "calibration.json").read_text())

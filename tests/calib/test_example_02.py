@@ -15,7 +15,7 @@ def test_example_02_quick_prints_matching_jaxcal_and_cv2_rms(tmp_path, capsys):
     spec.loader.exec_module(mod)
     assert mod.main(["--quick", "--synthetic", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    line = [l for l in out.splitlines() if l.startswith("RMS")][0]
+    line = [s for s in out.splitlines() if s.startswith("RMS")][0]
     jax_rms = float(line.split("jaxcal ")[1].split(" px")[0])
     cv_rms = float(line.split("cv2 ")[1].split(" px")[0])
     assert abs(jax_rms / cv_rms - 1) < 1e-3

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from jaxcal.sim import BlockDesign, CameraSpec, NoiseSpec, Terrain, draw_noise, make_problem, simulate_block
-from jaxcal.sim.block import _normalized, _project, flight_plan, nadir_world_from_cam, tilt_in_camera
+from jaxcal.sim.block import _normalized, flight_plan, nadir_world_from_cam, tilt_in_camera
 from jaxcal.sim.control import check_grid, gcp_layout
 
 SMALL = BlockDesign(width_m=120.0, length_m=120.0, height_m=80.0, num_tie_points=250, check_per_side=4)
