@@ -5,17 +5,16 @@ whose camera graph is banded (each camera sees a window of neighbours)."""
 from __future__ import annotations
 
 import dataclasses
-import importlib
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba import _layout, _schur
-
-solve_mod = importlib.import_module("jaxcal.ba.solve")
+from jaxcal.ba import linear, normal
+from jaxcal.ba.adjustment import problem_data
+from jaxcal.ba.data import initial_unknowns
+from jaxcal.ba.plan import analyze
 
 
 @pytest.fixture(scope="module")
@@ -31,19 +30,20 @@ def sequence():
 @pytest.mark.parametrize("gauge", ["free", "first_pose_and_scale"])
 def test_banded_cholesky_step_equals_dense_cholesky_step(sequence, gauge):
     g = getattr(ba.Gauge, gauge)()
-    lay = _layout.make_layout(sequence, ba.Refine(), g,
-                              ba.SolveOptions(linear_solver="cholesky", covariance=False))
-    st = dataclasses.replace(lay.static, band=0)
-    v = solve_mod._values(lay, sequence)
-    bs, perm = _layout._band_ordering(st.n_c, np.asarray(v["img_cols"]), np.asarray(v["ip_a"]),
-                                      np.asarray(v["ip_b"]), always=True)
-    assert -(-st.n_c // bs) >= 3  # several blocks: the off-diagonal recursion is exercised
-    stb = dataclasses.replace(st, band=bs)
-    vb = dict(v, band_perm=jnp.asarray(perm, jnp.int32))
-    y0 = _schur.initial_y(st, v)
-    blocks = _schur.normal_blocks(st, y0, v, v["pose_mask"])
+    opts = ba.SolveOptions(linear_solver="banded_cholesky", covariance=False)
+    plan = analyze(sequence, ba.Refine(), g, opts)
+    stb = plan.structure
+    assert stb.linear_solver == "banded_cholesky"
+    assert -(-stb.n_c // stb.band) >= 3  # several blocks: the off-diagonal recursion is exercised
+    st = dataclasses.replace(stb, band=0, linear_solver="dense_cholesky")
+    data = problem_data(plan, sequence)
+    y0 = initial_unknowns(st, data)
+    blocks = normal.normal_blocks(st, y0, data, data.pose_mask)
+    dense = linear.make_linear_solver(st, opts)
+    banded = linear.make_linear_solver(stb, opts)
+    assert isinstance(banded, linear.BandedCholesky)
     for lam in (1e-4, 1.0):
-        dc0, dp0 = jax.jit(lambda b, v: _schur.schur_step(st, b, v, lam))(blocks, v)
-        dc1, dp1 = jax.jit(lambda b, v: _schur.schur_step(stb, b, v, lam))(blocks, vb)
-        np.testing.assert_allclose(dc1, dc0, rtol=0, atol=1e-9 * float(jnp.abs(dc0).max()))
-        np.testing.assert_allclose(dp1, dp0, rtol=0, atol=1e-9 * float(jnp.abs(dp0).max()))
+        dc0, dp0 = jax.jit(lambda b, d: linear.schur_step(st, b, d, lam, dense))(blocks, data)
+        dc1, dp1 = jax.jit(lambda b, d: linear.schur_step(stb, b, d, lam, banded))(blocks, data)
+        np.testing.assert_allclose(dc1, dc0, rtol=0, atol=1e-9 * float(np.abs(dc0).max()))
+        np.testing.assert_allclose(dp1, dp0, rtol=0, atol=1e-9 * float(np.abs(dp0).max()))

@@ -1,7 +1,6 @@
 """make_core: the pure, vmap-able solve core (Monte Carlo)."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -23,10 +22,10 @@ def setup():
 
 def _trials(start, exact, core, n, seed):
     rng = np.random.default_rng(seed)
-    v = core.values(start)
     px = exact.obs_pixels[None] + NOISE * rng.standard_normal((n,) + exact.obs_pixels.shape)
-    batched = dict(v, obs_pixels=jnp.asarray(px))
-    axes = core.in_axes(("obs_pixels",))
+    batched, axes = core.batch([start.replace(obs_pixels=p) for p in px])
+    # only the pixels differ between trials: everything else stays unbatched
+    assert sum(a == 0 for a in jax.tree_util.tree_leaves(axes)) == 1
     return batched, axes, px
 
 
@@ -35,7 +34,7 @@ def test_vmapped_core_matches_one_solve_per_trial(setup):
     batched, axes, px = _trials(start, exact, core, 3, seed=11)
     out = jax.vmap(core, in_axes=(axes,))(batched)
     assert out["final_cost"].shape == (3,)
-    assert np.all(np.asarray(out["result"]) == 0)
+    assert np.all(np.asarray(out["successful"]))
     for i in range(3):
         single = ba.solve(start.replace(obs_pixels=px[i]), refine=ba.Refine(),
                           gauge=ba.Gauge.controlled(), options=ba.SolveOptions())
@@ -51,7 +50,7 @@ def test_monte_carlo_scatter_matches_posterior_covariance(setup):
     n = 64
     batched, axes, _ = _trials(start, exact, core, n, seed=3)
     out = jax.vmap(core, in_axes=(axes,))(batched)
-    assert np.all(np.asarray(out["result"]) == 0)
+    assert np.all(np.asarray(out["successful"]))
     est = np.asarray(out["intrinsics"])[:, 0, :]
     emp_sd = est.std(axis=0, ddof=1)
     post_sd = np.sqrt(np.einsum("nii->ni", np.asarray(out["intrinsics_cov"]))).mean(0)

@@ -5,13 +5,12 @@ import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba._layout import _quat_to_matrix_np
+from jaxcal.ba.gauge import projection_centres
 from tests.ba.synth import make_block
 
 
 def _centres(p):
-    q = p.quat_wxyz / np.linalg.norm(p.quat_wxyz, axis=1, keepdims=True)
-    return -np.einsum("nji,nj->ni", _quat_to_matrix_np(q), p.translation)
+    return projection_centres(p.quat_wxyz, p.translation)
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +80,7 @@ def test_known_points_and_an_intrinsic_prior_calibrate_the_camera(free_block):
     assert np.all(np.asarray(grp["sigma"]) < np.sqrt(np.diag(cov)))
     assert np.all(np.abs(p.intrinsics[0] - truth.intrinsics[0]) < 3 * np.asarray(grp["sigma"]))
     # the cost is reprojection + the prior's Mahalanobis term, computed independently
-    from jaxcal.ba.solve import _project_all
+    from jaxcal.ba.result import project_all as _project_all
     uv, _ = _project_all(p)
     e = (uv - p.obs_pixels) / p.obs_sigma_px[:, None]
     d = p.intrinsics[0] - truth.intrinsics[0]

@@ -6,8 +6,6 @@ several tests read it.
 
 from __future__ import annotations
 
-import sys
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,12 +14,14 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 import jaxcal.ba as ba
-from jaxcal.ba import _layout, _schur
+from jaxcal.ba import linear, normal
+from jaxcal.ba.adjustment import problem_data
+from jaxcal.ba.data import initial_unknowns
+from jaxcal.ba.plan import analyze, free_intrinsic_columns
+from jaxcal.ba.result import project_all
 from jaxcal.geometry import so3 as jaxcal_so3
 
 from tests.ba.synth import make_block
-
-solve_mod = sys.modules["jaxcal.ba.solve"]
 
 NAMES = ("f", "cx", "cy", "k1", "k2")
 
@@ -41,20 +41,38 @@ def lm_result(block):
 _DENSE = {}
 
 
-def _dense(problem, refine, gauge, options):
-    """Layout, values, initial y and a dense residual function of the flat unknowns (and its
-    jacfwd Jacobian), compiled once per structure."""
-    lay = _layout.make_layout(problem, refine, gauge, options)
-    st = lay.static
-    v = solve_mod._values(lay, problem)
-    y0 = _schur.initial_y(st, v)
-    flat0, unravel = ravel_pytree(y0)
-    if st not in _DENSE:
-        def r(x, v):
-            return ravel_pytree(_schur.residual_fn(st, unravel(x), v))[0]
-        _DENSE[st] = (jax.jit(r), jax.jit(jax.jacfwd(r)))
-    r, J = _DENSE[st]
-    return lay, v, y0, flat0, unravel, (lambda x: r(x, v)), (lambda x: J(x, v))
+class Dense:
+    """A problem's plan and data, its unknowns flattened (ravel_pytree order: rot, trans,
+    intr, pts), the free mask over them (the solve's masks), and the dense residual function
+    of the flat unknowns with its jacfwd Jacobian (compiled once per structure)."""
+
+    def __init__(self, problem, refine, gauge, options):
+        self.plan = plan = analyze(problem, refine, gauge, options)
+        self.st = st = plan.structure
+        self.data = data = problem_data(plan, problem)
+        self.y0 = initial_unknowns(st, data)
+        self.x0, self.unravel = ravel_pytree(self.y0)
+        pm = np.asarray(plan.pose_mask)
+        self.free = np.concatenate([pm[:, :3].ravel(), pm[:, 3:].ravel(),
+                                    np.asarray(plan.intr_mask).ravel(),
+                                    np.repeat(plan.point_mask, 3)]) > 0
+        n = 6 * st.n_img
+        self.intr_slice = slice(n, n + st.k * st.n_cam)
+        self.pts_start = n + st.k * st.n_cam
+        key = (st, jax.tree_util.tree_structure(data))
+        if key not in _DENSE:
+            unravel = self.unravel
+
+            def r(x, d):
+                return ravel_pytree(normal.residual_fn(st, unravel(x), d))[0]
+            _DENSE[key] = (jax.jit(r), jax.jit(jax.jacfwd(r)))
+        self._r, self._J = _DENSE[key]
+
+    def r(self, x):
+        return self._r(x, self.data)
+
+    def J(self, x):
+        return self._J(x, self.data)
 
 
 def test_solve_converges_and_reports_contract_fields(lm_result):
@@ -69,7 +87,7 @@ def test_solve_converges_and_reports_contract_fields(lm_result):
         assert key in rep
     # the reported cost is the Ceres cost 0.5 * sum((reprojection / sigma)^2) + GCP terms
     p = lm_result.problem
-    uv, _ = solve_mod._project_all(p)
+    uv, _ = project_all(p)
     e = (uv - p.obs_pixels) / p.obs_sigma_px[:, None]
     X = p.points[p.gcp_point]
     g = (X - p.gcp_xyz) / p.gcp_sigma
@@ -90,40 +108,37 @@ def test_intrinsics_recovered_within_three_posterior_sigma(block, lm_result):
 
 def test_lm_reaches_the_dense_scipy_minimum(block, lm_result):
     truth, start = block
-    lay, v, y0, x0, unravel, r, J = _dense(start, ba.Refine(), ba.Gauge.controlled(),
-                                           ba.SolveOptions())
-    ref = scipy.optimize.least_squares(lambda x: np.asarray(r(x)), np.asarray(x0),
-                                       jac=lambda x: np.asarray(J(x)), method="lm",
+    d = Dense(start, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
+    assert d.free.all()
+    ref = scipy.optimize.least_squares(lambda x: np.asarray(d.r(x)), np.asarray(d.x0),
+                                       jac=lambda x: np.asarray(d.J(x)), method="lm",
                                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
     assert np.isclose(lm_result.summary.final_cost, ref.cost, rtol=1e-7)
-    yref = unravel(jnp.asarray(ref.x))
-    cols = list(lay.static.intr_cols)
+    yref = d.unravel(jnp.asarray(ref.x))
+    cols = list(d.st.intr_cols)
     # same minimum up to the ftol stop: within 2 % of a posterior sigma
     sig = np.asarray(lm_result.intrinsics_report[0]["sigma"])
-    diff = lm_result.problem.intrinsics[0][cols] - np.asarray(yref["intr"][0])
+    diff = lm_result.problem.intrinsics[0][cols] - np.asarray(yref.intr[0])
     assert np.all(np.abs(diff) < 0.02 * sig), diff / sig
 
 
 def test_posterior_covariance_equals_dense_inverse(block, lm_result):
     truth, start = block
-    lay, v, y0, x0, unravel, r, J = _dense(lm_result.problem, ba.Refine(), ba.Gauge.controlled(),
-                                           ba.SolveOptions())
-    Jd = np.asarray(J(x0))
-    res = np.asarray(r(x0))
+    d = Dense(lm_result.problem, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
+    Jd = np.asarray(d.J(d.x0))
+    res = np.asarray(d.r(d.x0))
     dof = Jd.shape[0] - Jd.shape[1]
     sigma0_sq = np.sum(res * res) / dof
     C = sigma0_sq * np.linalg.inv(Jd.T @ Jd)
-    # flat order of ravel_pytree(y): intr, pts, rot, trans (dict keys sorted)
-    n_int = 5
-    C_intr = C[:n_int, :n_int]
+    C_intr = C[d.intr_slice, d.intr_slice]
     grp = lm_result.intrinsics_report[0]
     sig = np.sqrt(np.diag(C_intr))
     np.testing.assert_allclose(grp["sigma"], sig, rtol=1e-6)
     np.testing.assert_allclose(grp["correlation"], C_intr / np.outer(sig, sig), atol=1e-6)
     np.testing.assert_allclose(lm_result.summary.sigma0, np.sqrt(sigma0_sq), rtol=1e-8)
     # one point's covariance through the Schur complement
-    n_pts = 3 * lay.static.n_fp
-    Cp = C[n_int:n_int + 3, n_int:n_int + 3]
+    p0 = d.pts_start
+    Cp = C[p0:p0 + 3, p0:p0 + 3]
     np.testing.assert_allclose(lm_result.point_covariance([0])[0], Cp, rtol=1e-5)
 
 
@@ -147,33 +162,31 @@ def test_gauss_newton_reaches_the_same_minimum_as_lm(block, lm_result):
 
 def _damped_trial(start, opts, lam):
     """One damped Schur step from the start (gauge first_pose_and_scale), its two predicted
-    reductions, and the dense references: (lay, step, pred_blocks, pred_damped, r0, J0)."""
-    lay, v, y0, x0, unravel, r, J = _dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(),
-                                           opts)
-    st = lay.static
+    reductions, and the dense references: (dense, step, pred_blocks, pred_damped, r0, J0)."""
+    dn = Dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(), opts)
+    st, y0 = dn.st, dn.y0
+    solver = linear.make_linear_solver(st, opts)
 
     @jax.jit
-    def trial(v, lam):
-        b = _schur.normal_blocks(st, y0, v, v["pose_mask"])
-        d = _schur.split_step(st, *_schur.schur_step(st, b, v, lam))
-        return (ravel_pytree(d)[0], _schur.model_reduction(st, b, v, d),
-                _schur.damped_model_reduction(st, b, d, lam))
+    def trial(data, lam):
+        b = normal.normal_blocks(st, y0, data, data.pose_mask)
+        d = normal.split_step(st, *linear.schur_step(st, b, data, lam, solver))
+        return (ravel_pytree(d)[0], normal.model_reduction(st, b, data, d),
+                normal.damped_model_reduction(st, b, d, lam))
 
-    step, p_blocks, p_damped = (np.asarray(a) for a in trial(v, lam))
-    return lay, step, p_blocks, p_damped, np.asarray(r(x0)), np.asarray(J(x0))
+    step, p_blocks, p_damped = (np.asarray(a) for a in trial(dn.data, lam))
+    return dn, step, p_blocks, p_damped, np.asarray(dn.r(dn.x0)), np.asarray(dn.J(dn.x0))
 
 
-@pytest.mark.parametrize("linear_solver", ["cholesky", "pcg"])
+@pytest.mark.parametrize("linear_solver", ["dense_cholesky", "pcg"])
 def test_schur_step_equals_dense_normal_equation_step(block, linear_solver):
     truth, start = block
     lam = 1e-3
     opts = ba.SolveOptions(linear_solver=linear_solver, pcg_eta=1e-14, pcg_max_iterations=400)
-    lay, step, _, _, res, Jd = _damped_trial(start, opts, lam)
-    st = lay.static
+    dn, step, _, _, res, Jd = _damped_trial(start, opts, lam)
     # held gauge columns (first pose, one translation of the scale image) are zero
-    mask = np.asarray(ravel_pytree(_schur.split_step(
-        st, jnp.concatenate([jnp.asarray(lay.pose_mask).reshape(-1), jnp.ones(st.k * st.n_fc)]),
-        jnp.ones((st.n_fp, 3))))[0]) > 0
+    mask = dn.free
+    assert (~mask).sum() == 7
     Jf = Jd[:, mask]
     H = Jf.T @ Jf
     D = np.clip(np.diag(H), 1e-6, 1e32)
@@ -189,7 +202,7 @@ def test_predicted_reduction_equals_the_dense_linear_model(block):
     0.5 (|r + J d|^2 - |r|^2) with the dense Jacobian."""
     truth, start = block
     _, step, p_blocks, p_damped, res, Jd = _damped_trial(
-        start, ba.SolveOptions(linear_solver="cholesky"), 1e-3)
+        start, ba.SolveOptions(linear_solver="dense_cholesky"), 1e-3)
     ref = 0.5 * (np.sum((res + Jd @ step) ** 2) - np.sum(res ** 2))
     assert ref < 0
     np.testing.assert_allclose(p_blocks, ref, rtol=1e-9)
@@ -230,7 +243,7 @@ def test_cauchy_loss_absorbs_ten_percent_gross_outliers(block, lm_result):
     assert np.all(err_c < 4), err_c
     assert err_p.max() > 2 * err_c.max()
     # the robust cost is Ceres's: 0.5 * sum a^2 log(1 + s / a^2)
-    uv, _ = solve_mod._project_all(cau.problem)
+    uv, _ = project_all(cau.problem)
     s = np.sum(((uv - px) / noisy.obs_sigma_px[:, None]) ** 2, 1)
     X = cau.problem.points[noisy.gcp_point]
     g = (X - noisy.gcp_xyz) / noisy.gcp_sigma
@@ -276,7 +289,7 @@ def test_rank_deficient_problems_are_refused_with_a_clear_error(block):
                            obs_point=start.obs_point[keep], obs_sigma_px=start.obs_sigma_px[keep])
     with pytest.raises(ValueError, match="image 3 has no observations.*fixed_images"):
         ba.solve(unseen, refine=ba.Refine(), gauge=ba.Gauge.controlled())
-    with pytest.raises(ValueError, match="dogleg"):
+    with pytest.raises(ValueError, match="method='dogleg'.*one of"):
         ba.solve(start, gauge=ba.Gauge.controlled(), options=ba.SolveOptions(method="dogleg"))
     with pytest.raises(ValueError, match="no parameter 'k9'"):
         ba.solve(start, refine=ba.Refine(intrinsics=("f", "k9")), gauge=ba.Gauge.controlled())
@@ -301,21 +314,19 @@ def test_observations_behind_the_camera_contribute_nothing(block):
     pts = start.points.copy()
     pts[0] = center0 - 2.0 * R0[2]  # 2 m behind image 0, along its optical axis
     moved = start.replace(points=pts)
-    lay, v, y0, flat0, unravel, r, J = _dense(moved, ba.Refine(), ba.Gauge.controlled(),
-                                              ba.SolveOptions())
-    e = np.asarray(_schur.residual_fn(lay.static, y0, v)["obs"])
+    dm = Dense(moved, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
+    e = np.asarray(normal.residual_fn(dm.st, dm.y0, dm.data)[0])
     behind = (moved.obs_point == 0) & (moved.obs_image == 0)
     assert behind.sum() == 1
     assert np.all(e[behind] == 0.0)
-    _, _, _, _, _, r_start, _ = _dense(start, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
-    e_start = np.asarray(_schur.residual_fn(lay.static, y0, solve_mod._values(lay, start))["obs"])
+    ds = Dense(start, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions())
+    e_start = np.asarray(normal.residual_fn(ds.st, ds.y0, ds.data)[0])
     others = moved.obs_point != 0
     np.testing.assert_array_equal(e[others], e_start[others])
     assert np.all(np.abs(e[(moved.obs_point == 0) & ~behind]) > 0)
 
 
 def test_metadata_parameters_are_never_refined():
-    from jaxcal.ba._layout import free_intrinsic_columns
     from jaxcal.camera import get_model
 
     model = get_model("METASHAPE_FRAME")
