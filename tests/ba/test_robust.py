@@ -14,14 +14,13 @@ import jax
 import numpy as np
 import pytest
 import scipy.optimize
-from jax.flatten_util import ravel_pytree
 
 import jaxcal.ba as ba
-from jaxcal.ba import _layout, _schur
+from jaxcal.ba import normal
+from jaxcal.ba.result import project_all
 
 from tests.ba.synth import make_block
 
-solve_mod = sys.modules["jaxcal.ba.solve"]
 SCALE_PX = 2.0
 
 
@@ -66,23 +65,20 @@ def plain_residual(outlier_block):
 def make_plain_residual(outlier_block):
     """Flat start x0 and the plain weighted reprojection residual r(x) (N*2,) of the solve's
     own unknowns (rotation increments, translations, free intrinsics, points)."""
-    gauge = ba.Gauge.first_pose_and_scale()
-    lay = _layout.make_layout(outlier_block, ba.Refine(), gauge, ba.SolveOptions())
-    st = lay.static
-    v = solve_mod._values(lay, outlier_block)
-    y0 = _schur.initial_y(st, v)
-    x0, unravel = ravel_pytree(y0)
-    mask = np.asarray(ravel_pytree(_schur.split_step(
-        st, np.concatenate([np.asarray(lay.pose_mask).reshape(-1), np.ones(st.k * st.n_fc)]),
-        np.ones((st.n_fp, 3))))[0]) > 0
-    x0 = np.asarray(x0)
+    from tests.ba.test_solve import Dense
+
+    d = Dense(outlier_block, ba.Refine(), ba.Gauge.first_pose_and_scale(), ba.SolveOptions())
+    st, data, unravel, mask = d.st, d.data, d.unravel, d.free
+    x0 = np.asarray(d.x0)
 
     def full(xf):
         return jax.numpy.asarray(x0).at[np.flatnonzero(mask)].set(xf)
 
-    r = jax.jit(lambda xf: _schur.residual_fn(st, unravel(full(xf)), v)["obs"].reshape(-1))
-    J = jax.jit(jax.jacfwd(lambda xf: _schur.residual_fn(st, unravel(full(xf)), v)["obs"]
-                           .reshape(-1)))
+    def plain(xf):
+        return normal.residual_fn(st, unravel(full(xf)), data)[0].reshape(-1)
+
+    r = jax.jit(plain)
+    J = jax.jit(jax.jacfwd(plain))
     return x0[mask], (lambda x: np.asarray(r(x))), (lambda x: np.asarray(J(x)))
 
 
@@ -108,7 +104,7 @@ def test_robust_solution_is_no_worse_than_scipy_least_squares(outlier_block, pla
     res = ba.solve(outlier_block, refine=ba.Refine(), gauge=ba.Gauge.first_pose_and_scale(),
                    options=ba.SolveOptions(loss=loss, loss_scale_px=SCALE_PX, covariance=False,
                                            max_steps=300, ftol=1e-12), throw=False)
-    uv, _ = solve_mod._project_all(res.problem)
+    uv, _ = project_all(res.problem)
     p = outlier_block
     s = np.sum(((uv - p.obs_pixels) / p.obs_sigma_px[:, None]) ** 2, 1)
     got = 0.5 * np.sum(_rho_np(loss, s, SCALE_PX)[0])
