@@ -155,6 +155,9 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
     from . import ba
     from .report.summary import format_summary
 
+    if (calibration is None) != (calibration_mode is None) or calibration_mode not in (None, "fixed", "prior"):
+        raise ValueError(f"adjust_file(calibration=..., calibration_mode=...) go together, mode 'fixed' or "
+                         f"'prior'; got calibration={calibration!r}, calibration_mode={calibration_mode!r}.")
     log = log or (lambda msg: None)
     note = note or (lambda msg: None)
     path, out = Path(path), Path(out_dir)
