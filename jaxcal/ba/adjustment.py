@@ -128,37 +128,49 @@ def _covariance(st: Structure, y, data: ProblemData, cost):
                 intrinsics_cov=sigma0_sq * Sinv[ni:, ni:])
 
 
-def _core_fn(st: Structure, options: SolveOptions, data: ProblemData):
+def _solve_fn(st: Structure, options: SolveOptions, data: ProblemData):
     out = run_solve(st, options, data)
     out.update(_finalize(st, out["y"], data))
+    return out
+
+
+def _covariance_fn(st: Structure, options: SolveOptions, y, data: ProblemData, cost):
+    return _covariance(st, y, data, cost)
+
+
+def _core_fn(st: Structure, options: SolveOptions, data: ProblemData):
+    out = _solve_fn(st, options, data)
     if options.covariance and st.n_c:
         out.update(_covariance(st, out["y"], data, out["final_cost"]))
     return out
 
 
 _jitted_core = jax.jit(_core_fn, static_argnums=(0, 1))
+_JITTED = {"solve": jax.jit(_solve_fn, static_argnums=(0, 1)),
+           "covariance": jax.jit(_covariance_fn, static_argnums=(0, 1))}
 _COMPILED: dict = {}
 
 
-def _run_compiled(st: Structure, options: SolveOptions, data: ProblemData):
-    """Run the core, compiling once per (structure, options, shapes); returns
-    (out, compile_s, solve_s)."""
-    leaves, treedef = jax.tree_util.tree_flatten(data)
-    key = (st, options, treedef, tuple((a.shape, str(a.dtype)) for a in leaves))
+def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
+    """Run the solve or the covariance, compiling once per (structure, options, input
+    shapes); returns (out, compile_s, run_s)."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    key = (what, st, options, treedef, tuple((a.shape, str(a.dtype)) for a in leaves))
     compile_s = 0.0
     if key not in _COMPILED:
         t0 = time.perf_counter()
-        _COMPILED[key] = _jitted_core.lower(st, options, data).compile()
+        _COMPILED[key] = _JITTED[what].lower(st, options, *args).compile()
         compile_s = time.perf_counter() - t0
-    trim_heap()  # the compiler's (and the plan's) freed heap, before the solve's buffers
+    trim_heap()  # the compiler's (and the plan's) freed heap, before the run's buffers
     t0 = time.perf_counter()
-    out = jax.block_until_ready(_COMPILED[key](data))
+    out = jax.block_until_ready(_COMPILED[key](*args))
     return out, compile_s, time.perf_counter() - t0
 
 
 def num_compiled() -> int:
-    """How many solver executables this process has compiled (one per structure + options)."""
-    return len(_COMPILED)
+    """How many solver executables `solve` has compiled in this process (one per problem
+    structure and SolveOptions; every fix pattern of a structure shares it)."""
+    return sum(1 for key in _COMPILED if key[0] == "solve")
 
 
 def _core_options(options: SolveOptions) -> SolveOptions:
@@ -249,15 +261,22 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
         core_opts = dataclasses.replace(core_opts, covariance=False)
     inlier = np.ones(st.n_obs, bool)
     cur = problem
-    compile_s = solve_s = 0.0
+    compile_s = solve_s = cov_s = 0.0
     steps = accepted = 0
     initial_cost = None
     rounds = max(0, int(options.outlier_rounds)) if options.outlier_sigma > 0 else 0
     from .result import apply_solution, normalized_residuals, sigma0_plain, similarity_to_initial
     for rnd in range(rounds + 1):
-        out, c_s, s_s = _run_compiled(st, core_opts, problem_data(plan, cur, inlier))
+        data = problem_data(plan, cur, inlier)
+        out, c_s, s_s = _run_compiled("solve", st, core_opts, data)
         compile_s += c_s
         solve_s += s_s
+        if core_opts.covariance and st.n_c:  # (each round: its sigma0 sets the next threshold)
+            cov, c_s, v_s = _run_compiled("covariance", st, core_opts, out["y"], data,
+                                          out["final_cost"])
+            compile_s += c_s
+            cov_s += v_s
+            out.update(cov)
         out = jax.tree_util.tree_map(np.asarray, out)
         steps += int(out["num_steps"]) - 1
         accepted += int(out["num_accepted"]) - 1
@@ -275,7 +294,7 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     if plan.gauge.similarity_to_initial:
         cur = similarity_to_initial(cur, problem)
     result = build_result(plan, problem, cur, out, inlier, initial_cost, steps, accepted,
-                          compile_s, solve_s)
+                          compile_s, solve_s, cov_s)
     if throw and not result.summary.success:
         raise SolveError(f"bundle adjustment did not converge: {result.summary.brief()}")
     return result

@@ -24,9 +24,9 @@ class SolveError(RuntimeError):
 
 @dataclasses.dataclass
 class Summary:
-    """Outcome of a solve. Costs are 0.5 * sum of squared weighted (robustified) residuals;
-    solve_time_s is the solve alone (covariance included only when `covariance_time_s` is
-    None, i.e. not measured apart)."""
+    """Outcome of a solve. Costs are 0.5 * sum of squared weighted (robustified) residuals.
+    Times in s: compile_time_s (all compiles of this call), solve_time_s (the solve alone),
+    covariance_time_s (the posterior covariance, 0 when off)."""
 
     method: str
     initial_cost: float
@@ -46,6 +46,7 @@ class Summary:
     num_points: int
     num_observations: int
     linear_solver: str
+    covariance_time_s: float = 0.0
 
     @property
     def success(self) -> bool:
@@ -253,7 +254,7 @@ def similarity_to_initial(cur: BundleProblem, orig: BundleProblem):
 
 
 def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accepted, compile_s,
-                 solve_s) -> BundleResult:
+                 solve_s, covariance_s=0.0) -> BundleResult:
     st = plan.structure
     termination, message = termination_of(plan, out)
     uv, valid = project_all(cur)
@@ -278,7 +279,8 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
         compile_time_s=compile_s, solve_time_s=solve_s, sigma0=sigma0,
         num_outliers_rejected=int((~inlier).sum()), num_invalid=int((~valid).sum()),
         num_cameras=cur.num_cameras, num_images=n_img, num_points=cur.num_points,
-        num_observations=cur.num_observations, linear_solver=st.linear_solver)
+        num_observations=cur.num_observations, linear_solver=st.linear_solver,
+        covariance_time_s=covariance_s)
     check = (check_points(cur) if cur.check_xyz is not None and cur.check_obs_pixels is not None
              and len(cur.check_obs_pixels) else None)
     return BundleResult(problem=cur, summary=summary, intrinsics_report=intr_report,
