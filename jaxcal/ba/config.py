@@ -11,7 +11,8 @@ from typing import Literal
 
 LOSSES = ("trivial", "huber", "cauchy", "soft_l1")
 METHODS = ("lm", "gn")
-LINEAR_SOLVERS = ("auto", "cholesky", "dense_cholesky", "banded_cholesky", "pcg")
+LINEAR_SOLVERS = ("auto", "cholesky", "dense_cholesky", "banded_cholesky", "sparse_cholesky",
+                  "pcg")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,9 +91,11 @@ class SolveOptions:
     xtol, gtol: step-size and gradient tolerances (Ceres parameter_tolerance, gradient_tolerance).
     linear_solver: how the reduced camera system is solved (jaxcal.ba.linear):
         "dense_cholesky" (lineax Cholesky), "banded_cholesky" (block-tridiagonal in reverse
-        Cuthill-McKee order), "pcg" (Schur-Jacobi PCG), "cholesky" (banded where the camera
-        graph's band makes that clearly cheaper, else dense) or "auto" ("cholesky" up to
-        12000 camera-side unknowns, else "pcg"; thresholds measured in benchmarks/bal.py).
+        Cuthill-McKee order), "sparse_cholesky" (supernodal sparse Cholesky of the
+        block-sparse S on the host, jaxcal.ba.sparse), "pcg" (Schur-Jacobi PCG), "cholesky"
+        (banded where the camera graph's band makes that clearly cheaper, else dense) or
+        "auto" ("cholesky" up to 12000 camera-side unknowns, else "pcg"; thresholds
+        measured in benchmarks/bal.py).
     outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.
@@ -106,7 +109,8 @@ class SolveOptions:
     ftol: float = 1e-6
     xtol: float = 1e-8
     gtol: float = 1e-10
-    linear_solver: Literal["auto", "cholesky", "dense_cholesky", "banded_cholesky", "pcg"] = "auto"
+    linear_solver: Literal["auto", "cholesky", "dense_cholesky", "banded_cholesky",
+                           "sparse_cholesky", "pcg"] = "auto"
     outlier_sigma: float = 0.0
     outlier_rounds: int = 0
     covariance: bool = True

@@ -101,6 +101,25 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         S = S.reshape(n, n)[:-1, :-1]
         return S + jnp.diag(self.diag_extra)
 
+    def coo(self):
+        """S as COO triplets (rows, cols, vals), flat int32 / float arrays of a static length,
+        duplicates to be summed (a sparse factorisation's input). Entries of the dump column
+        n_c (no unknown) carry value 0 and index 0; the damped diagonal is included."""
+        n = self.st.n_c
+        r, c, x = [], [], []
+        for vals, rows, cols in self._entries():
+            r.append(jnp.broadcast_to(rows[:, :, None], vals.shape).reshape(-1))
+            c.append(jnp.broadcast_to(cols[:, None, :], vals.shape).reshape(-1))
+            x.append(vals.reshape(-1))
+        r.append(jnp.arange(n, dtype=jnp.int32))
+        c.append(jnp.arange(n, dtype=jnp.int32))
+        x.append(self.diag_extra)
+        r = jnp.concatenate([a.astype(jnp.int32) for a in r])
+        c = jnp.concatenate([a.astype(jnp.int32) for a in c])
+        x = jnp.concatenate(x)
+        ok = (r < n) & (c < n)
+        return jnp.where(ok, r, 0), jnp.where(ok, c, 0), jnp.where(ok, x, 0.0)
+
     def band_blocks(self):
         """S's blocks in block-tridiagonal storage in the order perm = index.band_perm:
         D (nb, bs, bs) diagonal blocks (padding: identity), B (nb, bs, bs) with B[k] =
@@ -354,12 +373,17 @@ def make_linear_solver(st: Structure, options) -> lx.AbstractLinearSolver:
         return lx.Cholesky()
     if st.linear_solver == "banded_cholesky":
         return BandedCholesky()
+    if st.linear_solver == "sparse_cholesky":
+        from .sparse import SparseCholesky
+
+        return SparseCholesky()
     return SchurJacobiPCG(eta=float(options.pcg_eta), max_steps=int(options.pcg_max_iterations))
 
 
 def schur_step(st: Structure, blocks: NormalBlocks, data: ProblemData, lam, solver):
     """Solve the damped normal equations by eliminating the points; returns (dc, dp)."""
     idx = data.index
+    lam = jnp.asarray(lam, blocks.gc.dtype)
     Vd = blocks.V + lam * jax.vmap(jnp.diag)(blocks.Dp)
     Vinv = K.inv3(Vd)
     q = jnp.einsum("pij,pj->pi", Vinv, blocks.gp)

@@ -30,7 +30,7 @@ from .gauge import GaugeMasks, gauge_masks
 # only pays where the dense matrix (8 n^2 bytes, 1.15 GB at 12000) stops fitting comfortably.
 AUTO_CHOLESKY_MAX = 12000
 PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (512 ~10 % faster than 2048)
-RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "pcg")
+RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
 
 
 @dataclasses.dataclass(frozen=True)
