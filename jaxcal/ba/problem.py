@@ -14,15 +14,93 @@ Conventions
 * Intrinsic priors: intrinsics[c] ~ N(intrinsic_prior_mean[c], intrinsic_prior_cov[c]) over the
   parameters that are free.
 * World coordinates are local: `origin` (m) was subtracted on import and is added back on export.
+
+`BundleProblem` is the constructor from arrays (what readers and scripts build); its typed
+parts are equinox pytrees with explicit shapes and units: `problem.cameras` (`Cameras`),
+`problem.images` (`Images`, poses as `Rigid3` cam_from_world), `problem.observations`
+(`Observations`), `problem.control` (`Control`: GCPs, camera-position and intrinsic priors)
+and `problem.check_points` (`CheckPoints`, evaluation only); `BundleProblem.from_parts(...)`
+assembles a problem from them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import equinox as eqx
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from ..camera import get_model
+from ..geometry.rigid import Rigid3
+
+
+class Cameras(eqx.Module):
+    """Intrinsic groups: one registered model, params (n_cam, num_params) in its order."""
+
+    model: str = eqx.field(static=True)
+    params: Float[Array, "n_cam num_params"]
+    sizes_px: Int[Array, "n_cam 2"] | None = None  # width, height
+
+
+class Images(eqx.Module):
+    """Images: pose cam_from_world (batched Rigid3: quat_wxyz (n_img, 4), translation m) and
+    the intrinsic group each image uses."""
+
+    cam_from_world: Rigid3
+    camera_idx: Int[Array, " n_img"]
+    names: tuple[str, ...] | None = eqx.field(static=True, default=None)
+
+
+class Observations(eqx.Module):
+    """Point point_idx[k] seen in image image_idx[k] at pixels[k] (px), isotropic sigma_px."""
+
+    pixels: Float[Array, "n_obs 2"]
+    image_idx: Int[Array, " n_obs"]
+    point_idx: Int[Array, " n_obs"]
+    sigma_px: Float[Array, " n_obs"]
+
+
+class GroundControl(eqx.Module):
+    """GCPs: tie point point_idx[g] has surveyed xyz[g] (m, local frame), sigma_m[g] per axis."""
+
+    point_idx: Int[Array, " n_gcp"]
+    xyz: Float[Array, "n_gcp 3"]
+    sigma_m: Float[Array, "n_gcp 3"]
+    names: tuple[str, ...] | None = eqx.field(static=True, default=None)
+
+
+class PositionPriors(eqx.Module):
+    """GNSS/RTK: image i's projection centre ~ N(xyz[i], diag(sigma_m[i]^2)); inf = none."""
+
+    xyz: Float[Array, "n_img 3"]
+    sigma_m: Float[Array, "n_img 3"]
+
+
+class IntrinsicPriors(eqx.Module):
+    """Group g's intrinsics ~ N(mean[g], cov[g]) over the parameters that are free."""
+
+    mean: Float[Array, "n_cam num_params"]
+    cov: Float[Array, "n_cam num_params num_params"]
+
+
+class Control(eqx.Module):
+    """What ties the block to the world or to prior knowledge (each part optional)."""
+
+    gcps: GroundControl | None = None
+    positions: PositionPriors | None = None
+    intrinsics: IntrinsicPriors | None = None
+
+
+class CheckPoints(eqx.Module):
+    """Surveyed points that never enter the adjustment: triangulated afterwards from their
+    image observations and compared with xyz (m)."""
+
+    xyz: Float[Array, "n_chk 3"]
+    pixels: Float[Array, "n_chk_obs 2"]
+    image_idx: Int[Array, " n_chk_obs"]
+    point_idx: Int[Array, " n_chk_obs"]  # index into xyz
+    names: tuple[str, ...] | None = eqx.field(static=True, default=None)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -75,6 +153,77 @@ class BundleProblem:
     @property
     def num_observations(self) -> int:
         return int(self.obs_pixels.shape[0])
+
+    # ---- typed parts (numpy leaves; see the module docstring) ----
+
+    @property
+    def cameras(self) -> Cameras:
+        return Cameras(self.model, np.asarray(self.intrinsics, np.float64),
+                       None if self.camera_sizes is None else np.asarray(self.camera_sizes))
+
+    @property
+    def images(self) -> Images:
+        return Images(Rigid3(np.asarray(self.quat_wxyz, np.float64),
+                             np.asarray(self.translation, np.float64)),
+                      np.asarray(self.image_camera), self.image_names)
+
+    @property
+    def observations(self) -> Observations:
+        sigma = (np.ones(self.num_observations) if self.obs_sigma_px is None
+                 else np.asarray(self.obs_sigma_px, np.float64))
+        return Observations(np.asarray(self.obs_pixels, np.float64), np.asarray(self.obs_image),
+                            np.asarray(self.obs_point), sigma)
+
+    @property
+    def control(self) -> Control:
+        gcps = positions = intrinsics = None
+        if self.gcp_point is not None and len(self.gcp_point):
+            gcps = GroundControl(np.asarray(self.gcp_point), np.asarray(self.gcp_xyz, np.float64),
+                                 np.asarray(self.gcp_sigma, np.float64), self.gcp_names)
+        if self.position_prior_xyz is not None:
+            positions = PositionPriors(np.asarray(self.position_prior_xyz, np.float64),
+                                       np.asarray(self.position_prior_sigma, np.float64))
+        if self.intrinsic_prior_mean is not None:
+            intrinsics = IntrinsicPriors(np.asarray(self.intrinsic_prior_mean, np.float64),
+                                         np.asarray(self.intrinsic_prior_cov, np.float64))
+        return Control(gcps, positions, intrinsics)
+
+    @property
+    def check_points(self) -> CheckPoints | None:
+        if self.check_xyz is None:
+            return None
+        return CheckPoints(np.asarray(self.check_xyz, np.float64),
+                           np.asarray(self.check_obs_pixels, np.float64),
+                           np.asarray(self.check_obs_image), np.asarray(self.check_obs_point),
+                           self.check_names)
+
+    @classmethod
+    def from_parts(cls, cameras: Cameras, images: Images, points, observations: Observations,
+                   control: Control | None = None, check_points: CheckPoints | None = None,
+                   origin=None, meta: dict | None = None) -> "BundleProblem":
+        """A problem from its typed parts (the inverse of the properties above)."""
+        c = control or Control()
+        g, p, ip, ck = c.gcps, c.positions, c.intrinsics, check_points
+        f = lambda a: None if a is None else np.asarray(a)  # noqa: E731
+        return cls(
+            model=cameras.model, intrinsics=f(cameras.params), image_camera=f(images.camera_idx),
+            quat_wxyz=f(images.cam_from_world.quat_wxyz),
+            translation=f(images.cam_from_world.translation), points=f(points),
+            obs_pixels=f(observations.pixels), obs_image=f(observations.image_idx),
+            obs_point=f(observations.point_idx), obs_sigma_px=f(observations.sigma_px),
+            gcp_point=None if g is None else f(g.point_idx), gcp_xyz=None if g is None else f(g.xyz),
+            gcp_sigma=None if g is None else f(g.sigma_m), gcp_names=None if g is None else g.names,
+            check_xyz=None if ck is None else f(ck.xyz),
+            check_obs_pixels=None if ck is None else f(ck.pixels),
+            check_obs_image=None if ck is None else f(ck.image_idx),
+            check_obs_point=None if ck is None else f(ck.point_idx),
+            check_names=None if ck is None else ck.names,
+            position_prior_xyz=None if p is None else f(p.xyz),
+            position_prior_sigma=None if p is None else f(p.sigma_m),
+            intrinsic_prior_mean=None if ip is None else f(ip.mean),
+            intrinsic_prior_cov=None if ip is None else f(ip.cov),
+            image_names=images.names, camera_sizes=f(cameras.sizes_px), origin=f(origin),
+            meta=dict(meta or {}))
 
     def replace(self, **changes) -> "BundleProblem":
         return dataclasses.replace(self, **changes)
