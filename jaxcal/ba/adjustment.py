@@ -40,6 +40,9 @@ __all__ = ["solve", "make_core", "Core", "BundleResult", "Summary", "SolveError"
 
 
 def _intrinsic_prior(plan: Plan, problem: BundleProblem) -> IntrinsicPrior:
+    """The prior's square-root information on each group's free solve columns. A parameter
+    whose prior variance is inf has no prior (zero information), so a problem may carry the
+    term with no information at all: the same compiled solve as a problem with a prior."""
     st = plan.structure
     cols = np.asarray(st.intr_cols)
     mean = np.asarray(problem.intrinsic_prior_mean, np.float64)[:, cols]
@@ -47,15 +50,20 @@ def _intrinsic_prior(plan: Plan, problem: BundleProblem) -> IntrinsicPrior:
     L = np.zeros((st.n_cam, st.k, st.k))
     for g in range(st.n_cam):
         free = np.flatnonzero(plan.intr_mask[g] > 0)
+        free = free[np.isfinite(np.diag(cov[g])[cols[free]])]
         if not free.size:
             continue
         c = cov[g][np.ix_(cols[free], cols[free])]
         try:
             Lf = np.linalg.cholesky(np.linalg.inv(c)).T  # Lf^T Lf = information
         except np.linalg.LinAlgError:
+            Lf = None
+        if Lf is None or not np.all(np.isfinite(Lf)):
             raise ValueError(f"BundleProblem.intrinsic_prior_cov[{g}] restricted to the free "
-                             f"parameters {cols[free].tolist()} is not positive definite.") from None
+                             f"parameters {cols[free].tolist()} with finite variance is not "
+                             "positive definite.")
         L[g][np.ix_(free, free)] = Lf
+    mean = np.where(np.isfinite(mean), mean, 0.0)
     return IntrinsicPrior(mean=jnp.asarray(mean), sqrt_info=jnp.asarray(L))
 
 

@@ -12,7 +12,7 @@ Conventions
 * Camera-position priors (GNSS/RTK): projection centre C_i = -R_i^T t_i ~ N(position_prior_xyz[i],
   diag(position_prior_sigma[i]^2)); rows with non-finite sigma carry no prior.
 * Intrinsic priors: intrinsics[c] ~ N(intrinsic_prior_mean[c], intrinsic_prior_cov[c]) over the
-  parameters that are free.
+  parameters that are free; a parameter with infinite prior variance has no prior.
 * World coordinates are local: `origin` (m) was subtracted on import and is added back on export.
 
 `BundleProblem` is the constructor from arrays (what readers and scripts build); its typed

@@ -1,0 +1,52 @@
+"""Free/fixed is data: one compiled solver serves every fix pattern of a problem structure,
+and held parameters come back bitwise unchanged; a zero-information intrinsic prior is no
+prior."""
+
+import numpy as np
+
+import jaxcal.ba as ba
+from jaxcal.ba.adjustment import num_compiled
+from tests.ba.synth import make_block
+
+
+def test_one_compile_serves_every_fix_pattern():
+    _, start = make_block(seed=5, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)
+    opts = ba.SolveOptions(covariance=False)
+    patterns = [ba.Refine(), ba.Refine(intrinsics=()), ba.Refine(intrinsics=("f", "k1")),
+                ba.Refine(fixed_images=(1, 4)), ba.Refine(points=False),
+                ba.Refine(fixed_points=tuple(range(10)), intrinsics=("cx", "cy"))]
+    results = []
+    before = None
+    for k, refine in enumerate(patterns):
+        results.append(ba.solve(start, refine=refine, gauge=ba.Gauge.controlled(), options=opts,
+                                throw=False))
+        if k == 0:
+            before = num_compiled()
+    assert num_compiled() == before  # no recompile after the first pattern
+    assert all(r.summary.termination == "converged" for r in results)
+    p = results[1].problem  # intrinsics held
+    assert p.intrinsics.tobytes() == start.intrinsics.tobytes()
+    p = results[3].problem
+    assert p.quat_wxyz[[1, 4]].tobytes() == start.quat_wxyz[[1, 4]].tobytes()
+    assert p.translation[[1, 4]].tobytes() == start.translation[[1, 4]].tobytes()
+    assert results[4].problem.points.tobytes() == start.points.tobytes()
+    p = results[5].problem
+    assert p.points[:10].tobytes() == start.points[:10].tobytes()
+    held = [0, 3, 4]  # f, k1, k2 of RADIAL held, cx, cy free
+    assert p.intrinsics[0, held].tobytes() == start.intrinsics[0, held].tobytes()
+    assert not np.array_equal(p.intrinsics[0, 1:3], start.intrinsics[0, 1:3])
+    # fewer free parameters cannot fit better than all free (same data, same minimum class)
+    assert results[0].summary.final_cost <= min(r.summary.final_cost for r in results[1:]) + 1e-9
+
+
+def test_zero_information_intrinsic_prior_is_no_prior():
+    _, start = make_block(seed=6, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)
+    opts = ba.SolveOptions(covariance=True)
+    plain = ba.solve(start, gauge=ba.Gauge.controlled(), options=opts)
+    P = start.num_cameras, start.intrinsics.shape[1]
+    flat = start.replace(intrinsic_prior_mean=np.zeros(P),
+                         intrinsic_prior_cov=np.diag(np.full(P[1], np.inf))[None])
+    withp = ba.solve(flat, gauge=ba.Gauge.controlled(), options=opts)
+    assert np.isclose(withp.summary.final_cost, plain.summary.final_cost, rtol=1e-12)
+    np.testing.assert_allclose(withp.problem.intrinsics, plain.problem.intrinsics, rtol=1e-12)
+    assert np.isclose(withp.summary.sigma0, plain.summary.sigma0, rtol=1e-12)
