@@ -67,9 +67,11 @@ def _intrinsic_prior(plan: Plan, problem: BundleProblem) -> IntrinsicPrior:
     return IntrinsicPrior(mean=jnp.asarray(mean), sqrt_info=jnp.asarray(L))
 
 
-def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None) -> ProblemData:
+def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
+                 terms: tuple = ()) -> ProblemData:
     """The dynamic inputs of the compiled core for `problem` under `plan` (obs_inlier:
-    optional (n_obs,) bool; excluded observations get weight 0)."""
+    optional (n_obs,) bool; excluded observations get weight 0; terms: further
+    `terms.AbstractTerm`s appended to the problem's own prior terms)."""
     f = lambda a: jnp.asarray(np.asarray(a, dtype=np.float64))  # noqa: E731
     q = np.asarray(problem.quat_wxyz, np.float64)
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
@@ -102,7 +104,19 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None) -> Problem
                        translation=f(problem.translation), points=f(problem.points),
                        pose_mask=f(plan.pose_mask), cov_pose_mask=f(plan.cov_pose_mask),
                        intr_mask=f(plan.intr_mask), point_mask=f(plan.point_mask),
-                       reprojection=rep, priors=tuple(priors), index=index)
+                       reprojection=rep, priors=tuple(priors) + _check_terms(terms),
+                       index=index)
+
+
+def _check_terms(terms) -> tuple:
+    from .terms import AbstractTerm
+
+    terms = tuple(terms)
+    for i, t in enumerate(terms):
+        if not isinstance(t, AbstractTerm):
+            raise TypeError(f"solve(terms=...)[{i}] must be a jaxcal.ba.terms.AbstractTerm, got "
+                            f"{type(t).__name__}.")
+    return terms
 
 
 # ---------------------------------------------------------------------- compiled functions
@@ -201,13 +215,14 @@ class Core:
     included, zero on held columns), sigma0, redundancy.
     """
 
-    def __init__(self, plan: Plan):
+    def __init__(self, plan: Plan, terms: tuple = ()):
         self.plan = plan
+        self.terms = tuple(terms)
         self.structure = plan.structure
         self.options = _core_options(plan.options)
 
     def values(self, problem: BundleProblem) -> ProblemData:
-        return problem_data(self.plan, problem)
+        return problem_data(self.plan, problem, terms=self.terms)
 
     def batch(self, problems) -> tuple[ProblemData, ProblemData]:
         datas = [self.values(p) for p in problems]
@@ -232,16 +247,17 @@ def _require_gauge(gauge, where):
 
 
 def make_core(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None = None,
-              options: SolveOptions = SolveOptions()) -> Core:
+              options: SolveOptions = SolveOptions(), terms: tuple = ()) -> Core:
     """Build the pure solve core for `problem`'s structure (see `Core`)."""
     require_x64()
     _require_gauge(gauge, "make_core")
     problem.validate()
-    return Core(analyze(problem, refine, gauge, options))
+    return Core(analyze(problem, refine, gauge, options), terms)
 
 
 def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None = None,
-          options: SolveOptions = SolveOptions(), throw: bool = True) -> BundleResult:
+          options: SolveOptions = SolveOptions(), throw: bool = True,
+          terms: tuple = ()) -> BundleResult:
     """Self-calibrating bundle adjustment.
 
     Args:
@@ -252,6 +268,9 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
             points or images), Gauge.first_pose_and_scale(), Gauge.inner(), Gauge.free().
         options: method, loss, tolerances, linear solver, outlier rejection, covariance.
         throw: raise SolveError unless the termination is "converged".
+        terms: further residual terms (`jaxcal.ba.terms.AbstractTerm`: a rig, hand-eye or
+            distance constraint, ...) added to the cost beside the problem's own; the gauge
+            analysis does not count them as datum.
     Returns:
         BundleResult (problem, summary, intrinsics_report, per_image, check_points, report()).
     Raises:
@@ -275,7 +294,7 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     rounds = max(0, int(options.outlier_rounds)) if options.outlier_sigma > 0 else 0
     from .result import apply_solution, normalized_residuals, sigma0_plain, similarity_to_initial
     for rnd in range(rounds + 1):
-        data = problem_data(plan, cur, inlier)
+        data = problem_data(plan, cur, inlier, terms)
         out, c_s, s_s = _run_compiled("solve", st, core_opts, data)
         compile_s += c_s
         solve_s += s_s
