@@ -136,9 +136,12 @@ def refine_masks(problem, refine: Refine):
     return group_free, intr_mask, image_free, point_free
 
 
-def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions) -> Plan:
+def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
+            extra_terms: bool = False) -> Plan:
     """The Plan of a solve (see module docstring). Raises ValueError for unobserved free
-    parameters and undefined datums, naming the image, group or missing DOF."""
+    parameters and undefined datums, naming the image, group or missing DOF. extra_terms:
+    user terms will be added (`solve(terms=...)`); they may couple any camera-side columns,
+    which the band ordering (built from the tracks) does not know, so no band is used."""
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
     cols = solve_columns(problem.model)
@@ -192,7 +195,11 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions) -> Pla
     else:
         pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
     band, band_perm = 0, np.zeros(0, np.int64)
-    if linear_solver in ("cholesky", "banded_cholesky") and n_c:
+    if linear_solver == "banded_cholesky" and extra_terms:
+        raise ValueError("SolveOptions(linear_solver='banded_cholesky') cannot take "
+                         "solve(terms=...): their couplings are outside the track band; use "
+                         "'cholesky', 'sparse_cholesky' or 'pcg'.")
+    if linear_solver in ("cholesky", "banded_cholesky") and n_c and not extra_terms:
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
                                         always=linear_solver == "banded_cholesky")
     if linear_solver in ("cholesky", "banded_cholesky"):
