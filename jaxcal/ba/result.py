@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._json import to_json
 from ..camera import get_model
 from ..geometry import so3
 from .gauge import projection_centres
@@ -139,24 +140,7 @@ class BundleResult:
         d["check_points"] = None if self.check_points is None else {
             k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
             for k, v in self.check_points.items()}
-        return _jsonable(d)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
+        return to_json(d)
 
 
 def termination_of(plan: Plan, out) -> tuple[str, str]:
@@ -231,23 +215,16 @@ def sigma0_plain(cur, inlier):
 def similarity_to_initial(cur: BundleProblem, orig: BundleProblem):
     """Inner constraints: the similarity X' = s Q X + T that maps the adjusted points and
     centres onto the initial ones in least squares (Umeyama), applied to points and poses."""
+    from ..geometry.similarity import umeyama
     from ..geometry.so3_np import matrix_from_quat
 
     A = np.concatenate([np.asarray(cur.points), projection_centres(cur.quat_wxyz, cur.translation)])
     B = np.concatenate([np.asarray(orig.points),
                         projection_centres(orig.quat_wxyz, orig.translation)])
-    ma, mb = A.mean(0), B.mean(0)
-    A0, B0 = A - ma, B - mb
-    U, S, Vt = np.linalg.svd(B0.T @ A0 / len(A))
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(U @ Vt))
-    Q = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (np.sum(A0 * A0) / len(A))
-    T = mb - s * Q @ ma
+    s, Q, T = umeyama(A, B)
     X = s * np.asarray(cur.points) @ Q.T + T
     q = np.asarray(cur.quat_wxyz, float)
-    R = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
-    Rn = R @ Q.T
+    Rn = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True)) @ Q.T
     tn = s * np.asarray(cur.translation) - np.einsum("nij,j->ni", Rn, T)
     qn = np.asarray(jax.jit(so3.quat_from_matrix)(jnp.asarray(Rn)))
     return cur.replace(points=X, quat_wxyz=qn, translation=tn)
