@@ -71,7 +71,6 @@ def make_block(seed=0, n_img=8, n_pt=120, noise_px=0.5, model="RADIAL", intrinsi
     truth = truth.replace(**extra)
     if not perturb:
         return truth, truth
-    from jaxcal.geometry import so3
     from scipy.spatial.transform import Rotation
     dR = Rotation.from_rotvec(0.01 * rng.standard_normal((n_img, 3))).as_matrix()
     q0 = _quat_from_R(dR @ Rs)
