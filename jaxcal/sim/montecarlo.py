@@ -39,17 +39,9 @@ def make_core(problem, names, covariance: bool = False, loss: str = "trivial"):
 
 
 def batch_values(core, problems):
-    """(values, in_axes): the core inputs of all trials, batched (leading axis) only where
+    """(data, in_axes): the core inputs of all trials, batched (leading axis) only where
     they differ between trials (noise, initial values); index arrays stay unbatched."""
-    import jax.numpy as jnp
-
-    vals = [core.values(p) for p in problems]
-    first = vals[0]
-    vary = tuple(k for k in first
-                 if any(not np.array_equal(np.asarray(first[k]), np.asarray(v[k])) for v in vals[1:]))
-    batched = {k: (jnp.stack([jnp.asarray(v[k]) for v in vals]) if k in vary else first[k]) for k in first}
-    in_axes = {k: (0 if k in vary else None) for k in first}
-    return batched, in_axes
+    return core.batch(problems)
 
 
 def vmapped(core, in_axes):
