@@ -20,7 +20,11 @@ that lie behind all their cameras are dropped for every solver, see `jaxcal.io.r
 the Snavely formula is blind to P -> -P, but COLMAP's cost zeroes residuals behind the
 camera and jaxcal's BAL model marks them invalid, so only the dropped problem has one cost
 for all three; its initial cost is 850802.09 px^2 against the cookbook's 850912.46) and
-the synthetic problems of benchmarks/synthetic_bal.py. `--quick`: Ladybug + synthetic-50.
+the generated problems of `GENERATED`: the synthetic strips of benchmarks/synthetic_bal.py
+(synthetic-50/250/1000), the same under random camera/point labels (unordered-50/1000,
+`synthetic_bal.permute_bal`) and the UAV grid blocks of benchmarks/uav_grid.py (uav-grid-100:
+5 serpentine strips x 20 nadir images, uav-grid-1000: 25 x 40). Default: Ladybug and every
+problem of `FULL`; `--quick`: Ladybug + synthetic-50; `--problems NAME...`: any of them.
 Results go to benchmarks/results/bal-<label>.json and a Markdown table on stdout.
 """
 
@@ -40,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .synthetic_bal import SIZES, bal_cost, make_named, rodrigues_rotate
+from .synthetic_bal import SIZES, bal_cost, make_named, make_unordered, rodrigues_rotate
+from .uav_grid import make_uav_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 LADYBUG_CANDIDATES = (ROOT.parent / "shared" / "data" / "bal" / "problem-49-7776-pre.txt.bz2",
@@ -50,6 +55,18 @@ RESULTS = Path(__file__).resolve().parent / "results"
 SOLVERS = ("jaxcal", "ceres", "scipy")
 FTOL, MAX_ITERATIONS = 1e-6, 100
 ARRAY_KEYS = ("cameras", "points", "camera_index", "point_index", "pixels")
+# generated problems: name -> (generator(seed) -> dict with the ARRAY_KEYS, source)
+GENERATED = {
+    **{name: ((lambda seed, name=name: make_named(name, seed=seed)), "benchmarks/synthetic_bal.py")
+       for name in SIZES},
+    "unordered-50": (lambda seed: make_unordered(50, seed=seed),
+                     "benchmarks/synthetic_bal.py: permute_bal(synthetic-50)"),
+    "unordered-1000": (lambda seed: make_unordered(1000, seed=seed),
+                       "benchmarks/synthetic_bal.py: permute_bal(synthetic-1000)"),
+    "uav-grid-100": (lambda seed: make_uav_grid(5, 20, seed=seed), "benchmarks/uav_grid.py: 5 strips x 20"),
+    "uav-grid-1000": (lambda seed: make_uav_grid(25, 40, seed=seed), "benchmarks/uav_grid.py: 25 strips x 40"),
+}
+FULL = ("ladybug-49", *SIZES, "uav-grid-1000", "unordered-1000")  # the default problem set
 
 
 def _peak_rss_mb() -> float:
@@ -285,11 +302,13 @@ def load_problems(names, tmp: Path) -> list[tuple[str, Path, dict]]:
             info = {"source": str(src), "dropped_points": int(len(problem.meta.get("dropped_points", []))),
                     "dropped_observations": int(problem.meta.get("dropped_observations", 0))}
         else:
-            d = make_named(name)
+            make, source = GENERATED[name]
+            d = make(0)
             arrays = {k: d[k] for k in ARRAY_KEYS}
-            info = {"source": "benchmarks/synthetic_bal.py", "seed": 0}
+            info = {"source": source, "seed": 0}
         info.update(num_cameras=len(arrays["cameras"]), num_points=len(arrays["points"]),
-                    num_observations=len(arrays["pixels"]))
+                    num_observations=len(arrays["pixels"]),
+                    mean_images_per_point=len(arrays["pixels"]) / len(arrays["points"]))
         path = tmp / f"{name}.npz"
         np.savez(path, **arrays)
         out.append((name, path, info))
@@ -360,7 +379,8 @@ def markdown_table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.bal", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="Ladybug-49 and synthetic-50 only")
-    ap.add_argument("--problems", nargs="+", default=None, help=f"subset of ladybug-49 {' '.join(SIZES)}")
+    ap.add_argument("--problems", nargs="+", default=None, choices=("ladybug-49", *GENERATED),
+                    help=f"problems to run (default: {' '.join(FULL)})")
     ap.add_argument("--solvers", nargs="+", default=list(SOLVERS), choices=SOLVERS)
     ap.add_argument("--repeats", type=int, default=1, help="solves per process; the minimum solve time is kept")
     ap.add_argument("--scipy-timeout", type=float, default=600.0, help="wall-clock cap for scipy (s)")
@@ -375,7 +395,7 @@ def main(argv=None) -> int:
         worker_main(*args.worker, repeats=args.repeats, linear_solver=args.linear_solver)
         return 0
 
-    names = args.problems or (["ladybug-49", "synthetic-50"] if args.quick else ["ladybug-49", *SIZES])
+    names = args.problems or (["ladybug-49", "synthetic-50"] if args.quick else list(FULL))
     rows = []
     with tempfile.TemporaryDirectory(prefix="jaxcal-bal-bench-") as tmp:
         tmp = Path(tmp)

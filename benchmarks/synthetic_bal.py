@@ -9,6 +9,9 @@ the initial RMS is a few px (Ladybug's "pre" start is ~5 px).
 
 Arrays follow the BAL file: cameras (n_cam, 9) = angle-axis r, t, f, k1, k2 (cam_from_world,
 P = R(r) X + t), points (n_pt, 3), camera_index / point_index (n_obs,), pixels (n_obs, 2).
+
+`permute_bal` relabels a problem at random (the "unordered-<n>" benchmark problems): the same
+collection with no locality left in its camera, point or observation order.
 """
 
 from __future__ import annotations
@@ -104,3 +107,35 @@ def make_synthetic_bal(num_cameras: int, num_points: int, num_observations: int,
 def make_named(name: str, seed: int = 0) -> dict:
     """One of SIZES by name (e.g. "synthetic-50")."""
     return make_synthetic_bal(*SIZES[name], seed=seed)
+
+
+def permute_bal(problem: dict, *, seed: int = 0) -> dict:
+    """The same problem under random labels: an unordered collection.
+
+    Cameras and points are renumbered by random permutations (true_cameras / true_points
+    follow when present) and the observations are re-sorted by the new (camera, point)
+    indices, as a BAL file written from the relabelled collection would be: no order of the
+    input (cameras, points or observations) retains the original's locality. The cost of
+    every parameter set is unchanged. Adds ``camera_perm`` / ``point_perm``: new camera j is
+    the original camera ``camera_perm[j]`` (points alike).
+    """
+    rng = np.random.default_rng(seed)
+    n_cam, n_pt = len(problem["cameras"]), len(problem["points"])
+    camera_perm, point_perm = rng.permutation(n_cam), rng.permutation(n_pt)
+    cam_new, pt_new = np.empty(n_cam, np.int64), np.empty(n_pt, np.int64)
+    cam_new[camera_perm], pt_new[point_perm] = np.arange(n_cam), np.arange(n_pt)
+    ci, pi = cam_new[problem["camera_index"]], pt_new[problem["point_index"]]
+    sort = np.lexsort((pi, ci))
+    out = dict(problem, cameras=problem["cameras"][camera_perm], points=problem["points"][point_perm],
+               camera_index=ci[sort], point_index=pi[sort], pixels=problem["pixels"][sort],
+               camera_perm=camera_perm, point_perm=point_perm)
+    if "true_cameras" in problem:
+        out["true_cameras"] = problem["true_cameras"][camera_perm]
+    if "true_points" in problem:
+        out["true_points"] = problem["true_points"][point_perm]
+    return out
+
+
+def make_unordered(num_cameras: int, seed: int = 0) -> dict:
+    """The "unordered-<n>" problem: "synthetic-<n>" (same seed) under random labels (`permute_bal`)."""
+    return permute_bal(make_named(f"synthetic-{num_cameras}", seed=seed), seed=seed + 1)
