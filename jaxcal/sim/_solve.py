@@ -26,22 +26,16 @@ class SolveOutcome:
     result: object = None
 
 
-def _field(obj, name, default=None):
-    if isinstance(obj, dict):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
-
-
 def intrinsic_cov_from_report(report) -> tuple[tuple[str, ...], np.ndarray]:
     """(names, covariance) of intrinsic group 0 from `result.intrinsics_report`."""
     if report is None:
         return (), np.zeros((0, 0))
-    group = report[0] if isinstance(report, (list, tuple)) else report
-    names = tuple(_field(group, "names", ()))
-    if not names:
+    if not report:
         return (), np.zeros((0, 0))
-    sigma = np.asarray(_field(group, "sigma"), float)
-    corr = np.asarray(_field(group, "correlation"), float)
+    group = report[0]
+    names = tuple(group["names"])
+    sigma = np.asarray(group["sigma"], float)
+    corr = np.asarray(group["correlation"], float)
     return names, corr * np.outer(sigma, sigma)
 
 
@@ -80,7 +74,6 @@ def solve_problem(problem, refine_names, *, fix_points: bool = False, covariance
     return SolveOutcome(
         intrinsics=np.asarray(p.intrinsics[0], float), quat_wxyz=np.asarray(p.quat_wxyz, float),
         translation=np.asarray(p.translation, float), points=np.asarray(p.points, float),
-        cov_names=names, intrinsic_cov=cov, rms_px=float(_field(s, "rms_px", np.nan)),
-        termination=str(_field(s, "termination", "?")), iterations=int(_field(s, "iterations", -1) or -1),
-        sigma0=float(_field(s, "sigma0", np.nan) or np.nan),
-        solve_time_s=float(_field(s, "solve_time_s", np.nan) or np.nan), point_cov=pcov, result=result)
+        cov_names=names, intrinsic_cov=cov, rms_px=float(s.rms_px), termination=s.termination,
+        iterations=int(s.iterations), sigma0=float(np.nan if s.sigma0 is None else s.sigma0),
+        solve_time_s=float(s.solve_time_s), point_cov=pcov, result=result)

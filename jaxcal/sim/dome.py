@@ -138,29 +138,16 @@ def _nominal_intrinsics(block: SimBlock) -> np.ndarray:
     return m.initial_params(cam.width_px, cam.height_px, cam.focal_mm / cam.pixel_pitch_mm)
 
 
-# Sigmas of the intrinsic priors that let every scenario of a block share one compiled solve
-# (the prior's presence and the free set shape the compiled problem, its values do not):
-# an uninformative prior for self-calibration and a tight one for "held fixed".
-_WEAK_SIGMA = {"focal": 1e4, "pp": 1e4, "other": 10.0}
-_TIGHT_SIGMA = {"focal": 1e-6, "pp": 1e-6, "other": 1e-10}
-
-
-def _prior_diag(model, sig: dict) -> np.ndarray:
-    from ..camera import get_model
-
-    m = get_model(model)
-    return np.array([sig["focal"] if n in m.focal_names else sig["pp"] if n in m.principal_point_names
-                     else sig["other"] for n in m.param_names])
-
-
 def scenario_inputs(sc: Scenario, block: SimBlock, precal: PreCalibration | None):
-    """(initial intrinsics, intrinsic prior (mean, cov), free names) for the scenario's mode.
+    """(initial intrinsics, intrinsic prior (mean, cov) or None, free names) for the mode.
 
-    With `sc.shared_structure` (default) every mode refines the same parameters under an
-    intrinsic prior, so all scenarios of one block share one compiled solve: "self" gets an
-    uninformative prior (sigma 1e4 px / 10), the "held fixed" modes a tight one (1e-6 px /
-    1e-10), which holds them to within ~1e-6 px of the given values. Otherwise fixed modes
-    refine nothing and "self" has no prior.
+    The held modes ("precal_fixed", "dk1_fixed", "truth_fixed") refine no intrinsics: the
+    solver's masks hold them, so they come back bitwise. Free/fixed is data in the solver, so
+    every mode of one block shares one compiled solve as long as the prior term is present in
+    all of them: with `sc.shared_structure` (default) the modes without a prior carry one of
+    infinite variance, which has no information (exactly no prior). "precal_prior" uses the
+    pre-calibration's covariance times `prior_scale`^2; parameters free now but not estimated
+    in the lab get no prior.
     """
     from ..camera import get_model
 
@@ -180,19 +167,18 @@ def scenario_inputs(sc: Scenario, block: SimBlock, precal: PreCalibration | None
         p = pc.params.copy()
     free = sc.refine if sc.refine is not None else default_refine(sc.model)
     fixed_mode = sc.calibration in ("precal_fixed", "dk1_fixed", "truth_fixed")
+    names = () if fixed_mode else free
     if sc.calibration == "precal_prior":
         cov = pc.cov_full * sc.prior_scale**2
-        # parameters free now but not estimated in the lab get a weak prior (keeps cov invertible)
-        weak = _prior_diag(sc.model, _WEAK_SIGMA)
         for n in free:
             i = m.index(n)
-            if cov[i, i] <= 0:
-                cov[i, i] = weak[i] ** 2
+            if cov[i, i] <= 0:  # not estimated in the lab: no prior on it
+                cov[i, :] = cov[:, i] = 0.0
+                cov[i, i] = np.inf
         return p, (p.copy(), cov), free
     if not sc.shared_structure:
-        return p, None, (() if fixed_mode else free)
-    sig = _prior_diag(sc.model, _TIGHT_SIGMA if fixed_mode else _WEAK_SIGMA)
-    return p, (p.copy(), np.diag(sig**2)), free
+        return p, None, names
+    return p, (p.copy(), np.diag(np.full(m.num_params, np.inf))), names
 
 
 def _corr(names, cov, a, b):
@@ -439,8 +425,15 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers
         say(f"  lab calibration rms {precal.rms_px:.3f} px")
     jobs = [(sc, precal, True, f"{sc.description}") for sc in scen]
     jobs += [(sc, None, False, f"dome law, dk1 = {sc.dk1:+g}") for sc in suite.dome_law]
+    from ..ba.adjustment import num_compiled
+
+    compiled_before = num_compiled()
     done = _run_jobs(jobs, say, workers)
     results, dome_results = done[:len(scen)], done[len(scen):]
+    compiles = dict(adjustments=len(jobs), blocks=len({sc.design for sc, *_ in jobs}),
+                    compiled_solvers=num_compiled() - compiled_before)
+    say(f"solver compiles: {compiles['compiled_solvers']} for {compiles['adjustments']} "
+        f"adjustments of {compiles['blocks']} blocks (fix patterns share a block's compile)")
     law = [dome_law_entry(r) for r in dome_results]
     by_name = {r.metrics["name"]: r.metrics for r in results}
     report = {
@@ -462,6 +455,7 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers
             "dk1": "k1 error, forward convention, normalised image coordinates (estimated - true)",
             "predicted_m": "dome law dk1 D^2 / (4 H)",
         },
+        "solver_compiles": compiles,
         "time_s": time.perf_counter() - t0,
     }
     blocks = {}

@@ -113,11 +113,13 @@ def test_monte_carlo_scatter_of_checkpoint_heights_matches_the_posterior_sigma()
 
 
 @pytest.mark.slow
-def test_holding_intrinsics_by_a_tight_prior_equals_holding_them_fixed():
-    """The demo shares one compiled solve per block by holding "fixed" intrinsics with a tight
-    prior; the check-point errors agree with a truly fixed camera (Refine(intrinsics=()))."""
+def test_shared_structure_holds_intrinsics_as_a_separate_compile_does():
+    """The demo shares one compiled solve per block (free/fixed are masks; the scenarios
+    without a prior carry a zero-information one); a held camera comes back exactly and the
+    check-point errors equal those of a solve without the prior term."""
     sc = Scenario("fixed", design=TINY, calibration="dk1_fixed", dk1=0.003)
     a = run_scenario(sc)
     b = run_scenario(sc.replace(shared_structure=False))
-    np.testing.assert_allclose(a.check_errors, b.check_errors, atol=1e-6)
-    assert abs(a.metrics["intrinsics_error"]["k1"] - 0.003) < 1e-9
+    np.testing.assert_allclose(a.check_errors, b.check_errors, atol=1e-9)
+    assert a.metrics["intrinsics_error"]["k1"] == b.metrics["intrinsics_error"]["k1"]
+    assert abs(a.metrics["intrinsics_error"]["k1"] - 0.003) < 1e-15
