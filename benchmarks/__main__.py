@@ -13,7 +13,7 @@ import sys
 
 import benchmarks
 
-NOT_BENCHMARKS = {"synthetic_bal"}
+NOT_BENCHMARKS = {"synthetic_bal", "uav_grid"}  # problem generators, not benchmarks
 
 
 def available() -> list[str]:

@@ -102,7 +102,7 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
     from jaxcal.io.bal import bal_arrays_from_problem, problem_from_bal_arrays
 
     problem = problem_from_bal_arrays(*(arrays[k] for k in ARRAY_KEYS))
-    gauge = ba.Gauge.free() if hasattr(ba.Gauge, "free") else ba.Gauge.first_pose_and_scale()
+    gauge = ba.Gauge.free()  # as Ceres on BAL: LM damping handles the gauge
     options = ba.SolveOptions(loss="trivial", max_steps=MAX_ITERATIONS, ftol=FTOL, covariance=False,
                               linear_solver=linear_solver)
     rss_before = _peak_rss_mb()
