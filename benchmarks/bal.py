@@ -115,7 +115,8 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
         runs.append({"wall_s": wall, "compile_s": float(s.compile_time_s), "solve_s": float(s.solve_time_s),
                      "iterations": int(s.iterations), "termination": str(s.termination),
                      "solver_final_cost": float(s.final_cost), "solver_initial_cost": float(s.initial_cost),
-                     "linear_solver_used": str(getattr(s, "linear_solver", linear_solver))})
+                     "linear_solver_used": s.linear_solver,
+                     "covariance_time_s": s.covariance_time_s})
     final = bal_arrays_from_problem(result.problem)
     best = min(runs, key=lambda r: r["solve_s"])
     return {**best, "compile_s": runs[0]["compile_s"], "compile_s_cached": runs[-1]["compile_s"] if repeats > 1 else None,
@@ -385,7 +386,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1, help="solves per process; the minimum solve time is kept")
     ap.add_argument("--scipy-timeout", type=float, default=600.0, help="wall-clock cap for scipy (s)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="wall-clock cap for jaxcal/Ceres (s)")
-    ap.add_argument("--linear-solver", default="auto", choices=("auto", "cholesky", "pcg"))
+    ap.add_argument("--linear-solver", default="auto", choices=("auto", "cholesky", "dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg"))
     ap.add_argument("--no-cached-run", action="store_true",
                     help="skip the second jaxcal process that times a cached compile")
     ap.add_argument("--label", default=None, help="results file name suffix (default quick/full)")
