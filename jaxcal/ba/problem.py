@@ -5,7 +5,9 @@ Conventions
   vector of intrinsic group c in the model's order; `image_camera[i]` is image i's group.
 * Poses are cam_from_world: p_cam = R(quat_wxyz[i]) p_world + translation[i].
 * Observations are a struct of arrays: observation k is point `obs_point[k]` seen in image
-  `obs_image[k]` at pixel `obs_pixels[k]` with isotropic standard deviation `obs_sigma_px[k]`.
+  `obs_image[k]` at pixel `obs_pixels[k]` with isotropic standard deviation `obs_sigma_px[k]`
+  (inf: the observation carries no information, e.g. a held-out view; it is left out of the
+  cost and the RMS).
 * Ground control points are tie points with a prior: point `gcp_point[g]` has surveyed XYZ
   `gcp_xyz[g]` with per-axis sigma `gcp_sigma[g]` (m). Check points never enter the adjustment:
   they are triangulated afterwards from `check_obs_*` and compared to `check_xyz`.

@@ -237,10 +237,13 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
     uv, valid = project_all(cur)
     err = uv - np.asarray(cur.obs_pixels)
     e2 = np.sum(err * err, axis=1)
-    rms = float(np.sqrt(np.mean(e2[inlier]))) if inlier.any() else float("nan")
+    used = inlier.copy()  # observations in the adjustment: not rejected, finite sigma
+    if cur.obs_sigma_px is not None:
+        used &= np.isfinite(np.asarray(cur.obs_sigma_px, np.float64))
+    rms = float(np.sqrt(np.mean(e2[used]))) if used.any() else float("nan")
     n_img = cur.num_images
-    cnt = np.bincount(cur.obs_image[inlier], minlength=n_img)
-    ssum = np.bincount(cur.obs_image[inlier], weights=e2[inlier], minlength=n_img)
+    cnt = np.bincount(cur.obs_image[used], minlength=n_img)
+    ssum = np.bincount(cur.obs_image[used], weights=e2[used], minlength=n_img)
     per_image = dict(rms_px=np.where(cnt > 0, np.sqrt(ssum / np.maximum(cnt, 1)), np.nan),
                      num_obs=cnt)
     sigma0 = float(out["sigma0"]) if "sigma0" in out else None

@@ -146,7 +146,8 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
     """Dense LM over free intrinsics and all poses (board points fixed).
 
     free: boolean mask (num_params,) of intrinsics to refine (None: all). weights: (n_obs,)
-    residual weights (1 / sigma_px; None: 1). Views are padded to a multiple of 16 and
+    residual weights (1 / sigma_px; None: 1; 0 leaves an observation out, and a view with
+    no weighted observation keeps its pose). Views are padded to a multiple of 16 and
     observations to a multiple of 1024 (zero weight), so sessions of similar size share one
     compilation.
     """
@@ -163,8 +164,11 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
     base = jnp.asarray(params0, jnp.float64)
     R, t = jnp.asarray(Rp), jnp.asarray(tp)
     pts, oi, obs, w = (jnp.asarray(a) for a in (pts, oi, obs, w))
-    # columns actually estimated: free intrinsics and the poses of real views
-    cols = np.concatenate([free, np.repeat(np.arange(P) < n_img, 6)])
+    # columns actually estimated: free intrinsics and the poses of real views with weight
+    # (a held-out view has weight 0: its pose is not estimated and it adds no conditions)
+    weighted = np.asarray(w)[:n_obs] > 0
+    seen = np.bincount(np.asarray(obs_image)[weighted], minlength=P) > 0
+    cols = np.concatenate([free, np.repeat((np.arange(P) < n_img) & seen, 6)])
     n_free_i = int(free.sum())
     lam = 1e-4
     termination, it = "max_steps", 0
@@ -213,8 +217,8 @@ def refine_dense(model, params0, rotation0, translation0, points, obs_image, obs
     uv, _ = project_views(model, params, Rn, tn, np.asarray(points), np.asarray(obs_image))
     res = uv - np.asarray(obs_pixels)
     cov, sigma0 = None, float("nan")
-    n_res = 2 * n_obs
-    n_par = n_free_i + 6 * n_img
+    n_res = 2 * int(weighted.sum())
+    n_par = n_free_i + 6 * int(seen[:n_img].sum())
     if n_res > n_par:
         rn = np.asarray(r)
         sigma0 = float(np.sqrt(rn @ rn / (n_res - n_par)))
@@ -248,6 +252,10 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
     # and all points are fixed anyway.
     quat = np.asarray(so3.quat_from_matrix(jnp.asarray(rotation0)))
     w = np.ones(len(obs_pixels)) if weights is None else np.asarray(weights, np.float64)
+    # weight 0 (a held-out view): infinite sigma, no information; such a view's pose is held
+    # (a mask in the solver's data: the same compile as with every view in)
+    held = np.flatnonzero(np.bincount(np.asarray(obs_image), weights=(w > 0).astype(float),
+                                      minlength=n_img) == 0)
     uniq, inverse = np.unique(np.round(np.asarray(points), 12), axis=0, return_inverse=True)
     problem = ba.BundleProblem(
         model=model.name,
@@ -259,11 +267,12 @@ def refine_ba(model, params0, rotation0, translation0, points, obs_image, obs_pi
         obs_pixels=np.asarray(obs_pixels, np.float64),
         obs_image=np.asarray(obs_image, np.int64),
         obs_point=np.asarray(inverse, np.int64).ravel(),
-        obs_sigma_px=1.0 / w,
+        obs_sigma_px=np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), np.inf),
         image_names=tuple(image_names) if image_names is not None else None,
         camera_sizes=None if size is None else np.array([size], np.int64),
     )
-    result = ba.solve(problem, refine=ba.Refine(intrinsics=names, points=False),
+    result = ba.solve(problem, refine=ba.Refine(intrinsics=names, points=False,
+                                                fixed_images=tuple(int(i) for i in held)),
                       gauge=ba.Gauge.controlled(),
                       options=ba.SolveOptions(max_steps=max_steps, ftol=BA_FTOL, covariance=covariance),
                       throw=False)

@@ -25,7 +25,6 @@ from . import zhang
 from ._refine import Refined, refine, unproject
 from .checkerboard import Board, Detection, _touches_edge, detect_images
 
-HOLDOUT_SIGMA_PX = 1e4  # held-out views stay in the problem with this sigma (same shapes, no recompile)
 OUTLIER_FACTOR = 2.0
 
 
@@ -379,7 +378,8 @@ def _per_image(result: CalibrationResult, names, skipped=None) -> list[dict]:
 
 def holdout_validation(result: CalibrationResult, k: int, engine: str = "auto") -> dict:
     """k-fold hold-out: fold j = used views j, j+k, ...; intrinsics are estimated with the fold
-    held out (its views stay in the problem with sigma = 1e4 px, so no recompilation), then
+    held out (its views stay in the problem with weight 0 and their poses held: masks in the
+    solver's data, so no recompilation), then
     the held-out views are resected with those intrinsics fixed. Reports train and test RMS
     (px) per fold and overall, and `overfitting` when test RMS > 1.5x train RMS."""
     m = get_model(result.model)
@@ -396,7 +396,7 @@ def holdout_validation(result: CalibrationResult, k: int, engine: str = "auto") 
     for j in range(k):
         test = np.zeros(len(used), bool)
         test[j::k] = True
-        wts = np.where(test, 1.0 / HOLDOUT_SIGMA_PX, 1.0)
+        wts = np.where(test, 0.0, 1.0)
         # covariance on: the same compiled solve as the main calibration (options are static)
         fit = _solve(m, used, result.params, R, t, free, engine, weights=wts, covariance=True,
                      size=(result.width, result.height))

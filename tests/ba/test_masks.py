@@ -50,3 +50,26 @@ def test_zero_information_intrinsic_prior_is_no_prior():
     assert np.isclose(withp.summary.final_cost, plain.summary.final_cost, rtol=1e-12)
     np.testing.assert_allclose(withp.problem.intrinsics, plain.problem.intrinsics, rtol=1e-12)
     assert np.isclose(withp.summary.sigma0, plain.summary.sigma0, rtol=1e-12)
+
+
+def test_infinite_sigma_observations_are_left_out_exactly():
+    """A held-out view (sigma inf, pose held) gives the solution of the problem without its
+    observations, and its pose comes back bitwise."""
+    _, start = make_block(seed=5, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)
+    opts = ba.SolveOptions(covariance=True)
+    sig = start.obs_sigma_px.copy()
+    sig[start.obs_image == 2] = np.inf
+    held = ba.solve(start.replace(obs_sigma_px=sig), refine=ba.Refine(fixed_images=(2,)),
+                    gauge=ba.Gauge.controlled(), options=opts)
+    keep = start.obs_image != 2
+    # without image 2's observations every point is still seen by 5 images
+    cut = start.replace(obs_pixels=start.obs_pixels[keep], obs_image=start.obs_image[keep],
+                        obs_point=start.obs_point[keep], obs_sigma_px=start.obs_sigma_px[keep])
+    ref = ba.solve(cut, refine=ba.Refine(fixed_images=(2,)), gauge=ba.Gauge.controlled(),
+                   options=opts)
+    assert np.isclose(held.summary.final_cost, ref.summary.final_cost, rtol=1e-10)
+    np.testing.assert_allclose(held.problem.intrinsics, ref.problem.intrinsics, rtol=1e-9)
+    np.testing.assert_allclose(held.summary.rms_px, ref.summary.rms_px, rtol=1e-9)
+    np.testing.assert_allclose(held.summary.sigma0, ref.summary.sigma0, rtol=1e-9)
+    assert held.problem.quat_wxyz[2].tobytes() == start.quat_wxyz[2].tobytes()
+    assert held.per_image["num_obs"][2] == 0
