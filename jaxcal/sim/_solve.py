@@ -59,7 +59,7 @@ def solve_problem(problem, refine_names, *, fix_points: bool = False, covariance
     from .. import ba
 
     refine = make_refine(refine_names, fix_points)
-    # check points are triangulated by the simulator itself (sim/_triangulate.py)
+    # check points are triangulated by the simulator itself (sim/checkpoints.py)
     problem = problem.replace(check_xyz=None, check_obs_pixels=None, check_obs_image=None,
                               check_obs_point=None, check_names=None)
     result = ba.solve(problem, refine=refine, gauge=ba.Gauge.controlled(),
