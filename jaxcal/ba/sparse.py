@@ -1,0 +1,399 @@
+"""`SparseCholesky`: a host supernodal Cholesky of the reduced camera system, called from
+inside the jitted solve through `jax.pure_callback` (`SolveOptions(linear_solver=
+"sparse_cholesky")`; Ceres's SPARSE_SCHUR).
+
+For 2-D blocks (UAV grids, unordered collections) the band of S is a whole strip wide in any
+1-D order, so neither the dense nor the banded factorisation fits; a fill-reducing order and a
+supernodal factorisation do (solver-notes section 6). The solve takes S as COO triplets
+(`ReducedCameraSystem.coo()`, duplicates summed) and, on the host:
+
+* once per sparsity pattern (cached; every LM trial of a solve, and every solve of a block
+  structure, has the same pattern, only the values change), the symbolic analysis:
+  supervariables (columns with identical patterns: a BAL image's 6 + 3 columns), minimum
+  degree on their graph, the elimination tree in postorder, fundamental supernodes merged
+  by relaxed amalgamation (some explicit zeros in exchange for wide dense blocks), and for
+  every COO entry the slot in the supernodes' dense column panels it is summed into;
+* per call, the numeric work only: one `np.bincount` sums the duplicates straight into the
+  supernodes' panels, symmetrised (an off-diagonal triplet adds half its value at its
+  lower-triangle position, so the pair of mirrored triplets `coo()` emits gives the entry,
+  and a one-sided one the symmetric part); then a multifrontal factorisation with
+  LAPACK/BLAS on the dense fronts (potrf, trsm, syrk; each child's update extend-added into
+  its parent's front), the forward sweep fused into it, and the backward sweep.
+
+Why not cholespy (measured on a 1000-image UAV grid, n = 9000, 2 cores): its CPU path is
+CHOLMOD's *simplicial* LL^T, redoes the ordering and symbolic analysis on every call, has no
+way to keep it, and sorts/reallocates a CSC input's buffers in place: 2.5-4.5 s per
+factorisation and solve, against 0.55-0.7 s here (7e9 flops after minimum degree and
+amalgamation); scipy's SuperLU (`splu`) took 2.1 s, dense LAPACK Cholesky 12 s. Only numpy
+and scipy (already dependencies) are used.
+
+A factorisation that fails (not positive definite, non-finite values) returns NaNs and
+`RESULTS.singular`: the LM trial is rejected, as with the other solvers (`throw=False`).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import lineax as lx
+import numpy as np
+
+from .linear import ReducedCameraSystem, _SymmetricSolver
+
+# relaxed amalgamation (in scalar columns of the merged supernode, as CHOLMOD's nrelax /
+# zrelax): merge a child into its parent when the merged supernode stays at most NRELAX[i]
+# columns wide and its share of explicit zeros below ZRELAX[i] (the first: always merge).
+# Wide supernodes matter more here than in C: each front costs a few Python-level BLAS calls
+# and an extend-add whose volume is ~ flops / width.
+NRELAX = (64, 256, 1024)
+ZRELAX = (0.8, 0.3, 0.1)
+CACHE_SIZE = 2  # sparsity patterns kept (each ~ 16 bytes per COO entry)
+
+
+class SparseCholesky(_SymmetricSolver):
+    """Supernodal sparse Cholesky of a `ReducedCameraSystem` on the host (module docstring).
+    Works under jit and vmap (one host call per trial, `vmap_method="sequential"`)."""
+
+    def init(self, operator, options: dict[str, Any]):
+        if not isinstance(operator, ReducedCameraSystem):
+            raise ValueError("SparseCholesky needs a ReducedCameraSystem operator.")
+        return operator.coo()
+
+    def compute(self, state, vector, options):
+        rows, cols, vals = state
+        x = jax.pure_callback(_host_solve, jax.ShapeDtypeStruct(vector.shape, vector.dtype),
+                              rows, cols, vals, vector, vmap_method="sequential")
+        ok = jnp.all(jnp.isfinite(x))
+        return x, lx.RESULTS.where(ok, lx.RESULTS.successful, lx.RESULTS.singular), {}
+
+
+# ----------------------------------------------------------------------------- host side
+
+_CACHE: OrderedDict = OrderedDict()
+_LOCK = threading.Lock()
+
+
+def _host_solve(rows, cols, vals, b):
+    b = np.asarray(b)
+    n = b.shape[0]
+    if n == 0:
+        return np.zeros_like(b)
+    an = analysis(n, np.asarray(rows), np.asarray(cols))
+    vals = np.asarray(vals, np.float64)
+    if not np.all(np.isfinite(vals)):
+        return np.full_like(b, np.nan)
+    try:
+        x = an.solve(vals, np.asarray(b, np.float64))
+    except np.linalg.LinAlgError:
+        return np.full_like(b, np.nan)
+    return x.astype(b.dtype, copy=False)
+
+
+def analysis(n: int, rows: np.ndarray, cols: np.ndarray) -> "SymbolicCholesky":
+    """The cached symbolic analysis of the n x n pattern (rows, cols)."""
+    key = (n, rows.shape[0])
+    with _LOCK:
+        for k, an in _CACHE.items():
+            if k == key and np.array_equal(an.rows, rows) and np.array_equal(an.cols, cols):
+                _CACHE.move_to_end(k)
+                return an
+    an = SymbolicCholesky(n, rows, cols)
+    with _LOCK:
+        _CACHE[key] = an  # a pattern of the same size replaces the older one
+        _CACHE.move_to_end(key)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return an
+
+
+def _unique(a):
+    """Sorted unique values (a sort: numpy's hash-based np.unique is slower on int64 keys)."""
+    a = np.sort(a)
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if a.size else a
+
+
+def _supervariables(n, a, b):
+    """Column -> supervariable id: columns with identical symmetric patterns (diagonal
+    included), found by two random 64-bit hashes of the pattern; numbered by first column.
+    a < b: the off-diagonal pattern's unique pairs. (A hash collision would only merge two
+    supervariables: the factorisation then stores a few explicit zeros and stays exact.)"""
+    rng = np.random.default_rng(0x5EED)
+    hashes = [(1 + np.bincount(a, minlength=n) + np.bincount(b, minlength=n)).astype(np.uint64)]
+    for _ in range(2):
+        w = rng.integers(0, 2 ** 63, n, dtype=np.uint64)
+        h = w.copy()
+        np.add.at(h, a, w[b])
+        np.add.at(h, b, w[a])
+        hashes.append(h)
+    order = np.lexsort(hashes[::-1])
+    h = np.stack(hashes, 1)[order]
+    new = np.concatenate([[True], np.any(h[1:] != h[:-1], axis=1)])
+    grp = np.empty(n, np.int64)
+    grp[order] = np.cumsum(new) - 1
+    first = np.full(grp.max() + 1, n, np.int64)
+    np.minimum.at(first, grp, np.arange(n))
+    rank = np.empty_like(first)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[grp]
+
+
+def _minimum_degree(adj, size):
+    """Minimum degree order of the node graph (degree: scalar columns of the neighbours),
+    eliminating with explicit fill (the node graph is small: one node per image or group)."""
+    import heapq
+
+    A = [set(a.tolist()) for a in adj]
+    uniform = bool(np.all(size == size[0]))
+
+    def degree(x):
+        return len(A[x]) if uniform else int(size[list(A[x])].sum()) if A[x] else 0
+
+    alive = np.ones(len(A), bool)
+    deg = [degree(i) for i in range(len(A))]
+    heap = [(d, i) for i, d in enumerate(deg)]
+    heapq.heapify(heap)
+    order = []
+    while heap:
+        d, i = heapq.heappop(heap)
+        if not alive[i] or d != deg[i]:
+            continue
+        alive[i] = False
+        order.append(i)
+        N = A[i]
+        A[i] = set()
+        for x in N:
+            ax = A[x]
+            ax.discard(i)
+            ax |= N
+            ax.discard(x)
+        for x in N:
+            deg[x] = degree(x)
+            heapq.heappush(heap, (deg[x], x))
+    return np.asarray(order, np.int64)
+
+
+class SymbolicCholesky:
+    """The pattern-only part of the factorisation (module docstring), and `solve`."""
+
+    def __init__(self, n, rows, cols):
+        self.n = n
+        self.rows = np.array(rows, copy=True)
+        self.cols = np.array(cols, copy=True)
+        r = self.rows.astype(np.int64)
+        c = self.cols.astype(np.int64)
+        lo, hi = np.minimum(r, c), np.maximum(r, c)
+        kl = _unique(lo * n + hi)
+        pa, pb = kl // n, kl % n
+        off = pa != pb
+        pa, pb = pa[off], pb[off]
+
+        # supervariables ("nodes") and their graph
+        node = _supervariables(n, pa, pb)
+        nn = int(node.max()) + 1
+        size = np.bincount(node, minlength=nn)
+        ea, eb = node[pa], node[pb]
+        off = ea != eb
+        ek = _unique(np.minimum(ea[off], eb[off]) * nn + np.maximum(ea[off], eb[off]))
+        ea, eb = ek // nn, ek % nn
+        na = np.concatenate([ea, eb])
+        o = np.argsort(na, kind="stable")
+        na, nb = na[o], np.concatenate([eb, ea])[o]
+        split = np.searchsorted(na, np.arange(nn + 1))
+        adj = [nb[split[i]:split[i + 1]] for i in range(nn)]
+
+        # order, elimination tree and column structures (node level)
+        order = _minimum_degree(adj, size)
+        pos = np.empty(nn, np.int64)
+        pos[order] = np.arange(nn)
+        parent = np.full(nn, -1, np.int64)
+        struct = [None] * nn
+        pend = [set() for _ in range(nn)]
+        for j in order:
+            pj = pos[j]
+            s = pend[j]
+            s.update(x for x in adj[j].tolist() if pos[x] > pj)
+            struct[j] = s
+            pend[j] = None
+            if s:
+                p = min(s, key=pos.__getitem__)
+                parent[j] = p
+                t = pend[p]
+                t |= s
+                t.discard(p)
+
+        # postorder of the elimination tree (children in elimination order)
+        children = [[] for _ in range(nn)]
+        for j in order:
+            if parent[j] >= 0:
+                children[parent[j]].append(j)
+        post = []
+        for root in (j for j in order if parent[j] < 0):
+            stack = [(root, False)]
+            while stack:
+                v, done = stack.pop()
+                if done:
+                    post.append(v)
+                else:
+                    stack.append((v, True))
+                    stack.extend((ch, False) for ch in reversed(children[v]))
+        post = np.asarray(post, np.int64)
+        ppos = np.empty(nn, np.int64)
+        ppos[post] = np.arange(nn)
+        ssize = size[post]  # node sizes in postorder
+        nstruct = np.array([len(struct[v]) for v in post])
+        # scalar row count below each node column
+        rcount = np.array([int(size[list(struct[v])].sum()) if struct[v] else 0 for v in post])
+        par_p = np.where(parent[post] >= 0, ppos[np.maximum(parent[post], 0)], -1)
+        nchild = np.bincount(par_p[par_p >= 0], minlength=nn)
+
+        # fundamental supernodes, then relaxed amalgamation (contiguous node ranges)
+        first = [0]
+        for t in range(1, nn):
+            if not (par_p[t - 1] == t and nchild[t] == 1 and nstruct[t - 1] == nstruct[t] + 1):
+                first.append(t)
+        first = np.asarray(first, np.int64)
+        last = np.concatenate([first[1:], [nn]]) - 1
+        S = len(first)
+        sn_of = np.repeat(np.arange(S), last - first + 1)
+        sparent = np.where(par_p[last] >= 0, sn_of[np.maximum(par_p[last], 0)], -1)
+        ncol = np.array([int(ssize[f:e + 1].sum()) for f, e in zip(first, last)])
+        nrow = rcount[last]
+        # explicit zeros already in a fundamental supernode (none) and the true entries
+        stored = ncol * (ncol + 1) // 2 + ncol * nrow
+        zeros = np.zeros(S, np.int64)
+        alive = np.ones(S, bool)
+        f_of = first.copy()
+        for s in range(S - 1):
+            p = s + 1
+            if sparent[s] != p:
+                continue
+            cs, cp = ncol[s], ncol[p]
+            m_cols = cs + cp
+            m_stored = m_cols * (m_cols + 1) // 2 + m_cols * nrow[p]
+            z = zeros[s] + zeros[p] + (m_stored - stored[s] - stored[p])
+            frac = z / m_stored
+            if (m_cols <= NRELAX[0] and frac < ZRELAX[0]) or \
+               (m_cols <= NRELAX[1] and frac < ZRELAX[1]) or \
+               (m_cols <= NRELAX[2] and frac < ZRELAX[2]):
+                alive[s] = False
+                ncol[p], stored[p], zeros[p] = m_cols, m_stored, z
+                f_of[p] = f_of[s]
+        keep = np.flatnonzero(alive)
+        sfirst, slast = f_of[keep], last[keep]
+        S = len(keep)
+        sn_of = np.repeat(np.arange(S), slast - sfirst + 1)  # postordered node -> supernode
+        sparent = np.where(par_p[slast] >= 0, sn_of[np.maximum(par_p[slast], 0)], -1)
+
+        # scalar permutation: nodes in postorder, each node's columns ascending
+        cols_of_node = np.argsort(node, kind="stable")
+        nstart = np.concatenate([[0], np.cumsum(size)])
+        perm = np.concatenate([cols_of_node[nstart[v]:nstart[v + 1]] for v in post])
+        gpos = np.empty(n, np.int64)
+        gpos[perm] = np.arange(n)
+        node_start = np.concatenate([[0], np.cumsum(ssize)])  # postordered node -> scalar
+        c0 = node_start[sfirst]
+        c1 = node_start[slast + 1]
+        ns = c1 - c0
+        R = []
+        for s in range(S):
+            st = struct[post[slast[s]]]
+            if st:
+                R.append(np.sort(np.concatenate([np.arange(node_start[ppos[v]],
+                                                           node_start[ppos[v] + 1])
+                                                 for v in st])))
+            else:
+                R.append(np.zeros(0, np.int64))
+        nr = np.array([len(x) for x in R], np.int64)
+        m = ns + nr
+
+        # extend-add maps: child's rows -> positions in its parent's front
+        rel, kcut = [None] * S, np.zeros(S, np.int64)
+        kids = [[] for _ in range(S)]
+        for s in range(S):
+            p = sparent[s]
+            if p < 0 or nr[s] == 0:
+                continue
+            kids[p].append(s)
+            Rs = R[s]
+            inside = Rs < c1[p]
+            k = int(inside.sum())
+            rp = np.empty(len(Rs), np.int64)
+            rp[:k] = Rs[:k] - c0[p]
+            rp[k:] = ns[p] + np.searchsorted(R[p], Rs[k:])
+            rel[s], kcut[s] = rp, k
+
+        # COO entry -> slot of its (lower, permuted) position in the panels
+        gp, gq = gpos[r], gpos[c]
+        lo, hi = np.minimum(gp, gq), np.maximum(gp, gq)  # column, row (row >= column)
+        sn_col = np.repeat(np.arange(S), ns)[lo]
+        offs = np.concatenate([[0], np.cumsum(m * ns)])
+        roff = np.concatenate([[0], np.cumsum(nr)])
+        Rall = np.concatenate(R) if S else np.zeros(0, np.int64)
+        rkey = np.repeat(np.arange(S), nr) * n + Rall
+        below = hi >= c1[sn_col]
+        j = np.where(below, 0, hi - c0[sn_col])
+        if below.any():
+            sb = sn_col[below]
+            j[below] = ns[sb] + np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]
+        self.slot = offs[sn_col] + (lo - c0[sn_col]) * m[sn_col] + j
+        self.diag = np.flatnonzero(gp == gq)  # entries added whole (not halved)
+        self.total = int(offs[-1])
+        self.perm, self.c0, self.c1, self.ns, self.nr, self.m = perm, c0, c1, ns, nr, m
+        self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
+        self.num_supernodes = S
+        self.num_nodes = nn
+        self.flops = float(np.sum(ns.astype(float) ** 3 / 3 + nr * ns.astype(float) ** 2
+                                  + nr.astype(float) ** 2 * ns))
+        self.nnz_factor = int(np.sum(ns * (ns + 1) // 2 + ns * nr))
+
+    def solve(self, vals, b):
+        """x = S^-1 b for the values `vals` of the pattern. Raises LinAlgError if S is not
+        (numerically) positive definite."""
+        from scipy.linalg.blas import dsyrk, dtrsm, dtrsv
+        from scipy.linalg.lapack import dpotrf
+
+        w = vals * 0.5
+        w[self.diag] = vals[self.diag]
+        buf = np.bincount(self.slot, weights=w, minlength=self.total)
+        del w
+        x = b[self.perm]
+        c0, c1, ns, nr, m, offs = self.c0, self.c1, self.ns, self.nr, self.m, self.offs
+        pending = {}
+        Ls = []
+        for s in range(self.num_supernodes):
+            n_s, n_r, m_s = int(ns[s]), int(nr[s]), int(m[s])
+            P = buf[offs[s]:offs[s + 1]].reshape(n_s, m_s).T  # (m, ns) front panel, a view
+            Q = np.zeros((n_r, n_r), order="F") if n_r else None
+            for ch in self.kids[s]:
+                U = pending.pop(ch)
+                rp, k = self.rel[ch], int(self.kcut[ch])
+                if k:
+                    P[np.ix_(rp, rp[:k])] += U[:, :k]
+                if k < len(rp):
+                    rq = rp[k:] - n_s
+                    Q[np.ix_(rq, rq)] += U[k:, k:]
+            L11, info = dpotrf(P[:n_s], lower=1, clean=0, overwrite_a=0)
+            if info != 0:
+                raise np.linalg.LinAlgError("sparse Cholesky: not positive definite")
+            xs = dtrsv(L11, x[c0[s]:c1[s]], lower=1)
+            x[c0[s]:c1[s]] = xs
+            if n_r:
+                L21 = dtrsm(1.0, L11, P[n_s:], side=1, lower=1, trans_a=1)
+                x[self.R[s]] -= L21 @ xs
+                pending[s] = dsyrk(-1.0, L21, beta=1.0, c=Q, lower=1, overwrite_c=1)
+            else:
+                L21 = None
+            Ls.append((L11, L21))
+        for s in range(self.num_supernodes - 1, -1, -1):
+            L11, L21 = Ls[s]
+            xs = x[c0[s]:c1[s]]
+            if L21 is not None:
+                xs = xs - L21.T @ x[self.R[s]]
+            x[c0[s]:c1[s]] = dtrsv(L11, xs, lower=1, trans=1)
+        out = np.empty_like(x)
+        out[self.perm] = x
+        return out

@@ -1,0 +1,116 @@
+"""The host supernodal Cholesky (linear_solver="sparse_cholesky") gives the dense Cholesky's
+step, solve and Monte Carlo batch; its symbolic analysis is cached per sparsity pattern."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import jaxcal.ba as ba
+from jaxcal.ba import linear, normal, sparse
+from jaxcal.ba.adjustment import problem_data
+from jaxcal.ba.data import initial_unknowns
+from jaxcal.ba.plan import analyze
+from tests.ba.synth import make_block
+
+
+@pytest.fixture(scope="module")
+def collection():
+    """An unordered collection: the synthetic sequence with its cameras shuffled."""
+    from benchmarks.bal import ARRAY_KEYS
+    from benchmarks.synthetic_bal import make_synthetic_bal
+    from jaxcal.io.bal import problem_from_bal_arrays
+
+    a = make_synthetic_bal(30, 600, 1800, seed=3)
+    perm = np.random.default_rng(0).permutation(len(a["cameras"]))
+    inv = np.argsort(perm)
+    a = dict(a, cameras=a["cameras"][perm], camera_index=inv[a["camera_index"]])
+    return problem_from_bal_arrays(*(a[k] for k in ARRAY_KEYS))
+
+
+def test_sparse_cholesky_step_equals_dense_cholesky_step(collection, monkeypatch):
+    # both gauges share one Structure (free/fixed is data), so one compile of each step
+    opts = ba.SolveOptions(linear_solver="sparse_cholesky", covariance=False)
+    steps = {}
+    for gauge in ("free", "first_pose_and_scale"):
+        plan = analyze(collection, ba.Refine(), getattr(ba.Gauge, gauge)(), opts)
+        sts = plan.structure
+        assert sts.linear_solver == "sparse_cholesky"
+        st = dataclasses.replace(sts, linear_solver="dense_cholesky")
+        if not steps:
+            sp = linear.make_linear_solver(sts, opts)
+            assert isinstance(sp, sparse.SparseCholesky)
+            dense = linear.make_linear_solver(st, opts)
+            steps["dense"] = jax.jit(lambda b, d, lam: linear.schur_step(st, b, d, lam, dense))
+            steps["sparse"] = jax.jit(lambda b, d, lam: linear.schur_step(sts, b, d, lam, sp))
+        data = problem_data(plan, collection)
+        blocks = normal.normal_blocks(st, initial_unknowns(st, data), data, data.pose_mask)
+        # default amalgamation, and fundamental supernodes only (many fronts, deep
+        # extend-add chains)
+        for relax in (sparse.NRELAX, (0, 0, 0)):
+            monkeypatch.setattr(sparse, "NRELAX", relax)
+            sparse._CACHE.clear()
+            for lam in (1e-4, 1.0):
+                dc0, dp0 = steps["dense"](blocks, data, lam)
+                dc1, dp1 = steps["sparse"](blocks, data, lam)
+                np.testing.assert_allclose(dc1, dc0, rtol=0, atol=1e-9 * float(np.abs(dc0).max()))
+                np.testing.assert_allclose(dp1, dp0, rtol=0, atol=1e-9 * float(np.abs(dp0).max()))
+            # one pattern, one symbolic analysis for both damping values
+            assert len(sparse._CACHE) == 1
+            an = next(iter(sparse._CACHE.values()))
+            # a BAL image's 6 + 3 columns are one supervariable (images with identical
+            # neighbours merge too)
+            assert 10 <= an.num_nodes <= 30
+            assert an.num_supernodes >= (8 if relax == (0, 0, 0) else 2)
+
+
+def test_host_solve_failure_returns_nan():
+    # an indefinite 2 x 2 matrix: NaNs (the LM trial is then rejected), no exception
+    rows = np.array([0, 1, 0, 1], np.int32)
+    cols = np.array([0, 1, 1, 0], np.int32)
+    x = sparse._host_solve(rows, cols, np.array([1.0, 1.0, 2.0, 2.0]), np.ones(2))
+    assert np.all(np.isnan(x))
+    x = sparse._host_solve(rows, cols, np.array([2.0, 2.0, 1.0, 1.0]), np.array([3.0, 3.0]))
+    np.testing.assert_allclose(x, [1.0, 1.0], rtol=1e-14)
+
+
+@pytest.fixture(scope="module")
+def gcp_block():
+    return make_block(seed=1, n_img=8, n_pt=100, noise_px=0.5, n_gcp=6, n_check=4)
+
+
+def test_solve_sparse_cholesky_equals_dense_cholesky(gcp_block):
+    _, start = gcp_block
+    res = {}
+    for ls in ("dense_cholesky", "sparse_cholesky"):
+        res[ls] = ba.solve(start, refine=ba.Refine(), gauge=ba.Gauge.controlled(),
+                           options=ba.SolveOptions(linear_solver=ls, covariance=False))
+    d, s = res["dense_cholesky"], res["sparse_cholesky"]
+    assert s.summary.linear_solver == "sparse_cholesky"
+    assert np.isclose(s.summary.final_cost, d.summary.final_cost, rtol=1e-9)
+    for name in ("intrinsics", "translation", "quat_wxyz", "points"):
+        a, b = getattr(s.problem, name), getattr(d.problem, name)
+        np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-7 * float(np.abs(b).max()))
+
+
+def test_sparse_cholesky_under_vmap(gcp_block):
+    truth, start = gcp_block
+    exact, _ = make_block(seed=1, n_img=8, n_pt=100, noise_px=0.0, n_gcp=6, n_check=4,
+                          perturb=False)
+    opts = ba.SolveOptions(linear_solver="sparse_cholesky", covariance=False)
+    core = ba.make_core(start, ba.Refine(), ba.Gauge.controlled(), opts)
+    rng = np.random.default_rng(5)
+    px = exact.obs_pixels[None] + 0.5 * rng.standard_normal((2,) + exact.obs_pixels.shape)
+    batched, axes = core.batch([start.replace(obs_pixels=p) for p in px])
+    out = jax.vmap(core, in_axes=(axes,))(batched)
+    assert np.all(np.asarray(out["successful"]))
+    for i in range(2):
+        single = ba.solve(start.replace(obs_pixels=px[i]), refine=ba.Refine(),
+                          gauge=ba.Gauge.controlled(),
+                          options=ba.SolveOptions(linear_solver="dense_cholesky",
+                                                  covariance=False))
+        assert np.isclose(float(out["final_cost"][i]), single.summary.final_cost, rtol=1e-9)
+        np.testing.assert_allclose(out["intrinsics"][i], single.problem.intrinsics, rtol=1e-7)
