@@ -137,16 +137,10 @@ def test_module_imports_have_no_cycle():
 # The bundle-adjustment core is being rewritten (issue 10); its one known cycle, reported to the
 # engineer doing it: ba.linear imports ba.sparse inside a function, ba.sparse imports ba.linear
 # (ReducedCameraSystem, _SymmetricSolver). Delete the entry once it is gone.
-KNOWN_BA_CYCLES = [["jaxcal.ba.linear", "jaxcal.ba.sparse"]]
-
-
 def test_module_imports_have_no_cycle_counting_imports_inside_functions():
     # a function-level import is for import speed (cv2, pycolmap, the solver), not a way
     # round a cycle
-    found = cycles(import_graph(in_functions=True))
-    assert [c for c in found if c not in KNOWN_BA_CYCLES] == []
-    if found:
-        pytest.xfail(f"known cycle inside jaxcal/ba (being rewritten): {found}")
+    assert cycles(import_graph(in_functions=True)) == []
 
 
 def test_subpackages_import_each_other_in_one_direction():

@@ -367,19 +367,6 @@ class SchurJacobiPCG(_SymmetricSolver):
         return x, lx.RESULTS.successful, {"num_steps": its}
 
 
-def make_linear_solver(st: Structure, options) -> lx.AbstractLinearSolver:
-    """The lineax solver of the plan's reduced camera system."""
-    if st.linear_solver == "dense_cholesky":
-        return lx.Cholesky()
-    if st.linear_solver == "banded_cholesky":
-        return BandedCholesky()
-    if st.linear_solver == "sparse_cholesky":
-        from .sparse import SparseCholesky
-
-        return SparseCholesky()
-    return SchurJacobiPCG(eta=float(options.pcg_eta), max_steps=int(options.pcg_max_iterations))
-
-
 def schur_step(st: Structure, blocks: NormalBlocks, data: ProblemData, lam, solver):
     """Solve the damped normal equations by eliminating the points; returns (dc, dp)."""
     idx = data.index

@@ -28,7 +28,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .data import ProblemData, Unknowns
-from .linear import schur_step
+from .linear import BandedCholesky, SchurJacobiPCG, schur_step
 from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
                      normal_blocks, split_step)
 from .plan import Structure
@@ -263,10 +263,21 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         return y, aux, {}
 
 
+def make_linear_solver(st: Structure, options) -> lx.AbstractLinearSolver:
+    """The lineax solver of the plan's reduced camera system (`Structure.linear_solver`)."""
+    if st.linear_solver == "dense_cholesky":
+        return lx.Cholesky()
+    if st.linear_solver == "banded_cholesky":
+        return BandedCholesky()
+    if st.linear_solver == "sparse_cholesky":
+        from .sparse import SparseCholesky
+
+        return SparseCholesky()
+    return SchurJacobiPCG(eta=float(options.pcg_eta), max_steps=int(options.pcg_max_iterations))
+
+
 def make_solver(st: Structure, data: ProblemData, options) -> SchurLevenbergMarquardt:
     """The solver for a plan's structure and SolveOptions."""
-    from .linear import make_linear_solver
-
     gn = options.method == "gn"
     search = optx.LearningRate(1.0) if gn else CeresTrustRegion()
     descent = SchurDescent(st=st, data=data, linear_solver=make_linear_solver(st, options),

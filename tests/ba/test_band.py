@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba import linear, normal
+from jaxcal.ba import linear, lm, normal
 from jaxcal.ba.adjustment import problem_data
 from jaxcal.ba.data import initial_unknowns
 from jaxcal.ba.plan import analyze
@@ -39,8 +39,8 @@ def test_banded_cholesky_step_equals_dense_cholesky_step(sequence, gauge):
     data = problem_data(plan, sequence)
     y0 = initial_unknowns(st, data)
     blocks = normal.normal_blocks(st, y0, data, data.pose_mask)
-    dense = linear.make_linear_solver(st, opts)
-    banded = linear.make_linear_solver(stb, opts)
+    dense = lm.make_linear_solver(st, opts)
+    banded = lm.make_linear_solver(stb, opts)
     assert isinstance(banded, linear.BandedCholesky)
     for lam in (1e-4, 1.0):
         dc0, dp0 = jax.jit(lambda b, d: linear.schur_step(st, b, d, lam, dense))(blocks, data)

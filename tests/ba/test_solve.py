@@ -14,7 +14,7 @@ import scipy.optimize
 from jax.flatten_util import ravel_pytree
 
 import jaxcal.ba as ba
-from jaxcal.ba import linear, normal
+from jaxcal.ba import linear, lm, normal
 from jaxcal.ba.adjustment import problem_data
 from jaxcal.ba.data import initial_unknowns
 from jaxcal.ba.plan import analyze, free_intrinsic_columns
@@ -165,7 +165,7 @@ def _damped_trial(start, opts, lam):
     reductions, and the dense references: (dense, step, pred_blocks, pred_damped, r0, J0)."""
     dn = Dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(), opts)
     st, y0 = dn.st, dn.y0
-    solver = linear.make_linear_solver(st, opts)
+    solver = lm.make_linear_solver(st, opts)
 
     @jax.jit
     def trial(data, lam):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba import linear, normal, sparse
+from jaxcal.ba import linear, lm, normal, sparse
 from jaxcal.ba.adjustment import problem_data
 from jaxcal.ba.data import initial_unknowns
 from jaxcal.ba.plan import analyze
@@ -41,9 +41,9 @@ def test_sparse_cholesky_step_equals_dense_cholesky_step(collection, monkeypatch
         assert sts.linear_solver == "sparse_cholesky"
         st = dataclasses.replace(sts, linear_solver="dense_cholesky")
         if not steps:
-            sp = linear.make_linear_solver(sts, opts)
+            sp = lm.make_linear_solver(sts, opts)
             assert isinstance(sp, sparse.SparseCholesky)
-            dense = linear.make_linear_solver(st, opts)
+            dense = lm.make_linear_solver(st, opts)
             steps["dense"] = jax.jit(lambda b, d, lam: linear.schur_step(st, b, d, lam, dense))
             steps["sparse"] = jax.jit(lambda b, d, lam: linear.schur_step(sts, b, d, lam, sp))
         data = problem_data(plan, collection)
