@@ -94,8 +94,8 @@ class SolveOptions:
         Cuthill-McKee order), "sparse_cholesky" (supernodal sparse Cholesky of the
         block-sparse S on the host, jaxcal.ba.sparse), "pcg" (Schur-Jacobi PCG), "cholesky"
         (banded where the camera graph's band makes that clearly cheaper, else dense) or
-        "auto" ("cholesky" up to 12000 camera-side unknowns, else "pcg"; thresholds
-        measured in benchmarks/bal.py).
+        "auto" (banded where so, else dense up to 3000 camera-side unknowns and sparse above;
+        thresholds measured in benchmarks/bal.py).
     outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.

@@ -24,11 +24,11 @@ from ..camera import get_model
 from .config import Gauge, Refine, SolveOptions
 from .gauge import GaugeMasks, gauge_masks
 
-# Reduced camera systems up to this many unknowns use Cholesky under linear_solver="auto".
-# Measured (benchmarks/bal.py, 2-core CPU): Cholesky 8 s vs Schur-Jacobi PCG 111 s at 2250
-# unknowns (synthetic-250), dense Cholesky 196 s at 9000 (synthetic-1000, 4.4 GB peak): PCG
-# only pays where the dense matrix (8 n^2 bytes, 1.15 GB at 12000) stops fitting comfortably.
-AUTO_CHOLESKY_MAX = 12000
+# linear_solver="auto" without a narrow band: dense Cholesky up to this many camera-side
+# unknowns, the host sparse Cholesky above (see analyze). Schur-Jacobi PCG is never chosen
+# automatically: 111 s vs Cholesky 8 s at 2250 unknowns (synthetic-250), 688 s vs sparse 99 s
+# on the 1000-image UAV grid (2-core CPU).
+AUTO_DENSE_MAX = 3000
 PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (512 ~10 % faster than 2048)
 RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
 
@@ -188,21 +188,25 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     obs_cols = img_cols[obs_img]
 
     linear_solver = options.linear_solver
-    if linear_solver == "auto":
-        linear_solver = "cholesky" if n_c <= AUTO_CHOLESKY_MAX else "pcg"
     if linear_solver != "pcg" or options.covariance:
         pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
     else:
         pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
-    band, band_perm = 0, np.zeros(0, np.int64)
     if linear_solver == "banded_cholesky" and extra_terms:
         raise ValueError("SolveOptions(linear_solver='banded_cholesky') cannot take "
                          "solve(terms=...): their couplings are outside the track band; use "
                          "'cholesky', 'sparse_cholesky' or 'pcg'.")
-    if linear_solver in ("cholesky", "banded_cholesky") and n_c and not extra_terms:
+    band, band_perm = 0, np.zeros(0, np.int64)
+    if linear_solver in ("auto", "cholesky", "banded_cholesky") and n_c and not extra_terms:
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
                                         always=linear_solver == "banded_cholesky")
-    if linear_solver in ("cholesky", "banded_cholesky"):
+    if linear_solver == "auto":
+        # measured (benchmarks/bal.py, 2 cores): banded where the camera graph has a narrow
+        # band (sequences); else dense up to ~3000 unknowns (tie with sparse at 1800) and the
+        # host supernodal Cholesky above (1000-image UAV grid: 99 s vs dense 199 s, PCG 688 s)
+        linear_solver = ("banded_cholesky" if band else
+                         "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky")
+    elif linear_solver in ("cholesky", "banded_cholesky"):
         linear_solver = "banded_cholesky" if band else "dense_cholesky"
     merged = bool(k and n_cam == n_img and np.array_equal(np.sort(image_camera), np.arange(n_img)))
 
