@@ -22,6 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import lineax as lx
+import numpy as np
 from jaxtyping import Array, Float
 
 from . import _kernels as K
@@ -60,11 +61,13 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
             out = out + K.segsum(hx.reshape(-1), cb.cols.reshape(-1), st.n_c)
         return out
 
-    def _entries(self):
+    def _entries(self, mirrored=True):
         """S as (values (n, a, a), rows (n, a), cols (n, a)) block lists: per image its own
         blocks, per image pair the coupling (camera-pair-level assembly: per track pair the
         block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum), and the
-        camera-side prior blocks; the damped diagonal is added by the callers."""
+        camera-side prior blocks; the damped diagonal is added by the callers. mirrored: the
+        image-pair couplings also at their transposed position (a full S); else once, with
+        a same-image pair's block (which holds both orders) as its lower triangle."""
         st, b, idx = self.st, self.blocks, self.data.index
         Z = K.bmm(b.W, self.Vinv[idx.obs_pt])
 
@@ -78,16 +81,22 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
                                              st.n_img)
         ic = idx.img_cols
-        vals, rows, cols = [D_img], [ic], [ic]
+        out = [(D_img, ic, ic)]
         if st.n_ip:
             Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b), idx.pair_ip, st.n_ip,
                                      chunk=PAIR_CHUNK, sorted_=True)
             ca, cb_ = ic[idx.ip_a], ic[idx.ip_b]
             off = (idx.ip_a != idx.ip_b)[:, None, None]  # same-image pairs hold both orders
-            vals += [-Bip, -jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0)]
-            rows += [ca, cb_]
-            cols += [cb_, ca]
-        out = [(jnp.concatenate(vals), jnp.concatenate(rows), jnp.concatenate(cols))]
+            if mirrored:
+                out += [(-Bip, ca, cb_), (-jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0), cb_, ca)]
+            else:
+                # once: a different-image block's entries that land on S's diagonal (shared
+                # intrinsic columns) count twice, as block + transpose do in the full S
+                lower = jnp.tril(jnp.ones((st.m, st.m), bool))
+                diag = ca[:, :, None] == cb_[:, None, :]
+                once = jnp.where(off, jnp.where(diag, 2.0 * Bip, Bip),
+                                 jnp.where(lower, Bip, 0.0))
+                out.append((-once, ca, cb_))
         for t in b.camera_terms:
             out.append((t.H, t.cols, t.cols))
         return out
@@ -103,14 +112,23 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
 
     def coo(self):
         """S as COO triplets (rows, cols, vals), flat int32 / float arrays of a static length,
-        duplicates to be summed (a sparse factorisation's input). Entries of the dump column
-        n_c (no unknown) carry value 0 and index 0; the damped diagonal is included."""
+        each contribution once in one orientation (the lower triangle of every symmetric
+        block, the image-pair couplings once): a sparse factorisation sums duplicates and
+        reads (r, c) and (c, r) as the same entry. Entries of the dump column n_c carry value
+        0 and index 0; the damped diagonal is included."""
         n = self.st.n_c
         r, c, x = [], [], []
-        for vals, rows, cols in self._entries():
-            r.append(jnp.broadcast_to(rows[:, :, None], vals.shape).reshape(-1))
-            c.append(jnp.broadcast_to(cols[:, None, :], vals.shape).reshape(-1))
-            x.append(vals.reshape(-1))
+        for vals, rows, cols in self._entries(mirrored=False):
+            a = vals.shape[1]
+            if vals.shape[2] == a and rows is cols:  # a symmetric block: its lower triangle
+                ti, tj = np.tril_indices(a)
+                r.append(rows[:, ti].reshape(-1))
+                c.append(cols[:, tj].reshape(-1))
+                x.append(vals[:, ti, tj].reshape(-1))
+            else:
+                r.append(jnp.broadcast_to(rows[:, :, None], vals.shape).reshape(-1))
+                c.append(jnp.broadcast_to(cols[:, None, :], vals.shape).reshape(-1))
+                x.append(vals.reshape(-1))
         r.append(jnp.arange(n, dtype=jnp.int32))
         c.append(jnp.arange(n, dtype=jnp.int32))
         x.append(self.diag_extra)

@@ -14,8 +14,8 @@ supernodal factorisation do (solver-notes section 6). The solve takes S as COO t
   by relaxed amalgamation (some explicit zeros in exchange for wide dense blocks), and for
   every COO entry the slot in the supernodes' dense column panels it is summed into;
 * per call, the numeric work only: one `np.bincount` sums the duplicates straight into the
-  supernodes' panels, symmetrised (an off-diagonal triplet adds half its value at its
-  lower-triangle position, so the pair of mirrored triplets `coo()` emits gives the entry,
+  supernodes' panels (`coo()` emits every contribution once, in either orientation; a
+  triplet is added at its lower-triangle position, so (r, c) and (c, r) are one entry,
   and a one-sided one the symmetric part); then a multifrontal factorisation with
   LAPACK/BLAS on the dense fronts (potrf, trsm, syrk; each child's update extend-added into
   its parent's front), the forward sweep fused into it, and the backward sweep.
@@ -340,7 +340,6 @@ class SymbolicCholesky:
             sb = sn_col[below]
             j[below] = ns[sb] + np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]
         self.slot = offs[sn_col] + (lo - c0[sn_col]) * m[sn_col] + j
-        self.diag = np.flatnonzero(gp == gq)  # entries added whole (not halved)
         self.total = int(offs[-1])
         self.perm, self.c0, self.c1, self.ns, self.nr, self.m = perm, c0, c1, ns, nr, m
         self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
@@ -356,10 +355,7 @@ class SymbolicCholesky:
         from scipy.linalg.blas import dsyrk, dtrsm, dtrsv
         from scipy.linalg.lapack import dpotrf
 
-        w = vals * 0.5
-        w[self.diag] = vals[self.diag]
-        buf = np.bincount(self.slot, weights=w, minlength=self.total)
-        del w
+        buf = np.bincount(self.slot, weights=vals, minlength=self.total)
         x = b[self.perm]
         c0, c1, ns, nr, m, offs = self.c0, self.c1, self.ns, self.nr, self.m, self.offs
         pending = {}

@@ -69,11 +69,12 @@ def test_sparse_cholesky_step_equals_dense_cholesky_step(collection, monkeypatch
 
 def test_host_solve_failure_returns_nan():
     # an indefinite 2 x 2 matrix: NaNs (the LM trial is then rejected), no exception
-    rows = np.array([0, 1, 0, 1], np.int32)
-    cols = np.array([0, 1, 1, 0], np.int32)
-    x = sparse._host_solve(rows, cols, np.array([1.0, 1.0, 2.0, 2.0]), np.ones(2))
+    # (each entry once, either orientation, as ReducedCameraSystem.coo() emits them)
+    rows = np.array([0, 1, 1], np.int32)
+    cols = np.array([0, 1, 0], np.int32)
+    x = sparse._host_solve(rows, cols, np.array([1.0, 1.0, 2.0]), np.ones(2))
     assert np.all(np.isnan(x))
-    x = sparse._host_solve(rows, cols, np.array([2.0, 2.0, 1.0, 1.0]), np.array([3.0, 3.0]))
+    x = sparse._host_solve(rows, cols, np.array([2.0, 2.0, 1.0]), np.array([3.0, 3.0]))
     np.testing.assert_allclose(x, [1.0, 1.0], rtol=1e-14)
 
 
@@ -114,3 +115,35 @@ def test_sparse_cholesky_under_vmap(gcp_block):
                                                   covariance=False))
         assert np.isclose(float(out["final_cost"][i]), single.summary.final_cost, rtol=1e-9)
         np.testing.assert_allclose(out["intrinsics"][i], single.problem.intrinsics, rtol=1e-7)
+
+
+def test_coo_triplets_sum_to_the_dense_reduced_camera_matrix():
+    """coo() (each contribution once, either orientation) summed symmetrically equals
+    as_matrix(), with shared intrinsics (pairs of images share columns) and camera-side
+    prior terms (position and intrinsic priors)."""
+    import jax.numpy as jnp
+
+    from tests.ba.synth import make_block
+
+    _, p = make_block(seed=3, n_img=6, n_pt=30, noise_px=0.5, n_gcp=4)
+    from jaxcal.ba.gauge import projection_centres
+    C = projection_centres(p.quat_wxyz, p.translation)
+    p = p.replace(position_prior_xyz=C, position_prior_sigma=np.full(C.shape, 0.05),
+                  intrinsic_prior_mean=p.intrinsics.copy(),
+                  intrinsic_prior_cov=np.diag([25.0, 9.0, 9.0, 1e-2, 1e-2])[None])
+    opts = ba.SolveOptions(linear_solver="sparse_cholesky")
+    plan = analyze(p, ba.Refine(), ba.Gauge.controlled(), opts)
+    st = plan.structure
+    data = problem_data(plan, p)
+    b = normal.normal_blocks(st, initial_unknowns(st, data), data, data.pose_mask)
+    lam = jnp.asarray(1e-2)
+    from jaxcal.ba import _kernels as K
+    Vinv = K.inv3(b.V + lam * jax.vmap(jnp.diag)(b.Dp))
+    op = linear.ReducedCameraSystem(blocks=b, Vinv=Vinv, lam=lam, data=data, st=st)
+    r, c, v = (np.asarray(a) for a in op.coo())
+    S = np.zeros((st.n_c, st.n_c))
+    np.add.at(S, (r, c), v)
+    S = np.tril(S) + np.triu(S, 1).T  # (r, c) and (c, r) are one entry
+    S = S + np.tril(S, -1).T
+    np.testing.assert_allclose(S, np.asarray(op.as_matrix()), rtol=1e-12,
+                               atol=1e-12 * np.abs(S).max())
