@@ -171,11 +171,11 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
         gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
     if problem.position_prior_xyz is not None:
+        # the term is there even where every sigma is inf (no information): so problems with
+        # and without positions share one compile; only finite ones count for the datum
+        terms.append("position")
         sig = np.asarray(problem.position_prior_sigma, float)
-        ok = np.all(np.isfinite(sig) & (sig > 0), axis=1)
-        pos_ok = ok & image_free
-        if ok.any():
-            terms.append("position")
+        pos_ok = np.all(np.isfinite(sig) & (sig > 0), axis=1) & image_free
     if problem.intrinsic_prior_mean is not None:
         terms.append("intrinsic")
     gm = gauge_masks(problem, gauge, options.method, image_free, point_free, gcp_ok, pos_ok)

@@ -532,8 +532,10 @@ def make_problem(block: SimBlock, noise: NoiseSpec = NoiseSpec(), *, seed=0,
         check_xyz=block.check_xyz, check_obs_pixels=block.check_obs_pixels + d["check_obs"],
         check_obs_image=block.check_obs_image, check_obs_point=block.check_obs_point,
         check_names=tuple(f"CHK{k + 1}" for k in range(len(block.check_xyz))),
-        position_prior_xyz=(block.centers + d["position"]) if has_pos else None,
-        position_prior_sigma=sig_pos if has_pos else None,
+        # no GNSS: a prior of infinite sigma (no information, exactly no prior), so blocks
+        # with and without camera positions share one compiled solve
+        position_prior_xyz=(block.centers + d["position"]) if has_pos else block.centers.copy(),
+        position_prior_sigma=sig_pos,
         image_names=tuple(f"img_{i:04d}_{g}.jpg" for i, g in enumerate(block.image_group)),
         camera_sizes=np.array([[block.design.camera.width_px, block.design.camera.height_px]]),
         origin=np.zeros(3), meta={"sim": block.summary()}, **kw,
