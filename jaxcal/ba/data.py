@@ -8,11 +8,16 @@ All arrays float64 (index arrays int32); shapes use the names of `plan.Structure
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..geometry import so3
+
+if TYPE_CHECKING:
+    from .terms import ReprojectionTerm
 
 
 class PlanIndex(eqx.Module):
@@ -65,7 +70,7 @@ class ProblemData(eqx.Module):
     cov_pose_mask: Float[Array, "n_img 6"]
     intr_mask: Float[Array, "n_cam k"]
     point_mask: Float[Array, " n_pt"]
-    reprojection: "object"  # terms.ReprojectionTerm
+    reprojection: ReprojectionTerm
     priors: tuple  # terms.AbstractTerm instances (camera-only or point-only)
     index: PlanIndex
 

@@ -153,7 +153,6 @@ def model_reduction(st: Structure, blocks: NormalBlocks, data: ProblemData, d: U
     """Predicted cost change g^T d + d^T H d / 2 of step d under the (undamped) block normal
     equations it was solved on (corrected robust residuals, priors included). Equals
     0.5 (|r + J d|^2 - |r|^2), Ceres's model cost change, without a Jacobian product."""
-    dtype = data.translation.dtype
     idx = data.index
     dc = flat_camera_step(st, d) * blocks.cmask
     dc_ext = K.ext(dc)
@@ -167,7 +166,7 @@ def model_reduction(st: Structure, blocks: NormalBlocks, data: ProblemData, d: U
     quad = jnp.sum(dp * jnp.einsum("pij,pj->pi", blocks.V, dp))
     cross = jnp.sum(dc_ext[idx.obs_cols] * K.bmv(blocks.W, dp[idx.obs_pt]))
     quad = quad + 2.0 * cross
-    return pred + jnp.sum(blocks.gp * dp) + 0.5 * quad + jnp.zeros((), dtype)
+    return pred + jnp.sum(blocks.gp * dp) + 0.5 * quad
 
 
 def damped_model_reduction(st: Structure, blocks: NormalBlocks, d: Unknowns, lam):
