@@ -33,7 +33,7 @@ from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduct
                      normal_blocks, split_step)
 from .plan import Structure
 
-MAX_RADIUS, MIN_RADIUS = 1e16, 1e-32
+MIN_RADIUS = 1e-32  # Ceres min_trust_region_radius: below it no decrease is possible
 
 
 class Termination(enum.IntEnum):

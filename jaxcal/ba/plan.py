@@ -81,10 +81,6 @@ class Plan:
     def image_free(self) -> np.ndarray:
         return np.any(self.pose_mask > 0, axis=1) | np.any(self.cov_pose_mask > 0, axis=1)
 
-    def free_intrinsic_names(self, group: int) -> list[str]:
-        names = get_model(self.structure.model).param_names
-        return [names[c] for c, f in zip(self.structure.intr_cols, self.intr_mask[group]) if f]
-
 
 def solve_columns(model_name: str) -> tuple[int, ...]:
     """Model parameter columns that are unknowns of the solve: all but metadata (e.g.
