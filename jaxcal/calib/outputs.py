@@ -21,38 +21,32 @@ import numpy as np
 from ..camera import get_model, shift_pixel_origin
 from ..io.calibration import (PIXEL_ORIGIN, PIXEL_ORIGIN_NOTE, RMS_CONVENTION, calibration_dict,
                               camera_matrix, software_versions, write_calibration)
+from ..io.exports import metashape_xml_text_from_params, opencv_yaml_text_from_params
 from ..io.opencv import opencv_distortion
 from . import plots as cp
-from .calibrate import CalibrationResult, pinhole_of
+from .calibrate import CalibrationResult
 
 
 def opencv_yaml_text(result: CalibrationResult) -> str | None:
     """OpenCV FileStorage YAML (camera_matrix, distortion_coefficients, image size, RMS, per-view
-    errors, extrinsics as rvec|tvec rows) readable by cv2.FileStorage; None if no equivalent."""
+    errors, extrinsics as rvec|tvec rows) readable by cv2.FileStorage; None if no equivalent.
+    The shared writer is `jaxcal.io.exports.opencv_yaml_text_from_params`."""
     import cv2
 
-    dist = opencv_distortion(result.model, result.params)
-    if dist is None:
-        return None
-    fs = cv2.FileStorage(".yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
-    fs.write("calibration_time", result.date)
-    fs.write("image_width", result.width)
-    fs.write("image_height", result.height)
-    fs.write("model", "fisheye" if dist[0] == "fisheye" else "pinhole")
-    fs.write("jaxcal_model", result.model)
-    fs.write("pixel_origin", PIXEL_ORIGIN)
-    fs.write("camera_matrix", camera_matrix(result))
-    fs.write("distortion_coefficients", dist[1].reshape(-1, 1))
-    fs.write("avg_reprojection_error", float(result.rms_px))
     used = result.used_views()
-    fs.write("nframes", len(used))
-    fs.write("per_view_reprojection_errors", np.array([v.rms_px for v in used]).reshape(-1, 1))
     ext = []
     for v in used:
         rvec, _ = cv2.Rodrigues(v.rotation)
         ext.append(np.concatenate([rvec.ravel(), v.translation]))
-    fs.write("extrinsic_parameters", np.array(ext))
-    return fs.releaseAndGetString()
+    extra = [("calibration_time", result.date), ("nframes", len(used)),
+             ("per_view_reprojection_errors", np.array([v.rms_px for v in used]).reshape(-1, 1)),
+             ("extrinsic_parameters", np.array(ext))]
+    try:
+        return opencv_yaml_text_from_params(result.model, result.width, result.height, result.params,
+                                            pixel_origin=PIXEL_ORIGIN, rms_px=float(result.rms_px),
+                                            extra=extra)
+    except ValueError:
+        return None
 
 
 def ros_yaml_text(result: CalibrationResult, camera_name: str = "camera") -> str | None:
@@ -89,32 +83,14 @@ def metashape_xml_text(result: CalibrationResult) -> str | None:
     """Agisoft Metashape calibration XML (frame or fisheye projection): f = fy, b1 = fx - fy,
     cx, cy = offsets (px) of the principal point from the image centre in the corner-origin
     convention, K1..K4, and P1 = OpenCV p2, P2 = OpenCV p1 (Metashape's decentering terms are
-    swapped relative to OpenCV's). None when the model has no Metashape equivalent."""
-    m = get_model(result.model)
-    p = dict(zip(m.param_names, result.params))
-    fx, fy, cx, cy = pinhole_of(m, result.params)
-    if m.name in ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"):
-        proj = "frame"
-        k = [p.get("k1", p.get("k", 0.0)), p.get("k2", 0.0)]
-        pp = (p.get("p2", 0.0), p.get("p1", 0.0))
-    elif m.name == "FULL_OPENCV" and all(abs(p[n]) == 0 for n in ("k4", "k5", "k6")):
-        proj = "frame"
-        k = [p["k1"], p["k2"], p["k3"]]
-        pp = (p["p2"], p["p1"])
-    elif m.name == "OPENCV_FISHEYE":
-        proj = "fisheye"
-        k = [p["k1"], p["k2"], p["k3"], p["k4"]]
-        pp = (0.0, 0.0)
-    else:
+    swapped relative to OpenCV's). None when the model has no Metashape equivalent. The shared
+    writer is `jaxcal.io.exports.metashape_xml_text_from_params`."""
+    try:
+        return metashape_xml_text_from_params(result.model, result.width, result.height,
+                                              result.params, pixel_origin=PIXEL_ORIGIN,
+                                              date=result.date)
+    except ValueError:
         return None
-    tags = [("projection", proj), ("width", result.width), ("height", result.height),
-            ("f", fy), ("cx", cx + 0.5 - result.width / 2), ("cy", cy + 0.5 - result.height / 2),
-            ("b1", fx - fy)]
-    tags += [(f"k{i + 1}", v) for i, v in enumerate(k) if i < 4]
-    tags += [("p1", pp[0]), ("p2", pp[1]), ("date", result.date)]
-    body = "\n".join(f"  <{t}>{v if isinstance(v, str | int) else format(float(v), '.17g')}</{t}>"
-                     for t, v in tags)
-    return f'<?xml version="1.0" encoding="UTF-8"?>\n<calibration>\n{body}\n</calibration>\n'
 
 
 def write_calibration_files(result: CalibrationResult, out_dir: str | os.PathLike,

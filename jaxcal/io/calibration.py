@@ -1,5 +1,7 @@
-"""jaxcal's calibration.json: the writer (`calibration_dict`, from a calibration result) and the
-reader (`load_calibration`, `calibration_arrays`, `apply_calibration` onto a bundle problem).
+"""jaxcal's calibration.json: the writers (`calibration_dict`, from a calibration result;
+`calibration_dict_from_params`, from a model and its parameters, e.g. self-calibrated in a bundle
+adjustment) and the reader (`load_calibration`, `calibration_arrays`, `apply_calibration` onto a
+bundle problem).
 
 The file holds model, width, height, params and sigma (name -> value, the model's order in
 param_names), covariance (p x p, that order) and correlation, pixel_origin ("opencv": the centre
@@ -208,3 +210,110 @@ def apply_calibration(problem, calib: dict, mode: str):
     cov = np.where(np.outer(keep, keep), cov, 0.0)
     return problem.replace(intrinsics=intr, intrinsic_prior_mean=intr.copy(),
                            intrinsic_prior_cov=np.tile(cov, (n_cam, 1, 1))), free
+
+
+# ----------------------------------------------------------------------------- from parameters
+
+
+def calibration_dict_from_params(model, width, height, params, *, pixel_origin="colmap", sigma=None,
+                                 covariance=None, rms_px=None, source="", notes=()) -> dict:
+    """The calibration.json content of a camera given by its parameters (e.g. self-calibrated
+    in a bundle adjustment), readable by `load_calibration` / `apply_calibration`.
+
+    Args:
+        model: registered model name; params: (p,) in its `param_names` order, in the pixel
+            convention `pixel_origin` ("colmap": top-left pixel centre at (0.5, 0.5), as a
+            COLMAP BundleProblem; "opencv": at (0, 0)).
+        sigma: (p,) standard deviations; covariance: (p, p) in the same order. NaN or 0 marks a
+            held parameter: it is written as sigma 0 (the file's "held fixed") with a zero
+            covariance row and column, and listed under "fixed". Without sigma, the square root
+            of the covariance diagonal; with neither, every parameter is held.
+        rms_px: reprojection RMS of the adjustment; source: where the values come from;
+            notes: free-text lines recorded in the file.
+
+    The file is written in its own convention, pixel_origin "opencv": cx, cy move by -0.5 from
+    COLMAP's (the covariance does not change under the shift).
+
+    Raises:
+        ValueError: unknown model or pixel_origin, wrong shapes, non-finite params.
+    """
+    from .opencv import opencv_from_params
+
+    m = get_model(model)
+    names = list(m.param_names)
+    p = np.asarray(params, dtype=np.float64)
+    m.check_params(p)
+    if p.shape != (m.num_params,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"calibration_dict_from_params(params=...) must be {m.num_params} finite values "
+                         f"ordered {names}, got {p.tolist()}.")
+    if int(width) <= 0 or int(height) <= 0:
+        raise ValueError(f"calibration_dict_from_params(width=..., height=...) must be positive, got "
+                         f"{width}x{height}.")
+    shift = {"colmap": -0.5, "opencv": 0.0}.get(pixel_origin)
+    if shift is None:
+        raise ValueError(f"calibration_dict_from_params(pixel_origin={pixel_origin!r}): use 'colmap' "
+                         f"or 'opencv'.")
+    cov = None
+    if covariance is not None:
+        cov = np.array(covariance, dtype=np.float64)
+        if cov.shape != (len(names), len(names)):
+            raise ValueError(f"calibration_dict_from_params(covariance=...) must be {len(names)}x{len(names)} "
+                             f"ordered {names}, got shape {cov.shape}.")
+    if sigma is not None:
+        sig = np.array(sigma, dtype=np.float64).reshape(-1)
+        if sig.shape != (len(names),):
+            raise ValueError(f"calibration_dict_from_params(sigma=...) must have {len(names)} values ordered "
+                             f"{names}, got shape {np.shape(sigma)}.")
+    elif cov is not None:
+        sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    else:
+        sig = np.zeros(len(names))
+    held = ~np.isfinite(sig) | (sig <= 0)
+    sig = np.where(held, 0.0, sig)
+    out_p = shift_pixel_origin(m, p, shift) if shift else p
+    d = {
+        "model": m.name,
+        "width": int(width),
+        "height": int(height),
+        "param_names": names,
+        "params": {n: float(v) for n, v in zip(names, out_p)},
+        "sigma": {n: float(v) for n, v in zip(names, sig)},
+        "fixed": [n for n, h in zip(names, held) if h],
+    }
+    if cov is not None:
+        keep = ~held
+        cov = np.where(np.outer(keep, keep) & np.isfinite(cov), cov, 0.0)
+        s = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            corr = np.where(np.outer(s, s) > 0, cov / np.outer(s, s), 0.0)
+        np.fill_diagonal(corr, 1.0)
+        d["covariance"] = cov.tolist()
+        d["correlation"] = corr.tolist()
+    d.update({
+        "pixel_origin": PIXEL_ORIGIN,
+        "pixel_origin_note": PIXEL_ORIGIN_NOTE,
+        "params_colmap_origin": {n: float(v) for n, v in
+                                 zip(names, shift_pixel_origin(m, out_p, 0.5))},
+    })
+    try:
+        K, dist, fisheye = opencv_from_params(m.name, out_p, pixel_origin="opencv")
+    except ValueError:
+        pass
+    else:
+        d["camera_matrix"] = K.tolist()
+        d["opencv"] = {"kind": "fisheye" if fisheye else "pinhole", "dist_coeffs": dist.tolist()}
+    d.update({
+        "rms_px": None if rms_px is None else float(rms_px),
+        "per_image": [],
+        "source": str(source),
+        "notes": [str(n) for n in notes],
+        "date": _now_iso(),
+        "software": software_versions(),
+    })
+    return d
+
+
+def _now_iso() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0).isoformat()
