@@ -13,25 +13,41 @@ jaxcal text format (one item per line; ``#`` starts a comment; whitespace separa
   three axes or sigma_xy then sigma_z, optionally followed by ``gcp`` (default) or ``check``.
   A check point never enters the adjustment; it is triangulated afterwards and compared.
 * An observation line has exactly four tokens: point name, image name (as in the COLMAP model;
-  matched on the full name, else on the file name), u v in pixels.
+  matched on the full name, else on the file name, else on the name without extension), u v px.
 * Pixels: `read_gcp_file(..., pixel_origin="colmap")` (default) means the centre of the top-left
   pixel is (0.5, 0.5), COLMAP's convention; ``"opencv"`` means (0, 0) and adds 0.5 on reading.
-* An optional first line ``CRS <text>`` records the coordinate system (kept, not interpreted).
+* An optional first line ``CRS <text>`` names the coordinate system (`jaxcal.io.crs.parse_crs`).
 
 OpenDroneMap ``gcp_list.txt`` (`read_odm_gcp_list`): first line the coordinate system (a PROJ
 string, ``EPSG:xxxx`` or ``WGS84 UTM 16N``), then ``geo_x geo_y geo_z im_x im_y image_name
-[gcp_name] [extras...]``. Lines without a gcp_name are grouped by identical coordinates.
-ODM pixel coordinates are OpenSfM's, top-left pixel centre at (0, 0), so 0.5 is added by default.
-Geographic CRSs (EPSG:4326, +proj=longlat) are converted to a local east-north-up frame in metres
-(WGS84, origin at the first point, tangent plane); projected CRSs are kept in their own units.
+[gcp_name] [extras...]``. Rows without a gcp_name are one point when their X Y agree within
+1 mm; heights (or, for named points, coordinates) that differ by less than 1 m are replaced by
+their median with a warning, 1 m or more is an error. ODM pixel coordinates are OpenSfM's,
+top-left pixel centre at (0, 0), so 0.5 is added by default.
 
-Georeferenced coordinates (UTM: 1e5 to 1e6 m) lose precision in float64 products, so
-`attach_control` moves them to a local origin (`BundleProblem.origin`, added back on export).
+OpenSfM ``ground_control_points.json`` (`read_opensfm_gcp`): WGS 84 latitude / longitude /
+altitude, observations in OpenSfM normalized image coordinates (origin at the image centre,
+divided by max(w, h)); pixel (COLMAP origin) = n * max(w, h) + (w / 2, h / 2).
+
+Metashape markers XML (`read_metashape_markers`): ``chunk/markers/marker`` (id, label,
+``reference x y z enabled``; enabled="false" marks a check point), ``chunk/cameras/camera``
+(id -> label) and ``chunk/frames/frame/markers/marker[marker_id]/location`` (camera_id, x, y,
+pinned); the chunk's ``<reference>`` WKT is the CRS. Only pinned (measured) locations are used
+unless `include_unpinned`. Metashape pixels have the top-left pixel centre at (0.5, 0.5).
+
+Coordinates: `ControlPoints.xyz` stays in the file's CRS, in pyproj's x-y order (easting
+northing, or longitude latitude for a geographic CRS). `attach_control` converts to the local
+metric frame (`jaxcal.io.crs.LocalFrame`) when the CRS is geographic (or not in metres) or when a
+frame is given; a projected CRS in metres is only shifted to a local origin
+(`BundleProblem.origin`, added back on export), because UTM-size numbers (1e5 to 1e6 m) lose
+precision in float64 products. Heights pass through unchanged (`jaxcal.io.crs.HEIGHT_NOTE`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import os
 import re
 from pathlib import Path
@@ -41,16 +57,20 @@ import numpy as np
 from ..geometry.similarity import umeyama
 from ..geometry.triangulate import triangulate_rays
 from ._errors import FormatError
+from .crs import LocalFrame, parse_crs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class ControlPoints:
     """Surveyed points and their image observations.
 
-    names (n,), xyz (n, 3) in `crs` units, sigma (n, 3) m, is_check (n,) bool;
-    observations: obs_point (k,) index into names, obs_image_name (k,), obs_pixels (k, 2) in
-    COLMAP's pixel origin (top-left pixel centre at (0.5, 0.5)). enu_origin_llh: (lat, lon, h)
-    of the local ENU frame when a geographic CRS was converted, else None.
+    names (n,), xyz (n, 3) in `crs` (x-y order as pyproj's always_xy: lon lat h for a geographic
+    CRS), sigma (n, 3) m, is_check (n,) bool; observations: obs_point (k,) index into names,
+    obs_image_name (k,), obs_pixels (k, 2) in COLMAP's pixel origin (top-left pixel centre at
+    (0.5, 0.5)), or OpenSfM normalized coordinates when `pixels_normalized`; obs_line (k,) the
+    1-based source line of each observation (0 when the format has no lines).
+    crs: the coordinate-system text as written (None when the file names none; `crs_obj` is the
+    parsed pyproj.CRS); source: the file read; warnings: one line per oddity and what was done.
     """
 
     names: tuple[str, ...]
@@ -61,12 +81,57 @@ class ControlPoints:
     obs_image_name: tuple[str, ...]
     obs_pixels: np.ndarray
     crs: str | None = None
-    enu_origin_llh: tuple[float, float, float] | None = None
+    obs_line: np.ndarray | None = None
+    source: str = ""
+    warnings: tuple[str, ...] = ()
+    pixels_normalized: bool = False
+
+    def __post_init__(self):
+        if self.obs_line is None:
+            object.__setattr__(self, "obs_line", np.zeros(len(self.obs_point), np.int64))
+        object.__setattr__(self, "obs_line", np.asarray(self.obs_line, np.int64))
+
+    @functools.cached_property
+    def crs_obj(self):
+        """The parsed pyproj.CRS, or None when no CRS was given."""
+        return None if self.crs is None else parse_crs(self.crs, self.source or None)
+
+    def local_frame(self) -> LocalFrame:
+        """`LocalFrame.for_points(crs_obj, xyz)`: the frame `attach_control` uses by default."""
+        if self.crs_obj is None:
+            raise ValueError(f"ControlPoints from {self.source or '<memory>'} name no CRS; "
+                             f"a LocalFrame needs one (add a 'CRS EPSG:xxxx' line).")
+        return LocalFrame.for_points(self.crs_obj, self.xyz)
 
     def as_check(self, names=None) -> "ControlPoints":
         """A copy with points `names` (all when None) marked as check points."""
         chk = np.array([names is None or n in names for n in self.names]) | self.is_check
         return dataclasses.replace(self, is_check=chk)
+
+    def with_sigma(self, sigma_xy_m: float, sigma_z_m: float | None = None) -> "ControlPoints":
+        """A copy with every point's sigma (m) replaced (sigma_z defaults to sigma_xy)."""
+        sz = sigma_xy_m if sigma_z_m is None else sigma_z_m
+        if not (sigma_xy_m > 0 and sz > 0):
+            raise ValueError(f"with_sigma(sigma_xy_m={sigma_xy_m}, sigma_z_m={sigma_z_m}) must be > 0.")
+        sigma = np.tile(np.array([sigma_xy_m, sigma_xy_m, sz], np.float64), (len(self.names), 1))
+        return dataclasses.replace(self, sigma=sigma)
+
+    def subset(self, names) -> "ControlPoints":
+        """A copy with only points `names` (in this object's order) and their observations."""
+        want = set(names)
+        unknown = sorted(want - set(self.names))
+        if unknown:
+            raise ValueError(f"subset(names=...): unknown points {unknown}; points are "
+                             f"{list(self.names)[:20]}")
+        keep = np.array([n in want for n in self.names], bool)
+        new_index = np.cumsum(keep) - 1
+        ok = keep[self.obs_point] if len(self.obs_point) else np.zeros(0, bool)
+        return dataclasses.replace(
+            self, names=tuple(n for n, k in zip(self.names, keep) if k), xyz=self.xyz[keep],
+            sigma=self.sigma[keep], is_check=self.is_check[keep],
+            obs_point=new_index[self.obs_point[ok]].astype(np.int64),
+            obs_image_name=tuple(n for n, k in zip(self.obs_image_name, ok) if k),
+            obs_pixels=self.obs_pixels[ok], obs_line=self.obs_line[ok])
 
 
 def _num(path, ln, tok, what):
@@ -77,6 +142,12 @@ def _num(path, ln, tok, what):
     if not np.isfinite(v):
         raise FormatError(path, ln, f"{what} must be finite", token=tok)
     return v
+
+
+def _fmt(v: float) -> str:
+    """70 -> '70.0', 340594.082 -> '340594.082' (mm resolution, no trailing zeros)."""
+    s = f"{v:.6f}".rstrip("0")
+    return s + "0" if s.endswith(".") else s
 
 
 def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> ControlPoints:
@@ -94,6 +165,7 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
         tok = line.split()
         if tok[0].upper() == "CRS" and not names and not obs:
             crs = line[3:].strip()
+            parse_crs(crs, path, ln)
             continue
         if len(tok) == 4:
             obs.append((ln, tok[0], tok[1], _num(path, ln, tok[2], "u (px)") + shift,
@@ -118,7 +190,7 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
         sigma.append((s_xy, s_xy, s_z))
         check.append(kind == "check")
     idx = {n: i for i, n in enumerate(names)}
-    obs_point, obs_img, obs_px = [], [], []
+    obs_point, obs_img, obs_px, obs_ln = [], [], [], []
     for ln, name, image, u, v in obs:
         if name not in idx:
             raise FormatError(path, ln, f"observation of point {name!r}, which no point line defines "
@@ -126,12 +198,14 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
         obs_point.append(idx[name])
         obs_img.append(image)
         obs_px.append((u, v))
+        obs_ln.append(ln)
     if not names:
         raise FormatError(path, None, "no control points defined")
     return ControlPoints(tuple(names), np.asarray(xyz, np.float64).reshape(-1, 3),
                          np.asarray(sigma, np.float64).reshape(-1, 3), np.asarray(check, bool),
                          np.asarray(obs_point, np.int64), tuple(obs_img),
-                         np.asarray(obs_px, np.float64).reshape(-1, 2), crs)
+                         np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path))
 
 
 def _pixel_shift(pixel_origin: str) -> float:
@@ -140,13 +214,53 @@ def _pixel_shift(pixel_origin: str) -> float:
     return 0.0 if pixel_origin == "colmap" else 0.5
 
 
-_GEOGRAPHIC = re.compile(r"(EPSG:4326\b|\+proj=(longlat|latlong)\b)", re.IGNORECASE)
+def _sigma_rows(n, sigma_m, sigma_z_m):
+    sz = sigma_m if sigma_z_m is None else sigma_z_m
+    if not (sigma_m > 0 and sz > 0):
+        raise ValueError(f"sigma_m={sigma_m}, sigma_z_m={sigma_z_m} must be > 0 m.")
+    return np.tile([sigma_m, sigma_m, sz], (n, 1)).astype(np.float64)
+
+
+def _lines(lns) -> str:
+    return f"line {lns[0]}" if len(lns) == 1 else "lines " + ", ".join(map(str, lns))
+
+
+def _merge_rows(path, label, rows, axes, tol, limit, unit):
+    """Median of conflicting coordinates of one point. rows: [(line, (x, y, z))]; axes: which
+    axes may differ, each (index, word). Returns (xyz, warning or None); >= limit -> FormatError."""
+    xyz = np.array([r[1] for r in rows], np.float64)
+    out = xyz[0].copy()
+    parts = []
+    for ax, word in axes:
+        vals = xyz[:, ax]
+        if np.ptp(vals) <= tol[ax]:
+            continue
+        lo, hi = int(np.argmin(vals)), int(np.argmax(vals))
+        if np.ptp(vals) >= limit[ax]:
+            a, b = sorted((lo, hi))
+            raise FormatError(path, rows[b][0], f"{label}: {word} {_fmt(vals[a])} (line {rows[a][0]}) and "
+                              f"{_fmt(vals[b])} (line {rows[b][0]}) differ by {_fmt(abs(vals[a] - vals[b]))} "
+                              f"{unit[ax]} (>= {_fmt(limit[ax])}): these rows are not one point; fix the "
+                              f"coordinates or give the rows different gcp_names")
+        distinct = []
+        for k, v in enumerate(vals):
+            for d in distinct:
+                if abs(d[0] - v) <= tol[ax]:
+                    d[1].append(rows[k][0])
+                    break
+            else:
+                distinct.append((v, [rows[k][0]]))
+        out[ax] = float(np.median(vals))
+        parts.append(f"{word} " + ", ".join(f"{_fmt(v)} ({_lines(lns)})" for v, lns in distinct)
+                     + f"; using the median {_fmt(out[ax])} {unit[ax]}")
+    return out, (f"{label}: " + "; ".join(parts) if parts else None)
 
 
 def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z_m: float | None = None,
                       pixel_origin: str = "opencv") -> ControlPoints:
     """Read an OpenDroneMap gcp_list.txt (module docstring); every GCP gets sigma `sigma_m`
-    (and `sigma_z_m` vertically, default the same). Raises FormatError naming line and token."""
+    (and `sigma_z_m` vertically, default the same). Points stay in the file's CRS (lon lat alt
+    for a geographic one). Raises FormatError naming line and token."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "gcp_list.txt does not exist")
@@ -159,8 +273,17 @@ def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z
     if _is_number_row(crs):
         raise FormatError(path, first + 1, "first line must be the coordinate system (a PROJ string, "
                           "EPSG:xxxx or 'WGS84 UTM 16N'), got a data row", token=crs[:60])
-    key_of, names, xyz = {}, [], []
-    obs_point, obs_img, obs_px = [], [], []
+    crs_obj = parse_crs(crs, path, first + 1)
+    from .crs import _horizontal
+
+    geographic = _horizontal(crs_obj).is_geographic
+    deg = 1.0 / 111320.0  # degrees per metre of latitude, for tolerances in a geographic CRS
+    xy_tol = 1e-3 * (deg if geographic else 1.0)
+    xy_unit = "deg" if geographic else "m"
+    tol = (xy_tol, xy_tol, 1e-3)
+    limit = (1.0 * (deg if geographic else 1.0),) * 2 + (1.0,)
+    groups, named = [], {}  # groups: [name or None, [(line, xyz)]]
+    obs_point, obs_img, obs_px, obs_ln = [], [], [], []
     for ln0, raw in enumerate(lines[first + 1:], first + 2):
         s = raw.strip()
         if not s or s.startswith("#"):
@@ -171,40 +294,273 @@ def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z
                               "[gcp_name] [extras...]'", token=s[:80])
         gx, gy, gz = (_num(path, ln0, t, w) for t, w in zip(tok[:3], ("geo_x", "geo_y", "geo_z")))
         u, v = _num(path, ln0, tok[3], "im_x (px)"), _num(path, ln0, tok[4], "im_y (px)")
-        image = tok[5]
         name = tok[6] if len(tok) > 6 else None
-        key = name if name is not None else (gx, gy, gz)
-        if key not in key_of:
-            key_of[key] = len(names)
-            names.append(name if name is not None else f"gcp{len(names) + 1}")
-            xyz.append((gx, gy, gz))
-        elif name is not None and not np.allclose(xyz[key_of[key]], (gx, gy, gz), rtol=0, atol=1e-6):
-            raise FormatError(path, ln0, f"GCP {name!r} has coordinates {xyz[key_of[key]]} on an earlier "
-                              f"line and {(gx, gy, gz)} here")
-        obs_point.append(key_of[key])
-        obs_img.append(image)
+        if name is not None:
+            g = named.setdefault(name, len(groups))
+            if g == len(groups):
+                groups.append([name, []])
+        else:
+            g = next((i for i, (nm, rows) in enumerate(groups) if nm is None
+                      and abs(rows[0][1][0] - gx) <= xy_tol and abs(rows[0][1][1] - gy) <= xy_tol), None)
+            if g is None:
+                g = len(groups)
+                groups.append([None, []])
+        groups[g][1].append((ln0, (gx, gy, gz)))
+        obs_point.append(g)
+        obs_img.append(tok[5])
         obs_px.append((u + shift, v + shift))
-    if not names:
+        obs_ln.append(ln0)
+    if not groups:
         raise FormatError(path, None, "no GCP rows after the coordinate-system line")
+    names, xyz, warnings = [], [], []
+    used = {nm for nm, _ in groups if nm is not None}
+    counter = 0
+    for nm, rows in groups:
+        if nm is None:
+            counter += 1
+            while f"gcp{counter}" in used:
+                counter += 1
+            nm = f"gcp{counter}"
+            x0, y0 = rows[0][1][:2]
+            label, axes = f"{nm} ({_fmt(x0)}, {_fmt(y0)})", ((2, "heights"),)
+        else:
+            label, axes = nm, ((0, "X"), (1, "Y"), (2, "heights"))
+        p, w = _merge_rows(path, label, rows, axes, tol, limit, (xy_unit, xy_unit, "m"))
+        names.append(nm)
+        xyz.append(p)
+        if w:
+            warnings.append(w)
     xyz = np.asarray(xyz, np.float64)
-    enu = None
-    if _GEOGRAPHIC.search(crs):
-        # ODM rows are lon lat alt for geographic CRSs.
-        xyz, enu = _enu_from_lonlat(xyz)
-    sz = sigma_m if sigma_z_m is None else sigma_z_m
-    sigma = np.tile([sigma_m, sigma_m, sz], (len(names), 1)).astype(np.float64)
-    return ControlPoints(tuple(names), xyz, sigma, np.zeros(len(names), bool),
-                         np.asarray(obs_point, np.int64), tuple(obs_img),
-                         np.asarray(obs_px, np.float64).reshape(-1, 2), crs, enu)
+    if np.all(xyz[:, 2] == 0.0):
+        warnings.append(f"all {len(names)} GCP heights are exactly 0: they look unsurveyed (2-D "
+                        f"points); give them a large vertical sigma, e.g. --gcp-sigma 0.05 1000 "
+                        f"(ControlPoints.with_sigma(0.05, 1000.0))")
+    return ControlPoints(tuple(names), xyz, _sigma_rows(len(names), sigma_m, sigma_z_m),
+                         np.zeros(len(names), bool), np.asarray(obs_point, np.int64), tuple(obs_img),
+                         np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings))
+
+
+def _opensfm_pixels(proj, w, h):
+    """OpenSfM normalized image coordinates -> pixels, COLMAP origin (top-left pixel centre at
+    0.5): OpenSfM's own pixels are n * max(w, h) - 0.5 + (w, h) / 2 (features.py), plus 0.5."""
+    proj = np.asarray(proj, np.float64)
+    return proj * max(w, h) + np.array([w, h], np.float64) / 2.0
+
+
+def _lookup(table: dict, name: str):
+    """table[name], matched on the full name, the file name, then the name without extension."""
+    if name in table:
+        return table[name]
+    base = {os.path.basename(k): v for k, v in table.items()}
+    b = os.path.basename(name)
+    if b in base:
+        return base[b]
+    stem = {os.path.splitext(k)[0]: v for k, v in base.items()}
+    return stem.get(os.path.splitext(b)[0])
+
+
+def read_opensfm_gcp(path: str | os.PathLike, *, image_sizes: dict | None = None, sigma_m: float = 0.05,
+                     sigma_z_m: float | None = None) -> ControlPoints:
+    """Read OpenSfM's ground_control_points.json (module docstring). Positions (WGS 84) stay
+    lon lat alt with crs "EPSG:4326". With `image_sizes` {image name: (w, h)} the normalized
+    observations become pixels (COLMAP origin); an image missing from it drops its observations
+    with a warning. Without it they stay normalized (`pixels_normalized`) and `attach_control`
+    converts them with the problem's camera sizes. Points without a position are skipped with a
+    warning; a point without altitude gets z = 0 and sigma_z = 1e4 m."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, None, "ground_control_points.json does not exist")
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FormatError(path, e.lineno, f"not valid JSON: {e.msg}") from None
+    points = data.get("points") if isinstance(data, dict) else None
+    if not isinstance(points, list):
+        raise FormatError(path, 1, "expected an object with a 'points' list (OpenSfM "
+                          "ground_control_points.json)")
+    # the k-th "shot_id" key in the text is the k-th observation in file order
+    shot_lines = [text.count("\n", 0, m.start()) + 1 for m in re.finditer(r'"shot_id"\s*:', text)]
+    n_obs = sum(len(p.get("observations", []) or []) for p in points if isinstance(p, dict))
+    if len(shot_lines) != n_obs:
+        shot_lines = [0] * n_obs
+    names, xyz, sigma, warnings = [], [], [], []
+    obs_point, obs_img, obs_px, obs_ln = [], [], [], []
+    k = -1
+    for j, p in enumerate(points):
+        if not isinstance(p, dict) or "id" not in p:
+            raise FormatError(path, None, f"points[{j}] has no 'id'")
+        pid = str(p["id"])
+        obs = p.get("observations", []) or []
+        first_ln = shot_lines[k + 1] if obs else 0
+        pos = p.get("position")
+        if not isinstance(pos, dict) or "latitude" not in pos or "longitude" not in pos:
+            k += len(obs)
+            warnings.append(f"point {pid!r} (near line {first_ln}) has no position (latitude, "
+                            f"longitude); skipped its {len(obs)} observations")
+            continue
+        lat = _num(path, first_ln or None, pos["latitude"], f"point {pid!r} latitude")
+        lon = _num(path, first_ln or None, pos["longitude"], f"point {pid!r} longitude")
+        sz = sigma_m if sigma_z_m is None else sigma_z_m
+        if pos.get("altitude") is None:
+            alt, sz = 0.0, 1e4
+            warnings.append(f"point {pid!r} has no altitude: z = 0 with sigma_z = 1e4 m (2-D point)")
+        else:
+            alt = _num(path, first_ln or None, pos["altitude"], f"point {pid!r} altitude")
+        g = len(names)
+        names.append(pid)
+        xyz.append((lon, lat, alt))
+        sigma.append((sigma_m, sigma_m, sz))
+        for o in obs:
+            k += 1
+            ln = shot_lines[k]
+            proj = o.get("projection")
+            if not isinstance(proj, list) or len(proj) != 2 or "shot_id" not in o:
+                raise FormatError(path, ln or None, f"point {pid!r}: an observation needs "
+                                  f"'shot_id' and 'projection' [x, y]", token=str(o)[:80])
+            uv = (_num(path, ln or None, proj[0], "projection x"), _num(path, ln or None, proj[1], "projection y"))
+            shot = str(o["shot_id"])
+            if image_sizes is not None:
+                size = _lookup(image_sizes, shot)
+                if size is None:
+                    warnings.append(f"line {ln}: image {shot!r} has no size in image_sizes; "
+                                    f"skipped the observation of point {pid!r}")
+                    continue
+                uv = tuple(_opensfm_pixels(uv, *size))
+            obs_point.append(g)
+            obs_img.append(shot)
+            obs_px.append(uv)
+            obs_ln.append(ln)
+    if not names:
+        raise FormatError(path, None, "no ground control point has a position")
+    if not (sigma_m > 0 and (sigma_z_m is None or sigma_z_m > 0)):
+        raise ValueError(f"sigma_m={sigma_m}, sigma_z_m={sigma_z_m} must be > 0 m.")
+    return ControlPoints(tuple(names), np.asarray(xyz, np.float64), np.asarray(sigma, np.float64),
+                         np.zeros(len(names), bool), np.asarray(obs_point, np.int64), tuple(obs_img),
+                         np.asarray(obs_px, np.float64).reshape(-1, 2), "EPSG:4326",
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path),
+                         warnings=tuple(warnings), pixels_normalized=image_sizes is None)
+
+
+def _xml_tree(path):
+    """Parse XML into nested (tag, attrs, line, children, text) tuples, with source lines."""
+    from xml.parsers import expat
+
+    root = ("", {}, 0, [], [])
+    stack = [root]
+    parser = expat.ParserCreate()
+
+    def start(tag, attrs):
+        node = (tag, attrs, parser.CurrentLineNumber, [], [])
+        stack[-1][3].append(node)
+        stack.append(node)
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = lambda tag: stack.pop()
+    parser.CharacterDataHandler = lambda data: stack[-1][4].append(data)
+    try:
+        parser.Parse(Path(path).read_bytes(), True)
+    except expat.ExpatError as e:
+        raise FormatError(path, e.lineno, f"not valid XML: {expat.ErrorString(e.code)}") from None
+    return root
+
+
+def _kids(node, tag):
+    return [c for c in node[3] if c[0] == tag]
+
+
+def read_metashape_markers(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z_m: float | None = None,
+                           include_unpinned: bool = False) -> ControlPoints:
+    """Read a Metashape markers XML (module docstring): markers with a reference position become
+    points (reference enabled="false" -> check point), pinned locations become observations
+    (camera id -> camera label). Markers without a reference are skipped with a warning."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, None, "Metashape XML does not exist")
+    doc = _kids(_xml_tree(path), "document")
+    chunks = [c for d in doc for c in _kids(d, "chunk")]
+    if len(chunks) != 1:
+        raise FormatError(path, 1, f"expected one <document><chunk>, found {len(chunks)} chunks; "
+                          f"export the markers of one chunk")
+    chunk = chunks[0]
+    crs = None
+    for ref in _kids(chunk, "reference"):
+        text = "".join(ref[4]).strip()
+        if text:
+            parse_crs(text, path, ref[2])
+            crs = text
+    cameras = {c[1].get("id"): c[1].get("label") for cs in _kids(chunk, "cameras")
+               for c in _kids(cs, "camera")}
+    names, xyz, sigma, check, warnings, index = [], [], [], [], [], {}
+    sz_default = sigma_m if sigma_z_m is None else sigma_z_m
+    for ms in _kids(chunk, "markers"):
+        for m in _kids(ms, "marker"):
+            mid, label = m[1].get("id"), m[1].get("label", m[1].get("id"))
+            refs = [r for r in _kids(m, "reference") if "x" in r[1] and "y" in r[1]]
+            if not refs:
+                warnings.append(f"line {m[2]}: marker {label!r} has no reference position; skipped")
+                continue
+            r = refs[0]
+            vals = [_num(path, r[2], r[1].get(a, "0"), f"marker {label!r} {a}") for a in ("x", "y", "z")]
+            if "z" not in r[1]:
+                warnings.append(f"line {r[2]}: marker {label!r} has no z: z = 0 with sigma_z = 1e4 m")
+            index[mid] = len(names)
+            names.append(label)
+            xyz.append(vals)
+            sigma.append((sigma_m, sigma_m, sz_default if "z" in r[1] else 1e4))
+            check.append(r[1].get("enabled", "true").lower() == "false")
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise FormatError(path, None, f"marker labels {dup} are used twice; rename them in Metashape")
+    obs_point, obs_img, obs_px, obs_ln = [], [], [], []
+    unpinned = 0
+    for fs in _kids(chunk, "frames"):
+        for fr in _kids(fs, "frame"):
+            for ms in _kids(fr, "markers"):
+                for m in _kids(ms, "marker"):
+                    g = index.get(m[1].get("marker_id"))
+                    if g is None:
+                        continue
+                    for loc in _kids(m, "location"):
+                        a, ln = loc[1], loc[2]
+                        if a.get("pinned", "false").lower() != "true" and not include_unpinned:
+                            unpinned += 1
+                            continue
+                        cam = cameras.get(a.get("camera_id"))
+                        if cam is None:
+                            raise FormatError(path, ln, f"marker location on camera_id "
+                                              f"{a.get('camera_id')!r}, which <cameras> does not list",
+                                              token=a.get("camera_id"))
+                        obs_point.append(g)
+                        obs_img.append(cam)
+                        obs_px.append((_num(path, ln, a.get("x", ""), "x (px)"),
+                                       _num(path, ln, a.get("y", ""), "y (px)")))
+                        obs_ln.append(ln)
+    if unpinned:
+        warnings.append(f"skipped {unpinned} unpinned marker locations (Metashape's projections, "
+                        f"not measurements); include_unpinned=True keeps them")
+    if not names:
+        raise FormatError(path, None, "no marker has a reference position")
+    return ControlPoints(tuple(names), np.asarray(xyz, np.float64), np.asarray(sigma, np.float64),
+                         np.asarray(check, bool), np.asarray(obs_point, np.int64), tuple(obs_img),
+                         np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings))
 
 
 def read_control_file(path: str | os.PathLike, **kwargs) -> ControlPoints:
-    """Read either format, told apart by the first data line: a jaxcal point line (name X Y Z
-    sigma ...) or ``CRS ...`` -> `read_gcp_file`; anything else (a coordinate-system line) ->
-    `read_odm_gcp_list`. Keyword arguments go to the chosen reader."""
+    """Read any supported control file: ``.json`` -> `read_opensfm_gcp`, ``.xml`` ->
+    `read_metashape_markers`; otherwise told apart by the first data line: a jaxcal point line
+    (name X Y Z sigma ...) or ``CRS ...`` -> `read_gcp_file`; anything else (a coordinate-system
+    line) -> `read_odm_gcp_list`. Keyword arguments go to the chosen reader."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "GCP file does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        return read_opensfm_gcp(path, **kwargs)
+    if suffix == ".xml":
+        return read_metashape_markers(path, **kwargs)
     first = ""
     for raw in path.read_text(encoding="utf-8").splitlines():
         first = raw.split("#", 1)[0].strip()
@@ -222,6 +578,27 @@ def _is_number_row(s: str) -> bool:
         return len(tok) >= 3
     except ValueError:
         return False
+
+
+def check_pixels(control: ControlPoints, image_sizes: dict) -> None:
+    """Raise FormatError(source, line, ...) for the first observation outside its image:
+    0 <= u <= w and 0 <= v <= h (COLMAP origin). `image_sizes` {name: (w, h)}; images missing
+    from it are not checked. Normalized (OpenSfM) observations are converted first."""
+    for k, name in enumerate(control.obs_image_name):
+        size = _lookup(image_sizes, name)
+        if size is None:
+            continue
+        w, h = float(size[0]), float(size[1])
+        u, v = control.obs_pixels[k]
+        if control.pixels_normalized:
+            u, v = _opensfm_pixels((u, v), w, h)
+        if not (0.0 <= u <= w and 0.0 <= v <= h):
+            ln = int(control.obs_line[k])
+            raise FormatError(control.source or "<control points>", ln or None,
+                              f"pixel ({_fmt(u)}, {_fmt(v)}) lies outside image {name} ({w:g} x {h:g}) "
+                              f"(point {control.names[control.obs_point[k]]!r}; top-left pixel centre "
+                              f"at 0.5): check the image name, the pixel origin and whether the "
+                              f"pixels refer to resized images")
 
 
 def _enu_from_lonlat(lonlatalt):
@@ -247,17 +624,17 @@ def _enu_from_lonlat(lonlatalt):
 # ----------------------------------------------------------------------------- attach
 
 
-def _match_images(problem, cp: ControlPoints, path_hint: str):
+def _match_images(problem, cp: ControlPoints, path_hint: str = ""):
+    """Problem image index of each observation (-1 when no image matches): full name, else file
+    name, else file name without extension (Metashape labels)."""
     names = problem.image_names
     if names is None:
         raise ValueError("attach_control: the problem has no image_names to match observations to.")
-    full = {n: i for i, n in enumerate(names)}
-    base = {}
-    for i, n in enumerate(names):
-        base.setdefault(os.path.basename(n), i)
+    table = {n: i for i, n in enumerate(names)}
     idx = np.full(len(cp.obs_image_name), -1, np.int64)
     for k, n in enumerate(cp.obs_image_name):
-        idx[k] = full.get(n, base.get(os.path.basename(n), -1))
+        i = _lookup(table, n)
+        idx[k] = -1 if i is None else i
     return idx
 
 
@@ -292,33 +669,86 @@ def transform_problem(problem, s, R, t):
     return problem.replace(quat_wxyz=qn, translation=tn, points=pts)
 
 
-def attach_control(problem, control: ControlPoints, *, georeference: bool = True, origin=None):
+def _control_pixels(problem, control: ControlPoints, img_idx):
+    """Observation pixels in the problem's pixel origin (normalized ones via camera sizes)."""
+    px = np.array(control.obs_pixels, np.float64)
+    if control.pixels_normalized:
+        if problem.camera_sizes is None:
+            raise ValueError("attach_control: the control points have OpenSfM normalized coordinates "
+                             "and the problem has no camera_sizes; read them with "
+                             "read_opensfm_gcp(..., image_sizes={name: (w, h)}).")
+        sizes = np.asarray(problem.camera_sizes, np.float64)[np.asarray(problem.image_camera)]
+        for k in np.flatnonzero(img_idx >= 0):
+            px[k] = _opensfm_pixels(px[k], *sizes[img_idx[k]])
+    if problem.meta.get("pixel_origin", "colmap") == "opencv":
+        px = px - 0.5
+    return px
+
+
+def _local_coordinates(control: ControlPoints, frame: LocalFrame):
+    """control.xyz in `frame`'s local metres (from control's own CRS when it names one)."""
+    crs = control.crs_obj
+    if crs is None or crs == frame.crs:
+        return frame.to_local(control.xyz)
+    return LocalFrame(crs, frame.work_crs, frame.origin).to_local(control.xyz)
+
+
+def attach_control(problem, control: ControlPoints, *, georeference: bool = True, origin=None,
+                   frame: LocalFrame | None = None):
     """Add GCPs (tie points with a position prior) and check points to `problem`.
 
     Each GCP observed in at least two of the problem's images is triangulated from the current
     poses and intrinsics and appended as a new point with its observations. With `georeference`
     (needs >= 3 such GCPs) the whole problem is first moved by the similarity (Umeyama) that takes
     the triangulated GCPs onto their surveyed coordinates, so that a controlled solve starts near
-    the datum. Coordinates are made local: `origin` (default: the GCP centroid rounded to 1 m, or
-    the problem's existing origin) is subtracted and kept in `BundleProblem.origin`.
+    the datum.
+
+    Coordinates become local metres. With `frame` (a `jaxcal.io.crs.LocalFrame`), or when the
+    control CRS is geographic or not in metres (then `control.local_frame()`), they are converted
+    to the frame and the problem's origin is the frame's. Otherwise (projected metres, or no CRS)
+    `origin` (default: the problem's existing origin, else the GCP centroid rounded to 1 m) is
+    subtracted. `BundleProblem.origin` keeps it; meta["control"]["frame"] describes the frame
+    (`LocalFrame.describe`) when the CRS is known. OpenSfM normalized observations are converted
+    with the problem's camera sizes.
 
     Check points go to check_xyz / check_obs_* (never into the adjustment).
     Returns the new BundleProblem; meta["control"] lists the observations that were skipped.
     """
-    img_idx = _match_images(problem, control, "")
+    from .crs import _horizontal, _linear_unit
+
+    img_idx = _match_images(problem, control)
     found = img_idx >= 0
     skipped = [control.obs_image_name[k] for k in np.flatnonzero(~found)]
-    if origin is None:
-        origin = problem.origin if problem.origin is not None else np.round(control.xyz.mean(0))
+    obs_pixels = _control_pixels(problem, control, img_idx)
+    crs = control.crs_obj
+    if frame is None and crs is not None:
+        h = _horizontal(crs)
+        if h.is_geographic or abs(_linear_unit(h) - 1.0) > 1e-12:
+            frame = control.local_frame()
+    if frame is not None:
+        if origin is not None and np.any(np.asarray(origin, np.float64) != frame.origin):
+            raise ValueError(f"attach_control: give either origin= or frame= (frame.origin is "
+                             f"{frame.origin.tolist()}, origin {list(origin)}).")
+        origin = frame.origin
+        xyz_local = _local_coordinates(control, frame)
+    else:
+        if origin is None:
+            origin = problem.origin if problem.origin is not None else np.round(control.xyz.mean(0))
+        origin = np.asarray(origin, np.float64)
+        xyz_local = control.xyz - origin
+        if crs is not None:
+            try:
+                frame = LocalFrame(crs, crs, origin)
+            except ValueError:  # e.g. a geocentric CRS: shifted only, no map frame to describe
+                frame = None
     origin = np.asarray(origin, np.float64)
-    xyz_local = control.xyz - origin
 
     gcp_ids = [g for g in range(len(control.names)) if not control.is_check[g]]
     tri, used = {}, []
     for g in gcp_ids:
         ks = np.flatnonzero((control.obs_point == g) & found)
         if len(np.unique(img_idx[ks])) >= 2:
-            c, d = _rays_world(problem, img_idx[ks], control.obs_pixels[ks])
+            c, d = _rays_world(problem, img_idx[ks], obs_pixels[ks])
             tri[g] = np.asarray(triangulate_rays(c, d, np.zeros(len(c), np.int64), 1))[0]
             used.append(g)
     if not used:
@@ -341,7 +771,7 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
     obs_px, obs_img, obs_pt = [problem.obs_pixels], [problem.obs_image], [problem.obs_point]
     for j, g in enumerate(used):
         ks = np.flatnonzero((control.obs_point == g) & found)
-        obs_px.append(control.obs_pixels[ks])
+        obs_px.append(obs_pixels[ks])
         obs_img.append(img_idx[ks])
         obs_pt.append(np.full(len(ks), n_pt + j, np.int64))
     changes = dict(
@@ -361,25 +791,31 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
         remap = {g: j for j, g in enumerate(chk)}
         changes.update(
             check_xyz=xyz_local[chk], check_names=tuple(control.names[g] for g in chk),
-            check_obs_pixels=control.obs_pixels[ks], check_obs_image=img_idx[ks],
+            check_obs_pixels=obs_pixels[ks], check_obs_image=img_idx[ks],
             check_obs_point=np.array([remap[int(g)] for g in control.obs_point[ks]], np.int64))
     meta = dict(problem.meta)
     meta["control"] = {"crs": control.crs, "skipped_observations": skipped,
                        "unused_gcps": [control.names[g] for g in gcp_ids if g not in used],
-                       "enu_origin_llh": control.enu_origin_llh}
+                       "warnings": list(control.warnings), "source": control.source,
+                       "frame": None if frame is None else frame.describe()}
     changes["meta"] = meta
     return problem.replace(**changes)
 
 
 def attach_position_priors(problem, lat_deg, lon_deg, alt_m, *, sigma_xy_m: float = 5.0,
-                           sigma_z_m: float = 10.0):
+                           sigma_z_m: float = 10.0, frame: LocalFrame | None = None):
     """Camera-position priors from GNSS (e.g. EXIF GPS), one (lat, lon, alt) per image (NaN = none).
 
-    The positions become a local east-north-up frame in metres (WGS84 tangent plane at the first
-    image with GNSS); the problem is first moved onto it by the similarity (Umeyama) from its
-    projection centres to the GNSS positions (>= 3 non-collinear needed), so that a
+    Without `frame` the positions become a local east-north-up frame in metres (WGS84 tangent
+    plane at the first image with GNSS; meta["control"]["enu_origin_llh"]). With a
+    `jaxcal.io.crs.LocalFrame` (e.g. the GCPs' `control.local_frame()`, so that GCPs and GNSS
+    share one frame) they become `frame.from_wgs84(...)` and the problem's origin is the frame's
+    (meta["control"]["frame"]; enu_origin_llh None). Heights pass through: ellipsoidal or
+    above-sea-level EXIF altitude is not reduced to the GCPs' height system
+    (`jaxcal.io.crs.HEIGHT_NOTE`). The problem is first moved onto the positions by the
+    similarity (Umeyama) from its projection centres (>= 3 non-collinear needed), so that a
     Gauge.controlled() solve starts near the datum. Sets position_prior_xyz / _sigma (inf where
-    an image has no GNSS) and meta["control"]["enu_origin_llh"]. Returns the new BundleProblem.
+    an image has no GNSS). Returns the new BundleProblem.
     """
     from ..geometry import so3
 
@@ -392,9 +828,14 @@ def attach_position_priors(problem, lat_deg, lon_deg, alt_m, *, sigma_xy_m: floa
         raise ValueError(f"attach_position_priors: {ok.sum()} images have GNSS positions; >= 3 are "
                          f"needed to define the datum.")
     enu = np.full((problem.num_images, 3), np.nan)
-    first = int(np.flatnonzero(ok)[0])
-    enu_ok, origin_llh = _enu_from_lonlat(np.concatenate([lla[first:first + 1], lla[ok]]))
-    enu[ok] = enu_ok[1:]
+    if frame is None:
+        first = int(np.flatnonzero(ok)[0])
+        enu_ok, origin_llh = _enu_from_lonlat(np.concatenate([lla[first:first + 1], lla[ok]]))
+        enu[ok] = enu_ok[1:]
+        info = {"enu_origin_llh": origin_llh}
+    else:
+        enu[ok] = frame.from_wgs84(lla[ok, 1], lla[ok, 0], lla[ok, 2])
+        info = {"enu_origin_llh": None, "frame": frame.describe()}
     R = np.asarray(so3.matrix_from_quat(problem.quat_wxyz))
     centres = -np.einsum("kji,kj->ki", R, np.asarray(problem.translation))
     spread = np.linalg.svd(enu[ok] - enu[ok].mean(0), compute_uv=False)
@@ -405,7 +846,7 @@ def attach_position_priors(problem, lat_deg, lon_deg, alt_m, *, sigma_xy_m: floa
     moved = transform_problem(problem, s, Rs, t)
     sigma = np.where(ok[:, None], np.array([sigma_xy_m, sigma_xy_m, sigma_z_m]), np.inf)
     meta = dict(moved.meta)
-    meta["control"] = {**meta.get("control", {}), "enu_origin_llh": origin_llh,
-                       "position_priors": int(ok.sum())}
+    meta["control"] = {**meta.get("control", {}), **info, "position_priors": int(ok.sum())}
+    changes = {} if frame is None else {"origin": frame.origin}
     return moved.replace(position_prior_xyz=np.where(ok[:, None], enu, 0.0), position_prior_sigma=sigma,
-                         meta=meta)
+                         meta=meta, **changes)
