@@ -43,6 +43,23 @@ def register(sub) -> None:
                         "refuse the file, or keep them")
     p.add_argument("--no-covariance", action="store_true", help="skip posterior intrinsic covariance")
     p.add_argument("--quiet", action="store_true", help="no per-iteration progress")
+    g = p.add_argument_group("ground control (COLMAP models; writes report.md/.html/.json, PNGs, "
+                             "adjusted/ georeferenced, exports/)")
+    g.add_argument("--gcp", metavar="FILE", help="GCP / check-point file: ODM gcp_list.txt, jaxcal text "
+                   "format, OpenSfM ground_control_points.json or Metashape markers XML")
+    g.add_argument("--check", metavar="NAMES", default="",
+                   help="comma-separated GCP names used only as check points (never in the adjustment)")
+    g.add_argument("--check-loo", action="store_true",
+                   help="leave-one-out: each GCP in turn a check point (the honest accuracy with few GCPs)")
+    g.add_argument("--gcp-sigma", type=_positive_float, nargs=2, metavar=("XY", "Z"),
+                   help="GCP coordinate sigmas in m, replacing the file's")
+    g.add_argument("--marker-sigma", type=_positive_float, metavar="PX",
+                   help="sigma of the GCP image observations in px (default: how well their rays meet)")
+    g.add_argument("--positions", metavar="FILE",
+                   help="camera positions (RTK/PPK/GNSS): 'image X Y Z [sigma_xy sigma_z]' lines, "
+                        "optional first line 'CRS EPSG:xxxx' (default EPSG:4326: lat lon h)")
+    g.add_argument("--position-sigma", type=_positive_float, nargs=2, default=(5.0, 10.0), metavar=("XY", "Z"),
+                   help="camera-position sigmas in m where the file gives none (default 5 10)")
     p.set_defaults(func=run)
 
 
@@ -71,6 +88,10 @@ def _positive_float(s: str) -> float:
 
 
 def run(args) -> int:
+    if args.gcp or args.positions:
+        return _run_block(args)
+    if args.check or args.check_loo or args.gcp_sigma or args.marker_sigma:
+        raise CLIError("--check, --check-loo, --gcp-sigma and --marker-sigma need --gcp FILE.")
     from ..adjust import adjust_file
 
     path = Path(args.problem)
@@ -98,3 +119,37 @@ def run(args) -> int:
               file=sys.stderr)
         return 1
     return 0
+
+
+def _run_block(args) -> int:
+    from ..block.workflow import adjust_with_control
+
+    if not Path(args.problem).is_dir():
+        raise CLIError(f"--gcp / --positions need a COLMAP model folder as PROBLEM; {args.problem} is "
+                       f"not a folder (BAL files carry no image names to tie control points to).")
+    if (args.calibration is None) != (args.calibration_mode is None):
+        raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
+    check = tuple(n.strip() for n in args.check.split(",") if n.strip())
+    if (check or args.check_loo or args.gcp_sigma or args.marker_sigma) and not args.gcp:
+        raise CLIError("--check, --check-loo, --gcp-sigma and --marker-sigma need --gcp FILE.")
+    try:
+        rep = adjust_with_control(
+            args.problem, args.out, gcp=args.gcp, check=check, check_loo=args.check_loo,
+            gcp_sigma=args.gcp_sigma, positions=args.positions, position_sigma=tuple(args.position_sigma),
+            marker_sigma_px=args.marker_sigma, calibration=args.calibration,
+            calibration_mode=args.calibration_mode,
+            loss=args.loss if args.loss != "trivial" else "cauchy",
+            loss_scale_px=args.loss_scale if args.loss != "trivial" else 2.0,
+            max_steps=args.max_iterations, overwrite=args.overwrite,
+            progress=lambda msg: print(f"jaxcal adjust: {msg}", file=sys.stderr, flush=True))
+    except ValueError as e:  # FormatError included: one line naming file:line
+        raise CLIError(str(e)) from None
+    c = rep["check_rmse_m"]
+    print(f"adjust: {rep['images_registered']}/{rep['images_total']} images, RMS {rep['rms_px']:.3f} px, "
+          f"datum {rep['datum']}; check RMSE ({rep['check_rmse_source']}) X {_m(c['x'])} Y {_m(c['y'])} "
+          f"Z {_m(c['z'])} m; {rep['termination']} -> {args.out}/report.md")
+    return 0 if rep["termination"] not in ("diverged", "nonfinite", "failed") else 1
+
+
+def _m(v) -> str:
+    return "n/a" if v is None or v != v else f"{v:.3f}"

@@ -1,0 +1,302 @@
+"""The quality report of an adjusted real block: report.json, report.md, report.html and PNGs.
+
+`block_report(block, outcome)` computes every number (pure: no files); `write_block_report`
+writes the files. Each sentence of report.md is computed from the numbers beside it and printed
+only when they support it (an RMS increase is explained by the share of the prior terms in the
+cost; an intrinsic far from its initial value is flagged with its figure; |rho| > 0.9 is warned).
+Contract keys of report.json (issue 11): images_total, images_registered, num_points,
+num_observations, rms_px, crs, intrinsics, intrinsics_sigma, control [{name, role, dx_m, dy_m,
+dz_m, reproj_px, n_images}], check_rmse_m {x, y, z}.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .._json import to_json
+
+FAR_PERCENT = 5.0  # an intrinsic that moved more than this (%) from its initial value is flagged
+
+
+def _intrinsic_tables(block, result):
+    from ..camera import get_model
+
+    model = get_model(result.problem.model)
+    names = list(model.param_names)
+    n_cam = result.problem.num_cameras
+    vals = np.asarray(result.problem.intrinsics, np.float64)
+    sig = np.full_like(vals, np.nan)
+    corr = {}
+    for g in result.intrinsics_report or []:
+        for n, s in zip(g["names"], g["sigma"]):
+            sig[g["camera"], names.index(n)] = s
+        corr[g["camera"]] = (list(g["names"]), np.asarray(g["correlation"]))
+
+    def key(n, c):
+        return n if n_cam == 1 else f"{n}[{c}]"
+
+    intr = {key(n, c): float(vals[c, i]) for c in range(n_cam) for i, n in enumerate(names)}
+    intr_sig = {key(n, c): (None if not np.isfinite(sig[c, i]) else float(sig[c, i]))
+                for c in range(n_cam) for i, n in enumerate(names)}
+    rows = []
+    init = np.asarray(block.initial_intrinsics, np.float64)
+    for c in range(n_cam):
+        for i, n in enumerate(names):
+            a, b = init[c, i], vals[c, i]
+            pct = 100.0 * (b - a) / abs(a) if abs(a) > 1e-12 else None
+            rows.append(dict(name=key(n, c), initial=float(a), adjusted=float(b),
+                             percent=None if pct is None else float(pct),
+                             sigma=intr_sig[key(n, c)],
+                             sigmas_from_initial=(None if not np.isfinite(sig[c, i]) or sig[c, i] <= 0
+                                                  else float(abs(b - a) / sig[c, i]))))
+    return intr, intr_sig, rows, corr
+
+
+def _cost_shares(block, result):
+    """0.5 * sum of squared weighted residuals per term (tie reprojection, GCP image
+    observations, GCP coordinates, camera positions, intrinsics) at the solution."""
+    from ..ba.result import project_all
+
+    prep = block.prep
+    p = result.problem
+    uv, _ = project_all(p)
+    sig = np.asarray(p.obs_sigma_px if p.obs_sigma_px is not None else np.ones(p.num_observations))
+    r2 = np.sum(((uv - p.obs_pixels) / sig[:, None]) ** 2, axis=1)
+    r2 = np.where(np.isfinite(sig), r2, 0.0)
+    out = {"tie_reprojection": 0.5 * float(np.sum(r2[:prep.num_tie_obs])),
+           "gcp_image_observations": 0.5 * float(np.sum(r2[prep.num_tie_obs:]))}
+    if p.gcp_point is not None and len(p.gcp_point):
+        d = (np.asarray(p.points)[p.gcp_point] - p.gcp_xyz) / p.gcp_sigma
+        out["gcp_coordinates"] = 0.5 * float(np.sum(np.where(np.isfinite(d), d, 0.0) ** 2))
+    if p.position_prior_xyz is not None:
+        from ..ba.gauge import projection_centres
+
+        c = projection_centres(p.quat_wxyz, p.translation)
+        d = (c - p.position_prior_xyz) / p.position_prior_sigma
+        out["camera_positions"] = 0.5 * float(np.sum(np.where(np.isfinite(d), d, 0.0) ** 2))
+    return out
+
+
+def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> dict:
+    """report.json for one adjusted block (module docstring). outcome: adjust_block's dict."""
+    run = outcome["run"]
+    res = run.result
+    s = res.summary
+    p = res.problem
+    prep = block.prep
+    n_tie = prep.num_tie_obs
+    from ..ba.result import project_all
+
+    uv, valid = project_all(p)
+    e = uv - np.asarray(p.obs_pixels)
+    tie = np.arange(p.num_observations) < n_tie
+    tie_rms = float(np.sqrt(np.mean(np.sum(e[tie] ** 2, axis=1))))
+    uv0, _ = project_all(prep.initial)
+    e0 = uv0[:n_tie] - np.asarray(prep.initial.obs_pixels)[:n_tie]
+    tie_rms0 = float(np.sqrt(np.mean(np.sum(e0 ** 2, axis=1))))
+    intr, intr_sig, intr_rows, corr = _intrinsic_tables(block, res)
+    obs_img = np.asarray(p.obs_image)[:n_tie]
+    per_img_n = np.bincount(obs_img, minlength=p.num_images)
+    per_img_rms = np.sqrt(np.bincount(obs_img, weights=np.sum(e[tie] ** 2, axis=1), minlength=p.num_images)
+                          / np.maximum(per_img_n, 1))
+    track = np.bincount(np.asarray(p.obs_point)[:n_tie], minlength=prep.num_tie_points)
+    rmse = run.check_rmse_m
+    if outcome.get("loo_rmse") is not None and not any(r["role"] == "check" for r in run.control):
+        rmse = outcome["loo_rmse"]
+    warnings = list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes) + list(run.notes)
+    if s.termination != "converged":
+        warnings.append(f"the adjustment did not converge: {s.termination} ({s.termination_message})")
+    for g in res.intrinsics_report or []:
+        warnings.extend(f"camera {g['camera']}: {w}" for w in g["warnings"])
+    for r in intr_rows:
+        if r["percent"] is not None and abs(r["percent"]) > FAR_PERCENT and r["sigma"] is not None:
+            warnings.append(f"{r['name']} moved {r['percent']:+.1f} % from its initial value "
+                            f"({r['initial']:.6g} -> {r['adjusted']:.6g} +- {r['sigma']:.2g}, "
+                            f"{r['sigmas_from_initial']:.1f} sigma)")
+    shares = _cost_shares(block, res)
+    explain = None
+    if tie_rms > tie_rms0 * 1.01:
+        tot = sum(shares.values())
+        pri = tot - shares["tie_reprojection"]
+        explain = (f"The tie-point RMS rose from {tie_rms0:.3f} px (the model as read) to {tie_rms:.3f} px: "
+                   f"the control terms pull the block away from the tie-point-only optimum; they hold "
+                   f"{100 * pri / tot:.1f} % of the final cost "
+                   + ", ".join(f"{k.replace('_', ' ')} {100 * v / tot:.1f} %" for k, v in shares.items()
+                               if k != "tie_reprojection") + ".")
+    pos = None
+    if p.position_prior_xyz is not None:
+        from ..ba.gauge import projection_centres
+
+        c = projection_centres(p.quat_wxyz, p.translation)
+        ok = np.all(np.isfinite(p.position_prior_sigma), 1)
+        d = c - p.position_prior_xyz
+        if ok.any():
+            dd = d[ok]
+            pos = dict(images=int(ok.sum()), mean_m=dd.mean(0).tolist(),
+                       rmse_m=np.sqrt(np.mean(dd ** 2, axis=0)).tolist(),
+                       note=(block.positions or {}).get("height_note"))
+    rep = {
+        "images_total": int(block.images_total),
+        "images_registered": int(p.num_images),
+        "num_points": int(prep.num_tie_points),
+        "num_observations": int(n_tie),
+        "rms_px": tie_rms,
+        "crs": block.crs,
+        "intrinsics": intr,
+        "intrinsics_sigma": intr_sig,
+        "control": run.control,
+        "check_rmse_m": rmse,
+        "check_rmse_source": ("leave-one-out" if rmse is outcome.get("loo_rmse") else
+                              "check points" if any(r["role"] == "check" for r in run.control) else "none"),
+        "leave_one_out": outcome.get("loo_rows") or None,
+        "leave_one_out_rmse_m": outcome.get("loo_rmse"),
+        "datum": run.datum,
+        "model": p.model,
+        "rms_px_initial": tie_rms0,
+        "sigma0": s.sigma0,
+        "iterations": int(s.iterations),
+        "termination": s.termination,
+        "termination_message": s.termination_message,
+        "rms_explanation": explain,
+        "cost_shares": shares,
+        "observations_per_image": {"mean": float(per_img_n.mean()), "min": int(per_img_n.min()),
+                                   "max": int(per_img_n.max())},
+        "mean_track_length": float(track[track > 0].mean()) if np.any(track > 0) else 0.0,
+        "per_image": [{"name": n, "rms_px": float(r), "num_obs": int(k)}
+                      for n, r, k in zip(p.image_names, per_img_rms, per_img_n)],
+        "intrinsics_table": intr_rows,
+        "correlation": {str(c): {"names": v[0], "matrix": v[1].tolist()} for c, v in corr.items()},
+        "camera_positions": pos,
+        "control_diagnosis": None if block.diagnosis is None else block.diagnosis.to_json(),
+        "marker_sigma_px": prep.marker_sigma_px,
+        "warnings": warnings,
+        "times_s": outcome.get("times", {}),
+        "title": title,
+    }
+    if extra:
+        rep.update(extra)
+    return to_json(rep)
+
+
+def _f(v, fmt="{:.3f}"):
+    return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt.format(v)
+
+
+def report_markdown(rep: dict, figures: dict) -> str:
+    """report.md from report.json's dict and the figures written ({key: file name})."""
+    L = [f"# {rep['title']}", ""]
+    L += ["| quantity | value |", "|---|---|",
+          f"| images registered | {rep['images_registered']} of {rep['images_total']} |",
+          f"| tie points | {rep['num_points']} |",
+          f"| observations | {rep['num_observations']} (per image: mean {rep['observations_per_image']['mean']:.0f}, "
+          f"min {rep['observations_per_image']['min']}) |",
+          f"| mean track length | {rep['mean_track_length']:.2f} images |",
+          f"| reprojection RMS | {rep['rms_px']:.3f} px (as read: {rep['rms_px_initial']:.3f} px) |",
+          f"| datum | {rep['datum']} |",
+          f"| coordinate system | {rep['crs'] or 'none (local)'} |",
+          f"| adjustment | {rep['iterations']} iterations, {rep['termination']} |", ""]
+    if rep["rms_explanation"]:
+        L += [rep["rms_explanation"], ""]
+    if rep["warnings"]:
+        L += ["## Warnings", ""] + [f"- {w}" for w in rep["warnings"]] + [""]
+    if rep["control"]:
+        L += ["## Ground control and check points", "",
+              f"Coordinates: estimated minus surveyed, m. GCP image observations weighted with "
+              f"sigma {rep['marker_sigma_px']:.1f} px.", "",
+              "| point | role | dX m | dY m | dZ m | reprojection px | images |", "|---|---|---|---|---|---|---|"]
+        for r in rep["control"]:
+            L.append(f"| {r['name']} | {r['role']} | {r['dx_m']:+.3f} | {r['dy_m']:+.3f} | {r['dz_m']:+.3f} | "
+                     f"{r['reproj_px']:.1f} | {r['n_images']} |")
+        L.append("")
+        if rep["leave_one_out"]:
+            L += ["Leave-one-out: each GCP in turn a check point, adjusted on the others.", "",
+                  "| left out | dX m | dY m | dZ m | reprojection px | datum |", "|---|---|---|---|---|---|"]
+            for r in rep["leave_one_out"]:
+                L.append(f"| {r['name']} | {r['dx_m']:+.3f} | {r['dy_m']:+.3f} | {r['dz_m']:+.3f} | "
+                         f"{r['reproj_px']:.1f} | {r['datum']} |")
+            L.append("")
+        c = rep["check_rmse_m"]
+        if rep["check_rmse_source"] != "none":
+            L += [f"Check-point RMSE ({rep['check_rmse_source']}): X {_f(c['x'])} m, Y {_f(c['y'])} m, "
+                  f"Z {_f(c['z'])} m.", ""]
+        else:
+            L += ["No check points: the GCP residuals above show only how well the block fits its own "
+                  "control, not its accuracy (use --check NAMES or --check-loo).", ""]
+        if "control" in figures:
+            L += [f"![control residuals]({figures['control']})", ""]
+    L += ["## Camera intrinsics", "",
+          "| parameter | initial | adjusted | change % | sigma | change / sigma |", "|---|---|---|---|---|---|"]
+    for r in rep["intrinsics_table"]:
+        L.append(f"| {r['name']} | {r['initial']:.6g} | {r['adjusted']:.6g} | {_f(r['percent'], '{:+.2f}')} | "
+                 f"{_f(r['sigma'], '{:.3g}')} | {_f(r['sigmas_from_initial'], '{:.1f}')} |")
+    L.append("")
+    if "correlation" in figures:
+        L += [f"![intrinsic correlations]({figures['correlation']})", ""]
+    if rep["camera_positions"]:
+        cp = rep["camera_positions"]
+        L += ["## Camera positions against their priors", "",
+              f"{cp['images']} images; adjusted minus prior: mean dX {cp['mean_m'][0]:+.3f}, dY "
+              f"{cp['mean_m'][1]:+.3f}, dZ {cp['mean_m'][2]:+.3f} m; RMSE {cp['rmse_m'][0]:.3f}, "
+              f"{cp['rmse_m'][1]:.3f}, {cp['rmse_m'][2]:.3f} m.", ""]
+        if cp.get("note"):
+            L += [cp["note"] + ".", ""]
+        if "positions" in figures:
+            L += [f"![camera position residuals]({figures['positions']})", ""]
+    L += ["## Residuals", ""]
+    for k, alt in (("residual_field", "reprojection residuals over the sensor"),
+                   ("per_image", "RMS per image"), ("overlap", "overlap map")):
+        if k in figures:
+            L += [f"![{alt}]({figures[k]})", ""]
+    L += ["Costs at the solution (0.5 x sum of squared weighted residuals): "
+          + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in rep["cost_shares"].items()) + ".", ""]
+    return "\n".join(L)
+
+
+def write_block_figures(block, outcome, rep: dict, out: Path) -> dict:
+    """The PNGs of the report in `out`; returns {key: file name}."""
+    from ..ba.gauge import projection_centres
+    from ..ba.result import project_all
+    from ..report import block_plots as bp
+
+    run = outcome["run"]
+    p = run.result.problem
+    prep = block.prep
+    n_tie = prep.num_tie_obs
+    figs = {}
+    uv, _ = project_all(p)
+    obs = np.asarray(p.obs_pixels)[:n_tie]
+    w, h = np.asarray(p.camera_sizes)[0] if p.camera_sizes is not None else (obs[:, 0].max(), obs[:, 1].max())
+    bp.plot_residual_field(obs, obs - uv[:n_tie], float(w), float(h), out / "residual_field.png")
+    figs["residual_field"] = "residual_field.png"
+    pi = rep["per_image"]
+    bp.plot_per_image_rms([r["name"] for r in pi], np.array([r["rms_px"] for r in pi]),
+                          np.array([r["num_obs"] for r in pi]), out / "per_image_rms.png")
+    figs["per_image"] = "per_image_rms.png"
+    for c, v in rep["correlation"].items():
+        if len(v["names"]) >= 2:
+            bp.plot_correlation_matrix(v["names"], np.asarray(v["matrix"]), out / "correlation.png")
+            figs["correlation"] = "correlation.png"
+            break
+    pts = np.asarray(p.points)[:prep.num_tie_points]
+    track = np.bincount(np.asarray(p.obs_point)[:n_tie], minlength=prep.num_tie_points)
+    cams = projection_centres(p.quat_wxyz, p.translation)
+    ctrl = rep["control"]
+    cxy = np.array([prep.xyz[prep.names.index(r["name"])][:2] for r in ctrl]) if ctrl else None
+    bp.plot_overlap_map(pts[:, :2], track, cams[:, :2], out / "overlap.png", control_xy=cxy,
+                        control_roles=[r["role"] for r in ctrl] if ctrl else None,
+                        control_names=[r["name"] for r in ctrl] if ctrl else None)
+    figs["overlap"] = "overlap.png"
+    if ctrl:
+        bp.plot_control_residuals([r["name"] for r in ctrl], [r["role"] for r in ctrl], cxy,
+                                  np.array([[r["dx_m"], r["dy_m"], r["dz_m"]] for r in ctrl]),
+                                  out / "control_residuals.png")
+        figs["control"] = "control_residuals.png"
+    if p.position_prior_xyz is not None:
+        ok = np.all(np.isfinite(p.position_prior_sigma), 1)
+        if ok.any():
+            bp.plot_position_residuals(cams[ok, :2], (cams - p.position_prior_xyz)[ok],
+                                       out / "position_residuals.png")
+            figs["positions"] = "position_residuals.png"
+    return figs

@@ -1,0 +1,374 @@
+"""A real block with ground control, from a COLMAP model to a georeferenced, checked result:
+what `jaxcal adjust MODEL_DIR --gcp FILE` and `jaxcal sfm IMAGES --gcp FILE` run.
+
+`load_block(model_dir, gcp=..., positions=..., ...)` reads the model, the control file (any
+format jaxcal.io.gcp reads) and camera positions, puts them in one local frame (the GCP CRS, via
+pyproj; `jaxcal.io.crs.LocalFrame`), checks the control against the block
+(jaxcal.block.control) and prepares the shared problem (jaxcal.block.adjust). `adjust_block`
+adjusts it (plus leave-one-out when asked), and `write_block_outputs` writes report.json (the
+Contract keys first), report.md, report.html, PNGs, the adjusted model (COLMAP, coordinates in
+the GCP CRS) and the exports, built in a temporary sibling folder and swapped in whole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class LoadedBlock:
+    """Everything read for one block: the prepared problem, its frame, control diagnosis, the
+    model folder and the notes of what was read and changed."""
+
+    prep: object
+    frame: object | None
+    diagnosis: object | None
+    model_dir: Path
+    crs: str | None
+    notes: list
+    images_total: int
+    initial_intrinsics: np.ndarray
+    exif_prior: dict | None = None
+    positions: dict | None = None
+
+
+def read_positions(path, frame=None):
+    """Camera positions (RTK/PPK logs, or any GNSS list) from a text/CSV file.
+
+    Lines: ``image_name, X, Y, Z[, sigma_xy, sigma_z]`` (commas or whitespace; ``#`` comments; a
+    header row of non-numbers is skipped). An optional first line ``CRS <text>`` names the
+    coordinate system (default EPSG:4326; for a geographic CRS the columns are latitude,
+    longitude (degrees) and height (m)). Returns dict(names, xyz (n, 3) in that CRS, sigma (n, 2)
+    or None, crs). Raises FormatError naming file:line.
+    """
+    from ..io._errors import FormatError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, None, "positions file does not exist")
+    crs, names, xyz, sig = "EPSG:4326", [], [], []
+    for ln, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        s = raw.split("#", 1)[0].strip()
+        if not s:
+            continue
+        if s.upper().startswith("CRS ") and not names:
+            crs = s[4:].strip()
+            continue
+        tok = [t for t in s.replace(",", " ").replace(";", " ").split() if t]
+        try:
+            vals = [float(t) for t in tok[1:]]
+        except ValueError:
+            if not names:
+                continue  # header row
+            raise FormatError(path, ln, "expected 'image_name X Y Z [sigma_xy sigma_z]' with numbers",
+                              token=s[:60]) from None
+        if len(vals) not in (3, 5) or not all(np.isfinite(vals)):
+            raise FormatError(path, ln, "expected 'image_name X Y Z [sigma_xy sigma_z]' (4 or 6 "
+                              "finite values)", token=s[:60])
+        names.append(tok[0])
+        xyz.append(vals[:3])
+        sig.append(vals[3:] if len(vals) == 5 else [np.nan, np.nan])
+    if not names:
+        raise FormatError(path, None, "no positions found")
+    sig = np.asarray(sig, np.float64)
+    return dict(names=tuple(names), xyz=np.asarray(xyz, np.float64), crs=crs,
+                sigma=None if np.all(np.isnan(sig)) else sig)
+
+
+def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
+               position_sigma=(5.0, 10.0), marker_sigma_px=None, calibration=None,
+               calibration_mode=None, exif_prior=None, images_total=None, progress=None):
+    """Read and prepare a block (module docstring). positions: a file path (read_positions) or a
+    dict(names, lat, lon, h) of EXIF GPS; position_sigma: (xy, z) m where the file gives none.
+    Returns LoadedBlock. Raises ValueError (one line) for bad input."""
+    from ..io.colmap import read_colmap
+    from ..io.gcp import read_control_file
+    from .adjust import prepare_block
+    from .control import diagnose_control
+
+    progress = progress or (lambda msg: None)
+    model_dir = Path(model_dir)
+    notes = []
+    try:
+        problem = read_colmap(model_dir)
+    except (FileNotFoundError, ValueError) as e:
+        raise ValueError(f"MODEL_DIR {model_dir}: {e}") from None
+    init_intr = np.asarray(problem.intrinsics, np.float64).copy()
+    if calibration is not None:
+        from ..io.calibration import apply_calibration, load_calibration
+
+        calib = load_calibration(calibration)
+        problem, _ = apply_calibration(problem, calib, calibration_mode)
+    n_unreg = len(problem.meta.get("colmap", {}).get("unregistered_images", ()))
+    total = images_total if images_total is not None else problem.num_images + n_unreg
+
+    control = frame = diag = None
+    crs = None
+    if gcp is not None:
+        control = read_control_file(gcp)
+        check = tuple(check or ())
+        unknown = [n for n in check if n not in control.names]
+        if unknown:
+            raise ValueError(f"--check {','.join(unknown)}: no such point in {gcp} (points: "
+                             f"{', '.join(control.names)})")
+        frame = _frame_for(control)
+        crs = control.crs
+        control = dataclasses.replace(control, xyz=frame.to_local(np.asarray(control.xyz, np.float64)))
+        if problem.camera_sizes is not None and hasattr(__import__("jaxcal.io.gcp", fromlist=["x"]), "check_pixels"):
+            pass  # pixel bounds are checked after the pixel convention is known (below)
+        control, diag = diagnose_control(problem, control)
+        _check_bounds(control, problem, gcp)
+        for w in diag.warnings:
+            progress(f"control: {w}")
+        if len(diag.usable) < 3 and positions is None:
+            notes.append(f"only {len(diag.usable)} usable GCPs (>= 3 needed for a datum) and no camera "
+                         f"positions: the block is adjusted as a free network; GCP residuals then "
+                         f"measure the fit of a similarity only")
+    pos_info = None
+    if positions is not None:
+        problem, pos_info, frame = _attach_positions(problem, positions, frame, position_sigma, notes)
+        crs = crs or (frame.crs.to_string() if frame is not None else None)
+    prep = prepare_block(problem, control, diag, marker_sigma_px=marker_sigma_px, check=check,
+                         gcp_sigma=gcp_sigma)
+    if calibration is not None and calibration_mode == "prior":
+        pass  # the prior is carried by apply_calibration's intrinsic_prior_* fields
+    return LoadedBlock(prep=prep, frame=frame, diagnosis=diag, model_dir=model_dir, crs=crs,
+                       notes=notes, images_total=total, initial_intrinsics=init_intr,
+                       exif_prior=exif_prior, positions=pos_info)
+
+
+def _frame_for(control):
+    from ..io.crs import LocalFrame, parse_crs
+
+    if control.crs is None:
+        return _IdentityFrame(np.round(np.asarray(control.xyz, np.float64).mean(0)))
+    crs = parse_crs(control.crs, getattr(control, "source", None), 1)
+    return LocalFrame.for_points(crs, np.asarray(control.xyz, np.float64))
+
+
+@dataclasses.dataclass(frozen=True)
+class _IdentityFrame:
+    """A local Cartesian frame without a CRS: coordinates minus an origin."""
+
+    origin: np.ndarray
+    crs: object = None
+
+    def to_local(self, xyz):
+        return np.asarray(xyz, np.float64) - self.origin
+
+    def from_local(self, xyz):
+        return np.asarray(xyz, np.float64) + self.origin
+
+
+def _check_bounds(control, problem, path):
+    """A control pixel outside its image -> ValueError naming file:line."""
+    from .control import match_images
+
+    img = match_images(problem.image_names or (), control.obs_image_name)
+    lines = getattr(control, "obs_line", None)
+    sizes = np.asarray(problem.camera_sizes)[np.asarray(problem.image_camera)]
+    for k in np.flatnonzero(img >= 0):
+        w, h = sizes[img[k]]
+        u, v = control.obs_pixels[k]
+        if not (0 <= u <= w and 0 <= v <= h):
+            where = f"{path}:{int(lines[k])}" if lines is not None and lines[k] else str(path)
+            raise ValueError(f"{where}: pixel ({u:.1f}, {v:.1f}) of {control.names[control.obs_point[k]]} "
+                             f"lies outside image {control.obs_image_name[k]} ({w} x {h} px); fix the "
+                             f"pixel coordinates (measured on another image size?)")
+
+
+def _attach_positions(problem, positions, frame, sigma, notes):
+    """Camera-position priors in the block's frame (created from the positions when the block
+    has no GCP frame). Returns (problem, info dict, frame)."""
+    from ..io.crs import LocalFrame, parse_crs
+
+    if isinstance(positions, dict) and "lat" in positions:  # EXIF GPS
+        names = positions["names"]
+        lat, lon, h = (np.asarray(positions[k], np.float64) for k in ("lat", "lon", "h"))
+        if frame is None or getattr(frame, "crs", None) is None:
+            frame = LocalFrame.for_wgs84(lat[np.isfinite(lat)], lon[np.isfinite(lon)], h[np.isfinite(h)])
+        local = frame.from_wgs84(lat, lon, h)
+        sig = np.tile([sigma[0], sigma[1]], (len(names), 1)).astype(float)
+        src, pcrs = "EXIF GPS", "EPSG:4326"
+    else:
+        rd = read_positions(positions)
+        names = rd["names"]
+        pcrs = parse_crs(rd["crs"], positions, 1)
+        xyz = rd["xyz"]
+        if pcrs.is_geographic:
+            lat, lon, h = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+            if frame is None or getattr(frame, "crs", None) is None:
+                frame = LocalFrame.for_wgs84(lat, lon, h)
+            local = frame.from_wgs84(lat, lon, h)
+        else:
+            if frame is None or getattr(frame, "crs", None) is None:
+                frame = LocalFrame.for_points(pcrs, xyz)
+            if not pcrs.equals(frame.crs):
+                from pyproj import Transformer
+
+                tr = Transformer.from_crs(pcrs, frame.crs, always_xy=True)
+                xyz = np.stack(tr.transform(xyz[:, 0], xyz[:, 1], xyz[:, 2]), -1)
+            local = frame.to_local(xyz)
+        sig = rd["sigma"] if rd["sigma"] is not None else np.tile([sigma[0], sigma[1]], (len(names), 1))
+        src, pcrs = str(positions), rd["crs"]
+    by = {}
+    import os
+
+    for i, n in enumerate(names):
+        by[n] = i
+        by.setdefault(os.path.basename(n), i)
+    pri = np.zeros((problem.num_images, 3))
+    psig = np.full((problem.num_images, 3), np.inf)
+    missing = []
+    for i, n in enumerate(problem.image_names):
+        j = by.get(n, by.get(os.path.basename(n)))
+        if j is None or not np.all(np.isfinite(local[j])):
+            missing.append(n)
+            continue
+        pri[i] = local[j]
+        psig[i] = (sig[j][0], sig[j][0], sig[j][1])
+    n_ok = problem.num_images - len(missing)
+    if missing:
+        notes.append(f"{len(missing)} of {problem.num_images} images have no camera position "
+                     f"({', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''})")
+    if n_ok < 3:
+        raise ValueError(f"--positions {src}: only {n_ok} of the block's images have a position; "
+                         f">= 3 are needed (image names must match the model's)")
+    info = dict(source=src, crs=str(pcrs), images=n_ok,
+                height_note=("GNSS heights are taken as given (EXIF GPS altitude is ellipsoidal or "
+                             "above sea level depending on the receiver); a constant offset from "
+                             "the GCP heights (geoid undulation, antenna height) shows as the mean "
+                             "dZ of the camera positions below"))
+    return problem.replace(position_prior_xyz=pri, position_prior_sigma=psig), info, frame
+
+
+def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False, options=None,
+                 progress=None):
+    """Adjust the block once with the file's roles, and leave-one-out when asked.
+    Returns dict(run, loo_rows, loo_rmse, times)."""
+    from .. import ba
+    from ..camera import get_model
+    from .adjust import leave_one_out, run_block
+
+    progress = progress or (lambda msg: None)
+    prep = block.prep
+    if refine_intrinsics is None:
+        refine_intrinsics = "all"
+    if prep.problem.intrinsic_prior_mean is not None and np.all(np.isinf(
+            np.diagonal(prep.problem.intrinsic_prior_cov, axis1=1, axis2=2))):
+        prior = None
+    else:
+        prior = (prep.problem.intrinsic_prior_mean, prep.problem.intrinsic_prior_cov)
+    options = options or ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100)
+    times = {}
+    n_gcp = sum(1 for r in prep.default_roles.values() if r == "gcp")
+    progress(f"adjusting: {prep.problem.num_images} images, {prep.num_tie_points} tie points, "
+             f"{len(prep.names)} control points ({n_gcp} GCPs), {get_model(prep.problem.model).name} "
+             f"intrinsics {refine_intrinsics if refine_intrinsics else 'held'}")
+    t0 = time.perf_counter()
+    run = run_block(prep, refine_intrinsics=refine_intrinsics, options=options, intrinsic_prior=prior)
+    times["adjustment"] = time.perf_counter() - t0
+    progress(f"{run.result.summary.brief()} ({times['adjustment']:.1f} s)")
+    loo_rows, loo_rmse = [], None
+    if check_loo:
+        has_pos = prep.problem.position_prior_sigma is not None
+        if n_gcp < 4 and not has_pos:
+            progress(f"leave-one-out skipped: {n_gcp} GCPs; each run needs >= 3 others for a datum "
+                     f"(or camera-position priors)")
+            loo_rmse = None
+        else:
+            t0 = time.perf_counter()
+            loo_rows, loo_rmse, _ = leave_one_out(
+                prep, progress=progress, refine_intrinsics=refine_intrinsics,
+                options=dataclasses.replace(options, covariance=False), intrinsic_prior=prior)
+            times["leave_one_out"] = time.perf_counter() - t0
+    return dict(run=run, loo_rows=loo_rows, loo_rmse=loo_rmse, times=times)
+
+
+def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: str,
+                        extra: dict | None = None, exif: dict | None = None) -> dict:
+    """Write report.json/.md/.html, PNGs, adjusted/ (COLMAP, georeferenced) and exports/ into
+    `out` (an empty folder: the caller swaps it in). Returns the report dict."""
+    from .._fileio import atomic_write_json, atomic_write_text
+    from ..io.colmap import write_colmap
+    from ..io.exports import write_block_exports
+    from ..report.html import write_html
+    from .report import block_report, report_markdown, write_block_figures
+
+    t0 = time.perf_counter()
+    rep = block_report(block, outcome, title=title, extra=extra)
+    res = outcome["run"].result
+    p = res.problem
+    frame = block.frame
+    if frame is not None:
+        rep["frame"] = {"origin": np.asarray(frame.origin).tolist(),
+                        "work_crs": str(getattr(frame, "work_crs", None) or block.crs),
+                        "note": "adjusted/ and points.ply are in work_crs (map coordinates, m)"}
+    figs = write_block_figures(block, outcome, rep, out)
+    md = report_markdown(rep, figs)
+    adjusted = p if frame is None else p.replace(origin=np.asarray(frame.origin, np.float64))
+    write_colmap(adjusted, out / "adjusted", "bin", reference=block.model_dir)
+    prep = block.prep
+    g0 = next((g for g in res.intrinsics_report or [] if g["camera"] == 0), None)
+    from ..camera import get_model
+
+    names = list(get_model(p.model).param_names)
+    sigma = cov = None
+    if g0 is not None:
+        sigma = np.zeros(len(names))
+        cov = np.zeros((len(names), len(names)))
+        idx = [names.index(n) for n in g0["names"]]
+        sigma[idx] = g0["sigma"]
+        C = np.asarray(g0["correlation"]) * np.outer(g0["sigma"], g0["sigma"])
+        cov[np.ix_(idx, idx)] = C
+    colors = p.meta.get("colmap", {}).get("colors")
+    pts = np.asarray(p.points)[:prep.num_tie_points]
+    if frame is not None:
+        pts = pts + np.asarray(frame.origin)
+    w, h = (np.asarray(p.camera_sizes)[0] if p.camera_sizes is not None else (0, 0))
+    try:
+        files = write_block_exports(out, model=p.model, width=int(w), height=int(h),
+                                    params=np.asarray(p.intrinsics)[0], sigma=sigma, covariance=cov,
+                                    rms_px=rep["rms_px"], points_xyz=pts,
+                                    points_rgb=None if colors is None else np.asarray(colors)[:len(pts)],
+                                    make=(exif or {}).get("make", "unknown"),
+                                    camera_model_name=(exif or {}).get("model", "unknown"))
+        rep["exports"] = {k: str(Path(v).relative_to(out)) for k, v in files.items()}
+    except ValueError as e:
+        rep["exports"] = {"error": str(e)}
+    rep["times_s"]["report"] = time.perf_counter() - t0
+    atomic_write_json(out / "report.json", rep)
+    atomic_write_text(out / "report.md", md)
+    write_html(out / "report.html", md, out, title)
+    return rep
+
+
+def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=False, gcp_sigma=None,
+                        positions=None, position_sigma=(5.0, 10.0), marker_sigma_px=None,
+                        calibration=None, calibration_mode=None, refine_intrinsics=None,
+                        loss="cauchy", loss_scale_px=2.0, max_steps=100, overwrite=False,
+                        title="jaxcal adjust: block report", extra=None, exif=None,
+                        images_total=None, progress=None) -> dict:
+    """`jaxcal adjust MODEL_DIR --gcp FILE ...`: load, adjust (and leave-one-out), write the
+    outputs into `out_dir` built aside and swapped in whole. Returns the report dict."""
+    from .. import ba
+    from .._fileio import OutputFolder
+
+    folder = OutputFolder(out_dir, overwrite)
+    folder.check()  # before any work
+    block = load_block(model_dir, gcp=gcp, check=check, gcp_sigma=gcp_sigma, positions=positions,
+                       position_sigma=position_sigma, marker_sigma_px=marker_sigma_px,
+                       calibration=calibration, calibration_mode=calibration_mode,
+                       images_total=images_total, progress=progress)
+    if calibration_mode == "fixed":
+        refine_intrinsics = ()
+    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps)
+    outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,
+                           options=options, progress=progress)
+    with folder as tmp:
+        rep = write_block_outputs(block, outcome, tmp, title=title, extra=extra, exif=exif)
+    return rep
