@@ -57,7 +57,7 @@ import numpy as np
 from ..geometry.similarity import umeyama
 from ..geometry.triangulate import triangulate_rays
 from ._errors import FormatError
-from .crs import LocalFrame, parse_crs
+from .crs import LocalFrame, _horizontal, _linear_unit, parse_crs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -274,8 +274,6 @@ def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z
         raise FormatError(path, first + 1, "first line must be the coordinate system (a PROJ string, "
                           "EPSG:xxxx or 'WGS84 UTM 16N'), got a data row", token=crs[:60])
     crs_obj = parse_crs(crs, path, first + 1)
-    from .crs import _horizontal
-
     geographic = _horizontal(crs_obj).is_geographic
     deg = 1.0 / 111320.0  # degrees per metre of latitude, for tolerances in a geographic CRS
     xy_tol = 1e-3 * (deg if geographic else 1.0)
@@ -714,8 +712,6 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
     Check points go to check_xyz / check_obs_* (never into the adjustment).
     Returns the new BundleProblem; meta["control"] lists the observations that were skipped.
     """
-    from .crs import _horizontal, _linear_unit
-
     img_idx = _match_images(problem, control)
     found = img_idx >= 0
     skipped = [control.obs_image_name[k] for k in np.flatnonzero(~found)]
