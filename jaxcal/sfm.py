@@ -11,7 +11,9 @@ and the datum is Gauge.controlled(); otherwise a free network (Gauge.first_pose_
 
 Writes out_dir/database.db, out_dir/sparse/ (COLMAP's models), out_dir/model/ (jaxcal-adjusted,
 binary) and out_dir/sfm.json (images registered, points, observations, RMS before/after, stage
-times).
+times). The adjustment is jaxcal.block's: with --gcp the GCPs (and check points, leave-one-out)
+define the datum with the GPS priors, and the quality report (report.json/.md/.html, PNGs,
+adjusted/ georeferenced, exports/) is written into out_dir.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ IMAGE_EXT = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
 def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="SIMPLE_RADIAL",
         matcher="auto", exhaustive_max=40, threads=-1, adjust=True, gps_sigma=(5.0, 10.0),
-        progress=None) -> dict:
+        gcp=None, check=(), check_loo=False, gcp_sigma=None, calibration=None, calibration_mode=None,
+        verbose=False, progress=None) -> dict:
     """Run the pipeline of the module docstring in `out_dir` (an existing folder); returns the
     sfm.json dict. `progress(msg)` receives one line per stage (default: silent)."""
     import pycolmap
@@ -36,7 +39,12 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     from .io.exif import read_exif_prior
 
     progress = progress or (lambda msg: None)
+    pycolmap.logging.minloglevel = 0 if verbose else 2  # COLMAP's log only with --verbose
     images_dir, out = Path(images_dir), Path(out_dir)
+    if gcp is not None:
+        from .io.gcp import read_control_file
+
+        read_control_file(gcp)  # a malformed file fails now, not after the mapping
     if not images_dir.is_dir():
         raise ValueError(f"IMAGES_DIR {images_dir} is not a folder.")
     names = sorted(p.name for p in images_dir.iterdir() if p.suffix.lower() in IMAGE_EXT)
@@ -119,36 +127,36 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
              f"RMS {report['rms_px_colmap']:.3f} px")
 
     if adjust:
-        from . import ba
-        from .io.colmap import read_colmap, write_colmap
+        from .block.workflow import adjust_block, load_block, write_block_outputs
 
         t0 = time.perf_counter()
-        problem = read_colmap(sparse / str(best_key))
-        gauge = ba.Gauge.first_pose_and_scale(0, 1)
-        by_name = dict(zip(names, priors))
+        positions = None
         if gps_sigma is not None and has_gps:
-            from .io.gcp import attach_position_priors
-
-            pri = [by_name[n] for n in problem.image_names]
-            problem = attach_position_priors(problem, [p.lat_deg for p in pri], [p.lon_deg for p in pri],
-                                             [p.alt_m for p in pri], sigma_xy_m=gps_sigma[0],
-                                             sigma_z_m=gps_sigma[1])
-            gauge = ba.Gauge.controlled()
-            report["georeferenced"] = {"frame": "local ENU (m), WGS84 tangent plane",
-                                       "origin_lat_lon_h": problem.meta["control"]["enu_origin_llh"],
-                                       "gps_sigma_m": list(gps_sigma)}
-        progress(f"jaxcal self-calibrating adjustment ({problem.model}, all intrinsics, gauge {gauge.kind}) ...")
-        result = ba.solve(problem, refine=ba.Refine(intrinsics="all"), gauge=gauge,
-                          options=ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100), throw=False)
-        write_colmap(result.problem, out / "model", "bin", reference=sparse / str(best_key))
+            positions = {"names": tuple(names), "lat": [p.lat_deg for p in priors],
+                         "lon": [p.lon_deg for p in priors], "h": [p.alt_m for p in priors]}
+        block = load_block(sparse / str(best_key), gcp=gcp, check=check, gcp_sigma=gcp_sigma,
+                           positions=positions, position_sigma=gps_sigma or (5.0, 10.0),
+                           calibration=calibration, calibration_mode=calibration_mode,
+                           images_total=len(names), progress=progress)
+        block.exif_prior = prior if prior["focal_px"] else None
+        progress(f"jaxcal self-calibrating adjustment ({block.prep.problem.model}, "
+                 f"{'intrinsics held' if calibration_mode == 'fixed' else 'all intrinsics'}) ...")
+        outcome = adjust_block(block, refine_intrinsics=() if calibration_mode == "fixed" else "all",
+                               check_loo=check_loo, progress=progress)
         times["jaxcal_adjust"] = time.perf_counter() - t0
-        s = result.summary
-        report.update({"rms_px_jaxcal": float(s.rms_px), "jaxcal_summary": s.brief(),
-                       "jaxcal_intrinsics": dict(zip(_param_names(problem.model), map(float, result.problem.intrinsics[0]))),
-                       "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination)})
-        if result.intrinsics_report:
-            g = result.intrinsics_report[0]
-            report["jaxcal_intrinsics_sigma"] = dict(zip(g["names"], map(float, g["sigma"])))
+        rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report",
+                                  exif={"make": priors[0].make or "unknown",
+                                        "model": priors[0].model or "unknown"})
+        res = outcome["run"].result
+        s = res.summary
+        report.update({"rms_px_jaxcal": float(rep["rms_px"]), "jaxcal_summary": s.brief(),
+                       "jaxcal_intrinsics": rep["intrinsics"],
+                       "jaxcal_intrinsics_sigma": rep["intrinsics_sigma"],
+                       "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination),
+                       "datum": rep["datum"], "check_rmse_m": rep["check_rmse_m"],
+                       "report": str(out / "report.md")})
+        if positions is not None:
+            report["georeferenced"] = {"crs": rep["crs"], "gps_sigma_m": list(gps_sigma)}
         progress(f"jaxcal: {s.brief()}")
     times["total"] = time.perf_counter() - t_all
     report["time_s"] = times

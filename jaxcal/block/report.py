@@ -115,6 +115,19 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
             warnings.append(f"{r['name']} moved {r['percent']:+.1f} % from its initial value "
                             f"({r['initial']:.6g} -> {r['adjusted']:.6g} +- {r['sigma']:.2g}, "
                             f"{r['sigmas_from_initial']:.1f} sigma)")
+    ex = getattr(block, "exif_prior", None)
+    if ex and ex.get("focal_px"):
+        for r in intr_rows:
+            if r["name"].split("[")[0] in ("f", "fx", "fy"):
+                pct = 100 * (r["adjusted"] - ex["focal_px"]) / ex["focal_px"]
+                r["exif_prior"] = ex["focal_px"]
+                if abs(pct) > FAR_PERCENT:
+                    z = (f", {abs(r['adjusted'] - ex['focal_px']) / r['sigma']:.0f} sigma"
+                         if r["sigma"] else "")
+                    warnings.append(f"{r['name']} moved from the EXIF prior {ex['focal_px']:.1f} px to "
+                                    f"{r['adjusted']:.1f} px ({pct:+.1f} %{z}): the EXIF focal length "
+                                    f"or sensor size is nominal, or the block cannot separate f from "
+                                    f"the heights (see the correlations)")
     shares = _cost_shares(block, res)
     explain = None
     if tie_rms > tie_rms0 * 1.01:

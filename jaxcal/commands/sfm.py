@@ -32,6 +32,14 @@ def register(sub) -> None:
                    help="EXIF GPS camera-position prior sigmas in m (default 5 10); the adjusted "
                         "model is then in a local east-north-up frame (metres)")
     p.add_argument("--no-gps", action="store_true", help="ignore EXIF GPS in the adjustment (free network)")
+    p.add_argument("--gcp", metavar="FILE", help="GCP / check-point file (ODM gcp_list.txt, jaxcal text, "
+                   "OpenSfM JSON, Metashape markers XML)")
+    p.add_argument("--check", metavar="NAMES", default="", help="comma-separated GCP names used only as check points")
+    p.add_argument("--check-loo", action="store_true", help="leave-one-out: each GCP in turn a check point")
+    p.add_argument("--gcp-sigma", type=float, nargs=2, metavar=("XY", "Z"), help="GCP sigmas in m (replace the file's)")
+    p.add_argument("--calibration", metavar="calib.json", help="a pre-calibration (jaxcal calibration.json)")
+    p.add_argument("--calibration-mode", choices=("fixed", "prior"), help="hold the pre-calibration or use it as a prior")
+    p.add_argument("--verbose", action="store_true", help="show COLMAP's log")
     p.set_defaults(func=run)
 
 
@@ -42,12 +50,19 @@ def _progress(msg: str) -> None:
 def run(args) -> int:
     from ..sfm import sfm
 
+    if (args.calibration is None) != (args.calibration_mode is None):
+        raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
+    if (args.check or args.check_loo or args.gcp_sigma) and not args.gcp:
+        raise CLIError("--check, --check-loo and --gcp-sigma need --gcp FILE.")
     out = prepare_out_dir(args.out, args.overwrite)
     try:
         report = sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
                      camera_model=args.camera_model, matcher=args.matcher,
                      exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
                      gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
+                     gcp=args.gcp, check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
+                     check_loo=args.check_loo, gcp_sigma=args.gcp_sigma, calibration=args.calibration,
+                     calibration_mode=args.calibration_mode, verbose=args.verbose,
                      progress=_progress)
     except ValueError as e:
         raise CLIError(str(e)) from None
