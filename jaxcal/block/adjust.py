@@ -156,13 +156,16 @@ def _datum_start(prep: PreparedBlock, problem, roles):
 
 
 def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", options=None,
-              intrinsics=None, intrinsic_prior=None, start=None):
+              intrinsics=None, intrinsic_prior=None, start=None, exclude_images=()):
     """Adjust the block once with `roles` (name -> "gcp" | "check"; default the file's).
 
     intrinsics: (n_cam, p) values to start from (default the block's); intrinsic_prior:
     (mean (n_cam, p), cov (n_cam, p, p)) or None (zero information). refine_intrinsics: names
     or "all" or () for held. start: a BundleProblem state to start from instead of the block
-    moved to the datum (same structure). Returns BlockRun."""
+    moved to the datum (same structure; LM converges to the same minimum, to its tolerance).
+    exclude_images: image indices left out (observations excluded, poses held; points and
+    control points left without observations held): a sub-block with the same compiled solver,
+    adjusted as a free network (first pose and scale of its own images). Returns BlockRun."""
     from .. import ba
 
     roles = dict(prep.default_roles if roles is None else roles)
@@ -176,6 +179,17 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
             sig[j] = np.inf
             obs_sigma[prep.obs_index[j]] = np.inf
             held.append(int(prep.point_index[j]))
+    free_net = None
+    if len(exclude_images):
+        ex = np.zeros(p.num_images, bool)
+        ex[list(exclude_images)] = True
+        obs_sigma[ex[np.asarray(p.obs_image)]] = np.inf
+        active = np.isfinite(obs_sigma)
+        seen = np.bincount(np.asarray(p.obs_point)[active], minlength=p.num_points) >= 2
+        held = sorted(set(held) | set(np.flatnonzero(~seen).tolist()))
+        sig[:] = np.inf  # a free network: the GCPs' coordinates do not enter
+        keep = np.flatnonzero(~ex)
+        free_net = (int(keep[0]), int(keep[len(keep) // 2]), tuple(np.flatnonzero(ex).tolist()))
     changes = dict(obs_sigma_px=obs_sigma)
     if len(prep.names):
         changes["gcp_sigma"] = sig
@@ -191,13 +205,19 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     if start is not None:
         moved = start.replace(**changes)
     notes = []
-    if gauge_kind != "controlled":
+    fixed_images = ()
+    if free_net is not None:
+        gauge = ba.Gauge.first_pose_and_scale(free_net[0], free_net[1])
+        fixed_images = free_net[2]
+        datum = f"free network of {p.num_images - len(fixed_images)} images (first pose and scale held)"
+    elif gauge_kind != "controlled":
         notes.append("no datum: fewer than 3 GCPs and no camera-position priors; the block is a free "
                      "network (first pose and scale held) and control residuals are not meaningful")
         gauge = ba.Gauge.first_pose_and_scale(0, 1)
     else:
         gauge = ba.Gauge.controlled()
-    refine = ba.Refine(intrinsics=refine_intrinsics, fixed_points=tuple(held))
+    refine = ba.Refine(intrinsics=refine_intrinsics, fixed_points=tuple(held),
+                       fixed_images=fixed_images)
     result = ba.solve(moved, refine=refine, gauge=gauge, options=options, throw=False)
     control, rmse = evaluate_control(prep, result.problem, roles)
     return BlockRun(result=result, roles=roles, control=control, check_rmse_m=rmse, datum=datum,

@@ -1,0 +1,41 @@
+"""`jaxcal compare BLOCK --gcp FILE --out DIR`: one real block re-adjusted under several
+calibration strategies (self-calibration, reduced, EXIF nominal, pre-calibration fixed / prior,
+transferred from half the block), compared by check points (or leave-one-out), dome fits,
+height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.block.compare`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from ._common import CLIError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="calibration strategies compared on one real block with GCPs",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("block", metavar="BLOCK", help="a `jaxcal sfm` output folder or a COLMAP model folder")
+    p.add_argument("--gcp", required=True, metavar="FILE", help="GCP / check-point file")
+    p.add_argument("--calibration", metavar="calib.json", help="a pre-calibration (adds the fixed and prior strategies)")
+    p.add_argument("--check", metavar="NAMES", default="", help="comma-separated GCP names used only as check points "
+                   "(default: leave-one-out over the GCPs)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (never merged)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..block.compare import compare_block
+
+    try:
+        out = compare_block(args.block, args.out, gcp=args.gcp, calibration=args.calibration,
+                            check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
+                            overwrite=args.overwrite,
+                            progress=lambda m: print(f"jaxcal compare: {m}", file=sys.stderr, flush=True))
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    for s in out["recommendation"]:
+        print(s)
+    print(f"compare: {len(out['strategies'])} strategies, {out['num_compiled']} compiled, "
+          f"{out['time_s']:.0f} s -> {args.out}/compare.md")
+    return 0
