@@ -16,6 +16,12 @@ takes the triangulated control GCPs (never the checks) onto their surveyed coord
 projection centres onto the position priors. `leave_one_out(prep, ...)` runs once per GCP with
 that GCP as the only check point: the honest accuracy figure when there are only a handful.
 
+Convergence: a block held by a few rough GCPs has weak modes (bending it onto its control) along
+which Levenberg-Marquardt progresses slowly; with the usual relative cost tolerance 1e-6 a run
+stops metres short of its minimum (Boruszyn, a left-out GCP: dZ 10.4 m at 1e-6 vs 24.4 m at the
+minimum, reached from a cold and from a warm start alike at 1e-10). So block runs use
+`BLOCK_FTOL` = 1e-10 and leave-one-out starts from the solution with all GCPs.
+
 Coordinates are local (the block's `LocalFrame`: CRS coordinates minus an origin, metres); dx,
 dy, dz are estimated minus surveyed.
 """
@@ -28,6 +34,17 @@ import numpy as np
 
 from ..geometry.similarity import umeyama
 from .control import match_images, triangulate_control
+
+BLOCK_FTOL = 1e-10  # relative cost decrease at which a block run stops (module docstring)
+BLOCK_MAX_STEPS = 500
+
+
+def block_options(**kw):
+    """SolveOptions of block runs: Cauchy loss 2 px, ftol BLOCK_FTOL, BLOCK_MAX_STEPS."""
+    from .. import ba
+
+    return ba.SolveOptions(**{"loss": "cauchy", "loss_scale_px": 2.0, "ftol": BLOCK_FTOL,
+                              "max_steps": BLOCK_MAX_STEPS, **kw})
 
 
 @dataclasses.dataclass
@@ -169,7 +186,7 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     from .. import ba
 
     roles = dict(prep.default_roles if roles is None else roles)
-    options = options or ba.SolveOptions(loss="cauchy", loss_scale_px=2.0)
+    options = options or block_options()
     p = prep.initial
     sig = prep.sigma.copy()
     obs_sigma = prep.base_obs_sigma.copy()
@@ -267,7 +284,8 @@ def evaluate_control(prep: PreparedBlock, adjusted, roles):
 
 
 def leave_one_out(prep: PreparedBlock, *, progress=None, **kw):
-    """One run per GCP of the file (roles "gcp"), with that GCP the only check point. Returns
+    """One run per GCP of the file (roles "gcp"), with that GCP the only check point; `kw` go to
+    run_block (pass start= the solution with all GCPs: module docstring). Returns
     (rows: the check row of each left-out GCP, rmse {x, y, z} m over them, runs)."""
     progress = progress or (lambda msg: None)
     gcps = [n for n in prep.names if prep.default_roles.get(n) == "gcp"]

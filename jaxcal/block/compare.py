@@ -14,8 +14,8 @@ Strategies (those the inputs allow; the others are listed as skipped with the re
 
 Every strategy is the same problem structure (jaxcal.block.adjust), so all runs share one
 compiled solver. Each gets check-point errors (the file's check points, else leave-one-out over
-the GCPs, each run started afresh from the datum of its own GCPs: a start from the
-solution with all GCPs would carry the left-out point's pull into a weakly determined block), a paraboloid dome fit of the
+the GCPs, started from the strategy's solution with all GCPs; converged to 1e-10, so the start
+does not matter: jaxcal.block.adjust), a paraboloid dome fit of the
 check-point height errors (>= 5 points), the height difference surface of its tie points minus
 the first strategy's, gridded (a dome or bowl shows even without check points), intrinsics with
 sigma, f-k1 correlation, and the recommendation: sentences computed from these numbers, with a
@@ -104,7 +104,7 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
     from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
     from ..report import block_plots as bp
     from ..report.html import write_html
-    from .adjust import leave_one_out, run_block
+    from .adjust import block_options, leave_one_out, run_block
     from .workflow import load_block
 
     progress = progress or (lambda msg: None)
@@ -126,7 +126,7 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         pc_fixed, _ = apply_calibration(p0, calib, "fixed")
         pc_prior, pc_refine = apply_calibration(p0.replace(intrinsic_prior_mean=None, intrinsic_prior_cov=None),
                                                 calib, "prior")
-    options = ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100)
+    options = block_options()
     loo_opts = dataclasses.replace(options, covariance=False)
     strategies, skipped = [], []
     strategies.append(dict(name="self-calibration", refine="all"))
@@ -178,7 +178,8 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         loo_rows = []
         if do_loo:
             loo_rows, _, _ = leave_one_out(prep, refine_intrinsics=st["refine"], options=loo_opts,
-                                           intrinsics=intr, intrinsic_prior=st.get("prior"))
+                                           intrinsics=intr, intrinsic_prior=st.get("prior"),
+                                           start=run.result.problem)
         rows, src = _check_errors(prep, run, loo_rows)
         res = run.result
         pts = np.asarray(res.problem.points)[:prep.num_tie_points]
@@ -269,6 +270,11 @@ def recommendation(results) -> list:
             s += (f" The difference is not significant (paired t-test on squared errors over "
                   f"{len(common)} points, p = {p:.2f}): the check points cannot tell these strategies apart.")
         out.append(s)
+        rms_min = min(r["rms_px"] for r in results)
+        if a["rms_px"] > 2 * rms_min:
+            out.append(f"But '{a['name']}' reprojects the tie points to {a['rms_px']:.2f} px RMS against "
+                       f"{rms_min:.2f} px for the best-fitting strategy: its camera model does not fit "
+                       f"these images, and its check-point figure rests on {a['num_checks']} points only.")
         worst = ranked[-1]
         rw = np.sqrt(sum(worst["check_rmse_m"][x] ** 2 for x in "xyz"))
         if worst is not b and rw > 2 * ra:

@@ -250,9 +250,8 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
                  progress=None):
     """Adjust the block once with the file's roles, and leave-one-out when asked.
     Returns dict(run, loo_rows, loo_rmse, times)."""
-    from .. import ba
     from ..camera import get_model
-    from .adjust import leave_one_out, run_block
+    from .adjust import block_options, leave_one_out, run_block
 
     progress = progress or (lambda msg: None)
     prep = block.prep
@@ -263,7 +262,7 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
         prior = None
     else:
         prior = (prep.problem.intrinsic_prior_mean, prep.problem.intrinsic_prior_cov)
-    options = options or ba.SolveOptions(loss="cauchy", loss_scale_px=2.0, max_steps=100)
+    options = options or block_options()
     times = {}
     n_gcp = sum(1 for r in prep.default_roles.values() if r == "gcp")
     progress(f"adjusting: {prep.problem.num_images} images, {prep.num_tie_points} tie points, "
@@ -284,7 +283,8 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
             t0 = time.perf_counter()
             loo_rows, loo_rmse, _ = leave_one_out(
                 prep, progress=progress, refine_intrinsics=refine_intrinsics,
-                options=dataclasses.replace(options, covariance=False), intrinsic_prior=prior)
+                options=dataclasses.replace(options, covariance=False), intrinsic_prior=prior,
+                start=run.result.problem)
             times["leave_one_out"] = time.perf_counter() - t0
     return dict(run=run, loo_rows=loo_rows, loo_rmse=loo_rmse, times=times)
 
@@ -350,12 +350,11 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
 def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=False, gcp_sigma=None,
                         positions=None, position_sigma=(5.0, 10.0), marker_sigma_px=None,
                         calibration=None, calibration_mode=None, refine_intrinsics=None,
-                        loss="cauchy", loss_scale_px=2.0, max_steps=100, overwrite=False,
+                        loss="cauchy", loss_scale_px=2.0, max_steps=None, overwrite=False,
                         title="jaxcal adjust: block report", extra=None, exif=None,
                         images_total=None, progress=None) -> dict:
     """`jaxcal adjust MODEL_DIR --gcp FILE ...`: load, adjust (and leave-one-out), write the
     outputs into `out_dir` built aside and swapped in whole. Returns the report dict."""
-    from .. import ba
     from .._fileio import OutputFolder
 
     folder = OutputFolder(out_dir, overwrite)
@@ -366,7 +365,10 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
                        images_total=images_total, progress=progress)
     if calibration_mode == "fixed":
         refine_intrinsics = ()
-    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps)
+    from .adjust import block_options
+
+    options = block_options(loss=loss, loss_scale_px=loss_scale_px,
+                            **({} if max_steps is None else {"max_steps": max_steps}))
     outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,
                            options=options, progress=progress)
     with folder as tmp:

@@ -13,7 +13,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import CLIError, prepare_out_dir
+from ._common import OVERWRITE_HELP, CLIError, output_folder
 
 LOSS_CHOICES = ("trivial", "huber", "cauchy", "soft_l1")
 
@@ -25,15 +25,16 @@ def register(sub) -> None:
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument("problem", metavar="PROBLEM", help="BAL file (.txt or .txt.bz2) or COLMAP sparse model folder")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be new or empty)")
-    p.add_argument("--max-iterations", type=_positive_int, default=100, metavar="N",
-                   help="maximum LM iterations (default 100)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
+    p.add_argument("--max-iterations", type=_positive_int, default=None, metavar="N",
+                   help="maximum LM iterations (default 100; 500 with --gcp/--positions, whose runs "
+                        "stop at a relative cost decrease of 1e-10)")
     p.add_argument("--loss", choices=LOSS_CHOICES, default="trivial", help="robust loss (default trivial)")
     p.add_argument("--loss-scale", type=_positive_float, default=1.0, metavar="PX",
                    help="robust loss scale in pixels (default 1)")
     p.add_argument("--linear-solver", choices=("auto", "cholesky", "pcg"), default="auto",
                    help="reduced camera system: dense Cholesky, Schur-Jacobi PCG, or auto (default)")
-    p.add_argument("--overwrite", action="store_true", help="replace the contents of an existing --out")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--calibration", metavar="calib.json",
                    help="jaxcal calibration.json (from `jaxcal calibrate`) for the problem's cameras")
     p.add_argument("--calibration-mode", choices=("fixed", "prior"), default=None,
@@ -95,20 +96,17 @@ def run(args) -> int:
     from ..adjust import adjust_file
 
     path = Path(args.problem)
-    out = Path(args.out)
-    # refuse early, before a long read/solve
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
-        prepare_out_dir(out, args.overwrite)
     if (args.calibration is None) != (args.calibration_mode is None):
         raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
+    out = output_folder(args.out, args.overwrite).out  # refuse early, before a long read/solve
     try:
-        done = adjust_file(path, out, max_steps=args.max_iterations, loss=args.loss,
+        done = adjust_file(path, out, overwrite=args.overwrite, max_steps=args.max_iterations or 100, loss=args.loss,
                            loss_scale_px=args.loss_scale, linear_solver=args.linear_solver,
                            calibration=args.calibration, calibration_mode=args.calibration_mode,
                            points_behind=args.points_behind, covariance=not args.no_covariance,
                            verbose=not args.quiet,
                            log=lambda msg: print(f"jaxcal adjust: {msg}", flush=True),
-                           note=lambda msg: print(f"jaxcal adjust: note: {msg}", file=sys.stderr))
+                           note=lambda msg: print(f"jaxcal adjust: note: {msg}", flush=True))
     except ValueError as e:  # FormatError included: one line naming the file
         raise CLIError(str(e)) from None
     report = done.report
@@ -140,7 +138,7 @@ def _run_block(args) -> int:
             calibration_mode=args.calibration_mode,
             loss=args.loss if args.loss != "trivial" else "cauchy",
             loss_scale_px=args.loss_scale if args.loss != "trivial" else 2.0,
-            max_steps=args.max_iterations, overwrite=args.overwrite,
+            max_steps=args.max_iterations, overwrite=args.overwrite,  # None: the block default
             progress=lambda msg: print(f"jaxcal adjust: {msg}", file=sys.stderr, flush=True))
     except ValueError as e:  # FormatError included: one line naming file:line
         raise CLIError(str(e)) from None
