@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from ._fileio import atomic_write_json, atomic_write_text
+from ._fileio import OutputFolder, atomic_write_json, atomic_write_text
 from ._json import to_json
 from .io import FormatError
 from .io.calibration import apply_calibration, load_calibration
@@ -137,13 +137,16 @@ class AdjustOutcome:
 def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", loss_scale_px: float = 1.0,
                 linear_solver: str = "auto", calibration=None, calibration_mode: str | None = None,
                 points_behind: str = "drop", covariance: bool = True, verbose: bool = True,
-                log: Callable[[str], None] | None = None,
+                overwrite: bool = False, log: Callable[[str], None] | None = None,
                 note: Callable[[str], None] | None = None) -> AdjustOutcome:
     """Read, adjust and write one problem (see the module docstring).
 
     Args:
         path: BAL file (.txt, .txt.bz2) or COLMAP sparse model folder.
-        out_dir: output folder, created after a successful solve (nothing is written before).
+        out_dir: output folder; checked first (a file, a non-empty folder without `overwrite`
+            or an unwritable place is refused before any work), built aside after the solve and
+            swapped in whole (`jaxcal._fileio.OutputFolder`): an old folder is replaced, never
+            merged, and a failed or interrupted run leaves it as it was.
         max_steps, loss, loss_scale_px, linear_solver, covariance, verbose: `ba.SolveOptions`.
         calibration, calibration_mode: a calibration.json path and "fixed" | "prior" (both or
             neither), applied to every intrinsic group.
@@ -161,6 +164,8 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
     log = log or (lambda msg: None)
     note = note or (lambda msg: None)
     path, out = Path(path), Path(out_dir)
+    folder = OutputFolder(out, overwrite)
+    folder.check()  # before a long read and solve
     kind = input_kind(path)
     calib = load_calibration(calibration) if calibration is not None else None
     t0 = time.perf_counter()
@@ -183,15 +188,18 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
     refine = ba.Refine(intrinsics=refine_intrinsics)
     options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps,
                               linear_solver=linear_solver, covariance=covariance, verbose=verbose)
+    if verbose:
+        log("compiling the solver (cached after the first run) ...")
     try:
         result = ba.solve(problem, refine=refine, gauge=gauge, options=options, throw=False)
     except ValueError as e:  # datum / rank / option problems named by the solver
         raise ValueError(f"cannot adjust {path}: {e}") from None
 
-    out.mkdir(parents=True, exist_ok=True)
     report = build_report(result, problem, path=path, kind=kind, refine_intrinsics=refine_intrinsics,
                           gauge=gauge, options=options, notes=notes, calib=calib, mode=calibration_mode)
-    adjusted = write_problem(result.problem, out, kind)
-    atomic_write_json(out / "report.json", report)
-    atomic_write_text(out / "summary.txt", format_summary(report, result.summary.full()))
-    return AdjustOutcome(result, report, out / "report.json", adjusted, out / "summary.txt")
+    with folder as tmp:
+        adjusted = write_problem(result.problem, tmp, kind)
+        atomic_write_json(tmp / "report.json", report)
+        atomic_write_text(tmp / "summary.txt", format_summary(report, result.summary.full()))
+    return AdjustOutcome(result, report, out / "report.json", out / adjusted.relative_to(tmp),
+                         out / "summary.txt")

@@ -39,7 +39,7 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     from .io.exif import read_exif_prior
 
     progress = progress or (lambda msg: None)
-    pycolmap.logging.minloglevel = 0 if verbose else 2  # COLMAP's log only with --verbose
+    pycolmap.logging.minloglevel = 0 if verbose else 3  # COLMAP's log only with --verbose (its errors become ours)
     images_dir, out = Path(images_dir), Path(out_dir)
     if gcp is not None:
         from .io.gcp import read_control_file

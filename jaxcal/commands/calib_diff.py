@@ -9,9 +9,7 @@ Argument parsing and printing only: the computation is `jaxcal.calib.diff.write_
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from ._common import CLIError, prepare_out_dir
+from ._common import OVERWRITE_HELP, CLIError, output_folder
 
 
 def register(sub) -> None:
@@ -22,20 +20,19 @@ def register(sub) -> None:
     )
     p.add_argument("a", metavar="A.json", help="first calibration.json (the reference)")
     p.add_argument("b", metavar="B.json", help="second calibration.json; differences are B - A")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be new or empty)")
-    p.add_argument("--overwrite", action="store_true", help="replace the contents of an existing --out")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..calib.diff import write_diff
 
-    out = Path(args.out)
-    # refuse early, and create nothing when an input is bad
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
-        prepare_out_dir(out, args.overwrite)
+    folder = output_folder(args.out, args.overwrite)  # refuse early; nothing is left when an input is bad
+    out = folder.out
     try:
-        diff = write_diff(out, args.a, args.b)
+        with folder as tmp:
+            diff = write_diff(tmp, args.a, args.b)
     except ValueError as e:  # one line naming the file(s) and how to fix
         raise CLIError(str(e)) from None
     r = diff.report

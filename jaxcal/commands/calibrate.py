@@ -10,11 +10,21 @@ from pathlib import Path
 
 
 def register(sub) -> None:
+
+    from ._common import OVERWRITE_HELP, defaults_formatter
+
     p = sub.add_parser("calibrate", help="calibrate a camera from images of a chessboard, ChArUco "
-                                         "board or circle grid")
-    p.add_argument("images", nargs="+", metavar="IMAGES", help="image files (globs are expanded)")
+                                         "board or circle grid",
+                       description="Planar-target calibration: detection, Zhang + PnP, refinement by "
+                                   "the jaxcal adjuster, validation. Writes calibration.json, "
+                                   "OpenCV/ROS YAML, COLMAP and Metashape files, images, plots and "
+                                   "report.md into --out. Unreadable files and images without the "
+                                   "target are skipped and listed.",
+                       formatter_class=defaults_formatter())
+    p.add_argument("images", nargs="+", metavar="IMAGES",
+                   help="image files, folders of images, or globs (quoted globs are expanded)")
     p.add_argument("--pattern", choices=("chessboard", "charuco", "circles", "acircles"),
-                   default="chessboard")
+                   default="chessboard", help="calibration target type")
     p.add_argument("--inner-corners", default=None, metavar="COLSxROWS",
                    help="chessboard inner corners (OpenCV patternSize, e.g. 9x6) or circle-grid size")
     p.add_argument("--squares", default=None, metavar="COLSxROWS",
@@ -34,34 +44,65 @@ def register(sub) -> None:
                         "findChessboardCornersSB")
     p.add_argument("--reject-outliers", action="store_true",
                    help="drop views with RMS > 2x the median and recalibrate")
-    p.add_argument("--holdout", type=int, default=0, metavar="K", help="K-fold hold-out validation")
+    p.add_argument("--holdout", type=int, default=0, metavar="K", help="K-fold hold-out validation (0: none)", )
     p.add_argument("--engine", choices=("auto", "ba", "dense"), default="auto",
                    help="refinement: jaxcal.ba.solve (ba), the calib module's dense LM, or auto")
     p.add_argument("--scale-to", default=None, metavar="WxH",
                    help="also write calibration_WxH.json for another resolution of the same sensor")
     p.add_argument("--no-images", action="store_true", help="skip Corners/, Poses/, Undistorted/")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=run)
 
 
+IMAGE_EXT = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp")
+
+
 def _expand(images) -> list[Path]:
+    """Files as given, folders as their image files, globs expanded; CLIError for a glob or
+    folder that yields nothing (and for a missing file)."""
+    from ._common import CLIError
+
     out = []
     for s in images:
-        hits = sorted(glob.glob(s)) if any(c in s for c in "*?[") else [s]
-        out += [Path(h) for h in hits]
+        if any(c in s for c in "*?["):
+            hits = sorted(glob.glob(s))
+            if not hits:
+                raise CLIError(f"IMAGES {s!r} matches no file; check the pattern (quote it so the shell "
+                               f"does not expand it first).")
+            out += [Path(h) for h in hits if not Path(h).is_dir()]
+        elif Path(s).is_dir():
+            hits = sorted(p for p in Path(s).iterdir() if p.suffix.lower() in IMAGE_EXT)
+            if not hits:
+                raise CLIError(f"IMAGES folder {s} holds no image ({', '.join(IMAGE_EXT)}).")
+            out += hits
+        else:
+            out.append(Path(s))
     return out
+
+
+def _positive(value, flag: str, unit: str):
+    import math
+
+    from ._common import CLIError
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise CLIError(f"{flag} must be a positive length in {unit}, got {value:g}.")
 
 
 def run(args) -> int:
     from ..calib import Board, calibrate_checkerboard, parse_size
     from ..calib.outputs import write_outputs
-    from ._common import CLIError, prepare_out_dir
+    from ._common import CLIError, output_folder
 
     paths = _expand(args.images)
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
         raise CLIError(f"image(s) not found: {', '.join(missing[:5])}")
+    _positive(args.square, "--square", "metres")
+    _positive(args.marker, "--marker", "metres")
+    if args.holdout < 0 or args.holdout == 1:
+        raise CLIError(f"--holdout K must be 0 (none) or >= 2 folds, got {args.holdout}.")
     try:
         if args.pattern == "charuco":
             if args.squares:
@@ -79,8 +120,11 @@ def run(args) -> int:
                       args.dictionary if args.pattern == "charuco" else None)
         sensor = None
         if args.sensor_size:
-            sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
-            if len(sensor) != 2 or min(sensor) <= 0:
+            try:
+                sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
+            except ValueError:
+                sensor = ()
+            if len(sensor) != 2 or not min(sensor) > 0:
                 raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
         scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
         model = args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV")
@@ -89,21 +133,36 @@ def run(args) -> int:
         m = get_model(model)
         fix = tuple(s.strip() for s in args.fix.split(",") if s.strip())
         for name in fix:
-            m.index(name)
+            try:
+                m.index(name)
+            except ValueError as e:
+                raise ValueError(f"--fix: {e}") from None
     except ValueError as e:
         raise CLIError(str(e)) from None
-    out = prepare_out_dir(args.out, args.overwrite)
+    folder = output_folder(args.out, args.overwrite)
+    out = folder.out
+    unreadable = []
+
+    def log(msg: str) -> None:
+        if "cannot read the image" in msg:  # stdout: stderr carries only a failure's one line
+            unreadable.append(msg.split(":")[0])
+            msg = f"warning: {msg}"
+        print(msg, flush=True)
+
     print(f"calibrating {len(paths)} images: {board.describe()}, model {m.name}"
           + (f", fixed {','.join(fix)}" if fix else ""))
     try:
         result, dets = calibrate_checkerboard(paths, board, model=m.name, fix=fix, engine=args.engine,
                                               detector=args.detector,
                                               reject_outliers=args.reject_outliers,
-                                              holdout=args.holdout, log=print)
+                                              holdout=args.holdout, log=log)
+        with folder as tmp:
+            write_outputs(result, tmp, dets, paths, sensor_size_mm=sensor, images=not args.no_images,
+                          scale_to=scale_to)
     except ValueError as e:
         raise CLIError(str(e)) from None
-    write_outputs(result, out, dets, paths, sensor_size_mm=sensor, images=not args.no_images,
-                  scale_to=scale_to)
+    if unreadable:
+        print(f"skipped {len(unreadable)} unreadable file(s): {', '.join(unreadable)}")
     print(f"{m.name}: " + ", ".join(f"{n} {v:.6g} +- {s:.2g}" for n, v, s in
                                      zip(m.param_names, result.params, result.sigma)))
     print(f"RMS {result.rms_px:.4f} px over {len(result.used_views())} views "

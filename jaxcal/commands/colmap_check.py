@@ -6,21 +6,21 @@ written) is `jaxcal.validate.colmap.crosscheck`, the optional re-adjustment `ext
 
 from __future__ import annotations
 
-import sys
 
-from ._common import CLIError, prepare_out_dir
+from ._common import OVERWRITE_HELP, CLIError, output_folder
+from .adjust import _positive_float, _positive_int
 
 
 def register(sub) -> None:
     p = sub.add_parser("colmap-check", help="cross-check jaxcal's bundle adjustment against COLMAP's (Ceres)",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("model_dir", metavar="MODEL_DIR", help="COLMAP sparse model folder (.bin or .txt)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be new or empty)")
-    p.add_argument("--overwrite", action="store_true", help="replace the contents of an existing --out")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--loss", choices=("trivial", "huber", "cauchy", "soft_l1"), default="trivial",
                    help="robust loss for both adjusters (default trivial, COLMAP's default)")
-    p.add_argument("--loss-scale", type=float, default=1.0, metavar="PX", help="loss scale (px, default 1)")
-    p.add_argument("--max-iterations", type=int, default=100, metavar="N", help="iterations cap (default 100)")
+    p.add_argument("--loss-scale", type=_positive_float, default=1.0, metavar="PX", help="loss scale (px, default 1)")
+    p.add_argument("--max-iterations", type=_positive_int, default=100, metavar="N", help="iterations cap (default 100)")
     p.add_argument("--model", default=None, metavar="NAME",
                    help="read every camera as this model ('auto': the most general present); needed "
                         "when the cameras use several models")
@@ -34,18 +34,22 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..validate.colmap import crosscheck, extras
+    from ..validate.colmap import check_options, crosscheck, extras
 
-    out = prepare_out_dir(args.out, args.overwrite)
+    folder = output_folder(args.out, args.overwrite)
+    out = folder.out
+    check = [s.strip() for s in args.check.split(",") if s.strip()]
     try:
-        report = crosscheck(args.model_dir, out, loss=args.loss, loss_scale=args.loss_scale,
-                            max_steps=args.max_iterations, model=args.model,
-                            covariance=not args.no_covariance, progress=_progress)
-        if args.gcp or args.model_change:
-            extras(args.model_dir, out / "extras", gcp=args.gcp, model=args.model,
-                   check=[s for s in args.check.split(",") if s], model_change=args.model_change,
-                   loss=args.loss, loss_scale=args.loss_scale, max_steps=args.max_iterations,
-                   progress=_progress)
+        check_options(args.model_dir, loss_scale=args.loss_scale, max_steps=args.max_iterations,
+                      model=args.model, gcp=args.gcp, check=check, model_change=args.model_change)
+        with folder as tmp:
+            report = crosscheck(args.model_dir, tmp, loss=args.loss, loss_scale=args.loss_scale,
+                                max_steps=args.max_iterations, model=args.model,
+                                covariance=not args.no_covariance, progress=_progress)
+            if args.gcp or args.model_change:
+                extras(args.model_dir, tmp / "extras", gcp=args.gcp, model=args.model, check=check,
+                       model_change=args.model_change, loss=args.loss, loss_scale=args.loss_scale,
+                       max_steps=args.max_iterations, progress=_progress)
     except ValueError as e:  # FormatError included: one line naming file and entity
         raise CLIError(str(e)) from None
     print(f"colmap-check: {'ALL PASS' if report['all_pass'] else 'SOME FAIL'}; "
@@ -54,4 +58,4 @@ def run(args) -> int:
 
 
 def _progress(msg: str) -> None:
-    print(f"[colmap-check] {msg}", file=sys.stderr, flush=True)
+    print(f"[colmap-check] {msg}", flush=True)  # stdout: stderr is for a failure's one line

@@ -4,16 +4,24 @@ RTK positions, f drift, dk1 dome law) -> DIR/report.md, report.json, PNG plots."
 
 from __future__ import annotations
 
-import sys
 import time
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="dome-effect demo: self-calibration vs pre-calibration, obliques, RTK")
-    p.add_argument("--out", default="jaxcal_demo", help="output directory (default: jaxcal_demo)")
+
+    from ._common import OVERWRITE_HELP, defaults_formatter
+
+    p = sub.add_parser("demo", help="dome-effect demo: self-calibration vs pre-calibration, obliques, RTK",
+                       description="The dome-effect comparison on the embedded default UAV block: nadir "
+                                   "self-calibration, pre-calibration fixed / as prior, obliques, cross "
+                                   "strips, RTK positions, focal drift and the dk1 dome law. Writes "
+                                   "report.md, report.json and PNG plots into --out.",
+                       formatter_class=defaults_formatter())
+    p.add_argument("--out", default="jaxcal_demo", metavar="DIR", help="output folder")
     p.add_argument("--quick", action="store_true", help="smaller block, one trial per scenario (< 60 s)")
-    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
-    p.add_argument("--trials", type=int, default=None, help="Monte Carlo trials per scenario (override)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
+    p.add_argument("--trials", type=int, default=None,
+                   help="Monte Carlo trials per scenario (default: each scenario's own)")
     p.set_defaults(func=run)
 
 
@@ -21,7 +29,7 @@ def progress_printer():
     t0 = time.perf_counter()
 
     def say(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True)  # stdout: stderr is for errors
 
     return say
 
@@ -30,11 +38,12 @@ def run(args) -> int:
     from .._compile import fast_compile
     from ..sim.dome import demo_suite, run_suite
     from ..sim.report import write_report
-    from ._common import CLIError, prepare_out_dir
+    from ._common import CLIError, output_folder
 
     if args.trials is not None and args.trials < 1:
         raise CLIError(f"--trials must be >= 1, got {args.trials}.")
-    out = prepare_out_dir(args.out, overwrite=args.overwrite)
+    folder = output_folder(args.out, args.overwrite)
+    out = folder.out
     if args.quick:  # few solves per compile: unoptimised compiles win; with trials they lose
         fast_compile()
     say = progress_printer()
@@ -43,7 +52,8 @@ def run(args) -> int:
         f"{' (quick)' if args.quick else ''}")
     res = run_suite(suite, progress=say, trials=args.trials)
     say("writing report and plots")
-    write_report(out, res)
+    with folder as tmp:
+        write_report(tmp, res)
     print_summary(res["report"], out)
     return 0
 

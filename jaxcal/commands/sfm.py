@@ -1,22 +1,22 @@
 """`jaxcal sfm IMAGES_DIR --out DIR`: COLMAP structure from motion, then jaxcal's adjuster.
 
-Argument parsing and printing only (progress on stderr): the pipeline, its stages and the files
+Argument parsing and printing only (progress on stdout): the pipeline, its stages and the files
 it writes are `jaxcal.sfm.sfm`.
 """
 
 from __future__ import annotations
 
-import sys
 
-from ._common import CLIError, prepare_out_dir
+from .._fileio import atomic_write_json
+from ._common import OVERWRITE_HELP, CLIError, output_folder
 
 
 def register(sub) -> None:
     p = sub.add_parser("sfm", help="COLMAP SfM on a folder of images, then jaxcal self-calibrating BA",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("images_dir", metavar="IMAGES_DIR", help="folder of images (JPEG with EXIF preferred)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (must be new or empty)")
-    p.add_argument("--overwrite", action="store_true", help="replace the contents of an existing --out")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--max-size", type=int, default=1600, metavar="PX",
                    help="longest image side used for SIFT (default 1600; -1 = full size)")
     p.add_argument("--max-features", type=int, default=4096, metavar="N", help="SIFT features per image (default 4096)")
@@ -44,26 +44,28 @@ def register(sub) -> None:
 
 
 def _progress(msg: str) -> None:
-    print(f"[sfm] {msg}", file=sys.stderr, flush=True)
+    print(f"[sfm] {msg}", flush=True)  # stdout: stderr is for a failure's one line
 
 
 def run(args) -> int:
-    from ..sfm import sfm
-
     if (args.calibration is None) != (args.calibration_mode is None):
         raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
     if (args.check or args.check_loo or args.gcp_sigma) and not args.gcp:
         raise CLIError("--check, --check-loo and --gcp-sigma need --gcp FILE.")
-    out = prepare_out_dir(args.out, args.overwrite)
+    _check_numbers(args)
+    if args.calibration is not None:
+        from ..io.calibration import load_calibration
+
+        try:
+            load_calibration(args.calibration)  # a bad file fails now, not after the mapping
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+    folder = output_folder(args.out, args.overwrite)
+    out = folder.out
     try:
-        report = sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
-                     camera_model=args.camera_model, matcher=args.matcher,
-                     exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
-                     gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
-                     gcp=args.gcp, check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
-                     check_loo=args.check_loo, gcp_sigma=args.gcp_sigma, calibration=args.calibration,
-                     calibration_mode=args.calibration_mode, verbose=args.verbose,
-                     progress=_progress)
+        with folder as tmp:  # COLMAP's database and models too: a failed run leaves nothing
+            report = _relocated(_sfm(args, tmp), str(tmp), str(out.absolute()))
+            atomic_write_json(tmp / "sfm.json", report)  # paths as they will be after the swap
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(f"sfm: {report['images_registered']}/{report['images_total']} images, {report['points']} points, "
@@ -71,3 +73,44 @@ def run(args) -> int:
           + (f" -> {report['rms_px_jaxcal']:.3f} px (jaxcal)" if "rms_px_jaxcal" in report else "")
           + f", {report['time_s']['total']:.1f} s -> {out}")
     return 0
+
+
+def _check_numbers(args) -> None:
+    if args.max_size == 0 or args.max_size < -1:
+        raise CLIError(f"--max-size must be a positive number of pixels or -1 (full size), got {args.max_size}.")
+    for flag, v in (("--max-features", args.max_features), ("--exhaustive-max", args.exhaustive_max)):
+        if v < 1:
+            raise CLIError(f"{flag} must be a positive integer, got {v}.")
+    if args.threads == 0 or args.threads < -1:
+        raise CLIError(f"--threads must be positive or -1 (all cores), got {args.threads}.")
+    for flag, pair in (("--gps-sigma", args.gps_sigma), ("--gcp-sigma", args.gcp_sigma)):
+        if pair is not None and not all(v > 0 and v != float("inf") for v in pair):
+            raise CLIError(f"{flag} XY Z must be positive numbers of metres, got {' '.join(map(str, pair))}.")
+    import pycolmap
+
+    known = [n for n in pycolmap.CameraModelId.__members__ if n != "INVALID"]
+    if args.camera_model not in known:
+        raise CLIError(f"--camera-model {args.camera_model!r} is not a COLMAP camera model; use one of "
+                       f"{', '.join(known)}.")
+
+
+def _relocated(obj, old: str, new: str):
+    """The sfm.json dict with paths inside the temporary build folder pointing at --out."""
+    if isinstance(obj, dict):
+        return {k: _relocated(v, old, new) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_relocated(v, old, new) for v in obj]
+    return obj.replace(old, new) if isinstance(obj, str) else obj
+
+
+def _sfm(args, out):
+    from ..sfm import sfm
+
+    return sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
+               camera_model=args.camera_model, matcher=args.matcher,
+               exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
+               gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
+               gcp=args.gcp, check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
+               check_loo=args.check_loo, gcp_sigma=args.gcp_sigma, calibration=args.calibration,
+               calibration_mode=args.calibration_mode, verbose=args.verbose,
+               progress=_progress)
