@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import equinox as eqx
 import jax
+import numpy as np
 import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
@@ -158,8 +159,10 @@ def _cauchy_converged(rtol, atol, norm, y, y_diff, f, f_diff):
 
 
 def _print_step(step, accepted, cost, step_norm, lam):
+    # the last iteration has no next step (its norm comes out NaN): say so, not "nan"
+    norm = f"{float(step_norm):.3e}" if np.isfinite(step_norm) else f"{'none':>9s}"
     print(f"  iter {int(step):4d}  cost {float(cost):.6e}  {'accepted' if accepted else 'rejected'}"
-          f"  |next step| {float(step_norm):.3e}  lambda {float(lam):.3e}", flush=True)
+          f"  |next step| {norm}  lambda {float(lam):.3e}", flush=True)
 
 
 class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):

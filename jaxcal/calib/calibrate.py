@@ -274,6 +274,8 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
     skipped: dict[str, str] = {}
     for v in views:
         if not getattr(v, "found", True):
+            if getattr(v, "message", "").startswith("cannot read"):
+                skipped[v.image] = v.message
             continue
         obj = getattr(v, "object_points", None)
         if obj is None:

@@ -50,12 +50,13 @@ class Board:
         if self.cols < 2 or self.rows < 2:
             raise ValueError(f"Board(cols={self.cols}, rows={self.rows}) needs at least 2x2 points.")
         if not self.square_m > 0:
-            raise ValueError(f"Board(square_m=...) must be positive, got {self.square_m}.")
+            raise ValueError(f"the square side (--square, Board(square_m=...)) must be positive, in "
+                             f"metres, got {self.square_m}.")
         if self.pattern == "charuco":
             if self.marker_m is None or not 0 < self.marker_m < self.square_m:
                 raise ValueError(
-                    f"Board(pattern='charuco') needs 0 < marker_m < square_m, got marker_m="
-                    f"{self.marker_m} with square_m={self.square_m} (pass --marker in metres).")
+                    f"ChArUco: the marker side (--marker, Board(marker_m=...), m) must be > 0 and smaller than "
+                    f"the square side (--square), got marker {self.marker_m} with square {self.square_m}.")
             _aruco_dictionary(self.dictionary or "DICT_6X6_250")
 
     @property
@@ -186,11 +187,12 @@ def detect_board(gray: np.ndarray, board: Board, *, image: str = "", detector: s
 
 
 def detect_images(paths, board: Board, *, detector: str = "classic", log=None) -> list[Detection]:
-    """Detect `board` in every image file; images where it is not found are reported through
-    `log` ("left07.jpg: pattern not found, skipped") and kept with `found=False`.
+    """Detect `board` in every image file; images where it is not found, and files OpenCV
+    cannot read, are reported through `log` ("left07.jpg: pattern not found, skipped") and kept
+    with `found=False` (OpenCV's calibration samples skip them the same way).
 
-    Raises ValueError for unreadable files or images of different sizes (one camera, one
-    resolution per calibration).
+    Raises ValueError when no file is readable, or for images of different sizes (one camera,
+    one resolution per calibration).
     """
     import cv2
 
@@ -200,7 +202,12 @@ def detect_images(paths, board: Board, *, detector: str = "classic", log=None) -
         p = Path(p)
         gray = cv2.imread(os.fspath(p), cv2.IMREAD_GRAYSCALE)
         if gray is None:
-            raise ValueError(f"{p}: cannot read image (missing file or unsupported format).")
+            det = Detection(p.name, False, np.zeros((0, 2)), np.zeros(0, int),
+                            message="cannot read the image (not an image or unsupported format), skipped")
+            if log is not None:
+                log(f"{p.name}: {det.message}")
+            out.append(det)
+            continue
         if size is None:
             size = gray.shape
         elif gray.shape != size:
@@ -211,4 +218,8 @@ def detect_images(paths, board: Board, *, detector: str = "classic", log=None) -
         if log is not None and det.message:
             log(f"{p.name}: {det.message}")
         out.append(det)
+    if size is None:
+        first = f" (e.g. {out[0].image})" if out else ""
+        raise ValueError(f"none of the {len(out)} files is a readable image{first}; give JPEG, PNG or "
+                         f"TIFF images of the target.")
     return out

@@ -6,7 +6,9 @@ import json
 
 
 def register(sub) -> None:
-    p = sub.add_parser("models", help="list camera models and their parameter names")
+    p = sub.add_parser("models", help="list camera models and their parameter names",
+                       description="Every registered camera model with its parameters in order (the "
+                                   "order --params, calibration.json and COLMAP use).")
     p.add_argument("--json", action="store_true", help='print [{"name": ..., "params": [...]}, ...]')
     p.set_defaults(func=run)
 

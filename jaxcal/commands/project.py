@@ -14,6 +14,7 @@ are in the model's order (`jaxcal models`), pixel origin as estimated, no shift 
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -21,15 +22,21 @@ import numpy as np
 
 
 def register(sub) -> None:
+    desc = {"project": "Project camera-frame points (x, y, z rows of a CSV, or a .npy of shape (N, 3)) "
+                       "to pixels with a camera model; writes u, v, valid (valid 0: behind the camera).",
+            "unproject": "Unproject pixels (u, v rows of a CSV, or a .npy of shape (N, 2)) to rays with a "
+                         "camera model; writes x, y, z, valid: the point on z = 1 for perspective models, "
+                         "the unit ray for fisheye-like ones (or with --unit)."}
     for name, what, cols in (("project", "camera-frame points -> pixels", "x,y,z"),
                              ("unproject", "pixels -> normalized rays", "u,v")):
-        p = sub.add_parser(name, help=f"{what} with a camera model")
+        p = sub.add_parser(name, help=f"{what} with a camera model",
+                           description=desc[name] + " Output: --out .csv or .npy, else CSV on stdout.")
         p.add_argument("input", help=f"CSV ({cols} per row) or .npy file")
         p.add_argument("--model", required=True, help="camera model name (see `jaxcal models`)")
         p.add_argument("--params", required=True,
                        help="parameters in the model's order, comma-separated (see `jaxcal models`)")
         p.add_argument("--out", default=None, help="output .csv or .npy (default: CSV to stdout)")
-        p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
         if name == "unproject":
             p.add_argument("--unit", action="store_true",
                            help="write unit rays for every model (default: z = 1 for perspective)")
@@ -70,22 +77,38 @@ def _read(path: str, ncol: int) -> np.ndarray:
 
 def _write(args, data: np.ndarray, header: str) -> None:
     from ..io.points import table_csv, write_points
-    from ._common import CLIError
 
     if args.out is None:
         sys.stdout.write(table_csv(data, header))
         return
-    out = Path(args.out)
-    if out.exists() and not args.overwrite:
-        raise CLIError(f"--out {out} exists; pass --overwrite to replace it.")
+    out = _check_out(args)
     write_points(out, data, header)
     print(f"wrote {len(data)} rows to {out}", file=sys.stderr)
+
+
+def _check_out(args) -> Path:
+    """--out as a file that may be written: refused before any work otherwise."""
+    from ._common import CLIError
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise CLIError(f"--out {out} is a folder; give a .csv or .npy file name.")
+    if out.exists() and not args.overwrite:
+        raise CLIError(f"--out {out} exists; pass --overwrite to replace it.")
+    parent = out.absolute().parent
+    if not parent.is_dir():
+        raise CLIError(f"--out {out}: folder {parent} does not exist.")
+    if not os.access(parent, os.W_OK):
+        raise CLIError(f"--out {out}: cannot write in {parent}.")
+    return out
 
 
 def run_project(args) -> int:
     from ..io.points import project_table
 
     model, params = _model_and_params(args)
+    if args.out is not None:
+        _check_out(args)
     _write(args, project_table(model, params, _read(args.input, 3)), "u,v,valid")
     return 0
 
@@ -94,5 +117,7 @@ def run_unproject(args) -> int:
     from ..io.points import unproject_table
 
     model, params = _model_and_params(args)
+    if args.out is not None:
+        _check_out(args)
     _write(args, unproject_table(model, params, _read(args.input, 2), unit=args.unit), "x,y,z,valid")
     return 0

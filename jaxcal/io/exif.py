@@ -52,12 +52,17 @@ def _dms(v, ref) -> float | None:
 
 
 def read_exif_prior(path: str | os.PathLike) -> ExifPrior:
-    """Read the EXIF prior of one JPEG (Pillow). Missing tags give None, never an error."""
+    """Read the EXIF prior of one JPEG (Pillow). Missing tags give None, never an error; a file
+    that is not a readable image is a ValueError naming it."""
     from PIL import ExifTags, Image
 
-    with Image.open(path) as im:
-        width, height = im.size
-        ex = im.getexif()
+    try:
+        with Image.open(path) as im:
+            width, height = im.size
+            ex = im.getexif()
+    except OSError as e:  # PIL.UnidentifiedImageError included
+        raise ValueError(f"{path}: not a readable image ({type(e).__name__}); remove it from the "
+                         f"folder or replace it.") from None
     tags = {ExifTags.TAGS.get(k, k): v for k, v in ex.items()}
     sub = {ExifTags.TAGS.get(k, k): v for k, v in ex.get_ifd(0x8769).items()}
     gps = {ExifTags.GPSTAGS.get(k, k): v for k, v in ex.get_ifd(0x8825).items()}

@@ -23,10 +23,20 @@ def read_points(path: str, ncol: int) -> np.ndarray:
     if not p.is_file():
         raise ValueError(f"{path}: no such file.")
     if p.suffix.lower() == ".npy":
+        with open(p, "rb") as f:
+            magic = f.read(6)
+        if magic != b"\x93NUMPY":
+            raise ValueError(f"{path}: not a .npy file (no NumPy header); write it with numpy.save, "
+                             f"or give a CSV file.")
         try:
             a = np.load(p, allow_pickle=False)
         except ValueError as e:
-            raise ValueError(f"{path}: not a readable .npy array ({e}).") from None
+            why = "an object array" if "pickle" in str(e) else str(e)
+            raise ValueError(f"{path}: not a readable numeric .npy array ({why}); save a float array.") from None
+        except (EOFError, OSError) as e:
+            raise ValueError(f"{path}: truncated or corrupt .npy file ({e}).") from None
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"{path}: expected a numeric array, got dtype {a.dtype}.")
         if a.ndim != 2 or a.shape[1] != ncol:
             raise ValueError(f"{path}: expected an array of shape (N, {ncol}), got {a.shape}.")
         a = np.asarray(a, dtype=np.float64)

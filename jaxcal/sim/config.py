@@ -66,6 +66,20 @@ def _position_sigma(v, where):
     return float(v)
 
 
+def _check_noise(noise: dict, where: str) -> None:
+    """Sigmas and outlier settings are non-negative numbers (else numpy says only "scale < 0")."""
+    for key in ("sigma_px", "outlier_fraction", "outlier_px", "gcp_sigma_m", "position_sigma_m"):
+        v = noise.get(key)
+        if v is None or isinstance(v, str):
+            continue
+        vals = v if isinstance(v, tuple | list) else (v,)
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) and x >= 0 and x == x for x in vals):
+            raise ValueError(f"{where}.{key} = {v!r}: must be a number >= 0.")
+    f = noise.get("outlier_fraction")
+    if isinstance(f, int | float) and f > 1:
+        raise ValueError(f"{where}.outlier_fraction = {f!r}: must be between 0 and 1.")
+
+
 def scenario_from_table(t: dict, where: str) -> Scenario:
     t = copy.deepcopy(t)
     block = t.pop("block", {})
@@ -74,6 +88,7 @@ def scenario_from_table(t: dict, where: str) -> Scenario:
     camera = block.pop("camera", {})
     if "gcp_sigma_m" in noise:
         noise["gcp_sigma_m"] = tuple(noise["gcp_sigma_m"])
+    _check_noise(noise, f"{where}: noise")
     if "position_sigma_m" in noise:
         noise["position_sigma_m"] = _position_sigma(noise["position_sigma_m"], f"{where}.noise")
     design = _build(BlockDesign, {**block, "terrain": _build(Terrain, terrain, f"{where}.block.terrain"),
