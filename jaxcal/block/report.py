@@ -133,11 +133,17 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     if tie_rms > tie_rms0 * 1.01:
         tot = sum(shares.values())
         pri = tot - shares["tie_reprojection"]
-        explain = (f"The tie-point RMS rose from {tie_rms0:.3f} px (the model as read) to {tie_rms:.3f} px: "
-                   f"the control terms pull the block away from the tie-point-only optimum; they hold "
-                   f"{100 * pri / tot:.1f} % of the final cost "
-                   + ", ".join(f"{k.replace('_', ' ')} {100 * v / tot:.1f} %" for k, v in shares.items()
-                               if k != "tie_reprojection") + ".")
+        head = f"The tie-point RMS rose from {tie_rms0:.3f} px (the model as read) to {tie_rms:.3f} px"
+        if pri > 0.05 * tot:
+            explain = (f"{head}: the control terms pull the block away from the tie-point-only optimum; "
+                       f"they hold {100 * pri / tot:.1f} % of the final cost ("
+                       + ", ".join(f"{k.replace('_', ' ')} {100 * v / tot:.1f} %" for k, v in shares.items()
+                                   if k != "tie_reprojection") + ").")
+        elif s.termination == "converged":
+            explain = (f"{head}, although the control terms hold only {100 * pri / tot:.1f} % of the final "
+                       f"cost: the adjustment minimises the robust (Cauchy) cost, which down-weights "
+                       f"large residuals, not the plain RMS, and it refines intrinsics the model as read "
+                       f"may have held; its cost fell from {s.initial_cost:.6g} to {s.final_cost:.6g}.")
     pos = None
     if p.position_prior_xyz is not None:
         from ..ba.gauge import projection_centres
@@ -147,9 +153,16 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
         d = c - p.position_prior_xyz
         if ok.any():
             dd = d[ok]
+            gcps = any(r["role"] == "gcp" for r in run.control)
             pos = dict(images=int(ok.sum()), mean_m=dd.mean(0).tolist(),
                        rmse_m=np.sqrt(np.mean(dd ** 2, axis=0)).tolist(),
-                       note=(block.positions or {}).get("height_note"))
+                       note=(block.positions or {}).get("height_note") if gcps else
+                       "the positions are the only datum, so their mean residual is zero by construction")
+    if pos is not None and any(r["role"] == "gcp" for r in run.control) and abs(pos["mean_m"][2]) > 1.0:
+        warnings.append(f"the adjusted camera positions sit {abs(pos['mean_m'][2]):.2f} m "
+                        f"{'above' if pos['mean_m'][2] > 0 else 'below'} their GNSS heights on average: a "
+                        f"vertical datum offset between the GNSS and the GCP heights (geoid undulation, "
+                        f"antenna height); correct the GNSS heights or give them a Z sigma that covers it")
     rep = {
         "images_total": int(block.images_total),
         "images_registered": int(p.num_images),

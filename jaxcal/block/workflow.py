@@ -131,7 +131,9 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
     pos_info = None
     if positions is not None:
         problem, pos_info, frame = _attach_positions(problem, positions, frame, position_sigma, notes)
-        crs = crs or (frame.crs.to_string() if frame is not None else None)
+        if crs is None and frame is not None:  # no GCPs: results are in the frame's map CRS
+            w = frame.work_crs
+            crs = w.to_string() if hasattr(w, "to_string") else str(w)
     prep = prepare_block(problem, control, diag, marker_sigma_px=marker_sigma_px, check=check,
                          gcp_sigma=gcp_sigma)
     if calibration is not None and calibration_mode == "prior":
