@@ -211,7 +211,7 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
             dome_amplitude_m=amp, dome_source=dome_src, intrinsics=intr_v, intrinsics_sigma=intr_s,
             corr_f_k1=corr, rms_px=float(res.summary.rms_px), termination=res.summary.termination,
             check_rows=rows, note=note, time_s=time.perf_counter() - t0,
-            _dz=dz))
+            _dz=dz, _calib=_calibration(res, names, g0)))
         progress(f"{st['name']}: check RMSE ({src}) " + ", ".join(
             f"{a} {_m(results[-1]['check_rmse_m'][a])}" for a in "xyz") + f" m; {res.summary.termination}; "
             f"{results[-1]['time_s']:.1f} s")
@@ -231,6 +231,8 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         bp.plot_check_errors([r["name"] for r in results],
                              np.array([[np.nan if r["check_rmse_m"][a] is None else r["check_rmse_m"][a]
                                         for a in "xyz"] for r in results]), tmp / "check_errors.png")
+        for r in results:
+            atomic_write_json(tmp / "calibrations" / f"{_slug(r['name'])}.json", r["_calib"])
         out = {"block": str(block_dir), "model_dir": str(model_dir), "gcp": str(gcp), "crs": block.crs,
                "strategies": [{k_: v for k_, v in r.items() if not k_.startswith("_")} for r in results],
                "recommendation": rec, "skipped": skipped,
@@ -241,6 +243,23 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         atomic_write_text(tmp / "compare.md", md)
         write_html(tmp / "compare.html", md, tmp, "jaxcal compare")
     return out
+
+
+def _calibration(res, names, g0) -> dict:
+    """The strategy's camera as a jaxcal calibration.json (for `jaxcal calib-diff`)."""
+    from ..io.calibration import calibration_dict_from_params
+
+    p = res.problem
+    sigma = np.zeros(len(names))
+    cov = np.zeros((len(names), len(names)))
+    if g0 is not None:
+        idx = [names.index(n) for n in g0["names"]]
+        sigma[idx] = g0["sigma"]
+        cov[np.ix_(idx, idx)] = np.asarray(g0["correlation"]) * np.outer(g0["sigma"], g0["sigma"])
+    w, h = np.asarray(p.camera_sizes)[0]
+    return calibration_dict_from_params(p.model, int(w), int(h), np.asarray(p.intrinsics)[0],
+                                        pixel_origin="colmap", sigma=sigma, covariance=cov,
+                                        rms_px=float(res.summary.rms_px), source="jaxcal compare")
 
 
 def recommendation(results) -> list:
@@ -311,7 +330,9 @@ def compare_markdown(out, figs) -> str:
                  f"{_m(r['dome_amplitude_m'])} | {_m(r['corr_f_k1'], '{:+.2f}')} | {r['rms_px']:.3f} |")
     L += ["", "Dome: centre-to-edge amplitude of a paraboloid fit (> 0 dome, < 0 bowl); source per strategy "
           "in compare.json (check points when >= 5, else tie-point heights minus the first strategy).", "",
-          "![check errors](check_errors.png)", "", "![intrinsics](intrinsics.png)", ""]
+          "![check errors](check_errors.png)", "", "![intrinsics](intrinsics.png)", "",
+          "Each strategy's camera is in calibrations/<strategy>.json: `jaxcal calib-diff A.json B.json` "
+          "tests whether two of them differ.", ""]
     for r in out["strategies"]:
         if r["name"] in figs:
             L += [f"![{r['name']}]({figs[r['name']]})", ""]

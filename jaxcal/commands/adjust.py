@@ -139,7 +139,7 @@ def _run_block(args) -> int:
             loss=args.loss if args.loss != "trivial" else "cauchy",
             loss_scale_px=args.loss_scale if args.loss != "trivial" else 2.0,
             max_steps=args.max_iterations, overwrite=args.overwrite,  # None: the block default
-            progress=lambda msg: print(f"jaxcal adjust: {msg}", file=sys.stderr, flush=True))
+            progress=lambda msg: print(f"jaxcal adjust: {msg}", flush=True))
     except ValueError as e:  # FormatError included: one line naming file:line
         raise CLIError(str(e)) from None
     c = rep["check_rmse_m"]

@@ -31,7 +31,7 @@ def run(args) -> int:
         out = compare_block(args.block, args.out, gcp=args.gcp, calibration=args.calibration,
                             check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
                             overwrite=args.overwrite,
-                            progress=lambda m: print(f"jaxcal compare: {m}", file=sys.stderr, flush=True))
+                            progress=lambda m: print(f"jaxcal compare: {m}", flush=True))
     except ValueError as e:
         raise CLIError(str(e)) from None
     for s in out["recommendation"]:

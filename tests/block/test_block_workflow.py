@@ -5,7 +5,6 @@ against pixels written at half scale, leave-one-out, compile sharing, contract k
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
