@@ -6,7 +6,6 @@ height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.block.
 
 from __future__ import annotations
 
-import sys
 
 from ._common import CLIError
 
