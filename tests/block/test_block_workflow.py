@@ -181,3 +181,20 @@ def test_overwrite_replaces_the_folder_never_merges(block, tmp_path):
     assert cli(["adjust", str(block[0]), "--gcp", str(gcp), "--out", str(out), "--overwrite",
                 "--quiet"]) == 0
     assert not (out / "stale.txt").exists() and (out / "report.json").is_file()
+
+
+@pytest.mark.colmap
+def test_compare_bad_input_is_one_line(block, tmp_path, capsys):
+    out = tmp_path / "c"
+    cases = [
+        ["compare", str(tmp_path / "nope"), "--gcp", str(_odm(block, tmp_path / "g.txt")), "--out", str(out)],
+        ["compare", str(block[0]), "--gcp", str(tmp_path / "missing.txt"), "--out", str(out)],
+        ["compare", str(block[0]), "--gcp", str(_odm(block, tmp_path / "g2.txt")), "--check", "NOPE",
+         "--out", str(out)],
+    ]
+    for argv in cases:
+        assert cli(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("jaxcal compare: error:"), err
+        assert "Traceback" not in err[0]
+        assert not out.exists()
