@@ -228,15 +228,22 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
         fixed_images = free_net[2]
         datum = f"free network of {p.num_images - len(fixed_images)} images (first pose and scale held)"
     elif gauge_kind != "controlled":
-        notes.append("no datum: fewer than 3 GCPs and no camera-position priors; the block is a free "
-                     "network (first pose and scale held) and control residuals are not meaningful")
+        notes.append("no datum: fewer than 3 GCPs and no camera-position priors; the block is adjusted "
+                     "as a free network (first pose and scale held), the GCPs only as tie points, and "
+                     "no control residual is computed (a similarity needs >= 3 points)")
         gauge = ba.Gauge.first_pose_and_scale(0, 1)
+        if len(prep.names):
+            moved = moved.replace(gcp_sigma=np.full_like(sig, np.inf))
     else:
         gauge = ba.Gauge.controlled()
     refine = ba.Refine(intrinsics=refine_intrinsics, fixed_points=tuple(held),
                        fixed_images=fixed_images)
     result = ba.solve(moved, refine=refine, gauge=gauge, options=options, throw=False)
     control, rmse = evaluate_control(prep, result.problem, roles)
+    if gauge_kind != "controlled" and free_net is None:
+        for r in control:
+            r.update(dx_m=float("nan"), dy_m=float("nan"), dz_m=float("nan"), role=r["role"] + " (no datum)")
+        rmse = {"x": float("nan"), "y": float("nan"), "z": float("nan")}
     return BlockRun(result=result, roles=roles, control=control, check_rmse_m=rmse, datum=datum,
                     notes=notes)
 

@@ -233,15 +233,15 @@ def report_markdown(rep: dict, figures: dict) -> str:
               f"sigma {rep['marker_sigma_px']:.1f} px.", "",
               "| point | role | dX m | dY m | dZ m | reprojection px | images |", "|---|---|---|---|---|---|---|"]
         for r in rep["control"]:
-            L.append(f"| {r['name']} | {r['role']} | {r['dx_m']:+.3f} | {r['dy_m']:+.3f} | {r['dz_m']:+.3f} | "
-                     f"{r['reproj_px']:.1f} | {r['n_images']} |")
+            L.append(f"| {r['name']} | {r['role']} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
+                     f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['n_images']} |")
         L.append("")
         if rep["leave_one_out"]:
             L += ["Leave-one-out: each GCP in turn a check point, adjusted on the others.", "",
                   "| left out | dX m | dY m | dZ m | reprojection px | datum |", "|---|---|---|---|---|---|"]
             for r in rep["leave_one_out"]:
-                L.append(f"| {r['name']} | {r['dx_m']:+.3f} | {r['dy_m']:+.3f} | {r['dz_m']:+.3f} | "
-                         f"{r['reproj_px']:.1f} | {r['datum']} |")
+                L.append(f"| {r['name']} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
+                         f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['datum']} |")
             L.append("")
         c = rep["check_rmse_m"]
         if rep["check_rmse_source"] != "none":
@@ -314,7 +314,7 @@ def write_block_figures(block, outcome, rep: dict, out: Path) -> dict:
                         control_roles=[r["role"] for r in ctrl] if ctrl else None,
                         control_names=[r["name"] for r in ctrl] if ctrl else None)
     figs["overlap"] = "overlap.png"
-    if ctrl:
+    if ctrl and any(r["dz_m"] is not None for r in ctrl):
         bp.plot_control_residuals([r["name"] for r in ctrl], [r["role"] for r in ctrl], cxy,
                                   np.array([[r["dx_m"], r["dy_m"], r["dz_m"]] for r in ctrl]),
                                   out / "control_residuals.png")

@@ -198,3 +198,18 @@ def test_compare_bad_input_is_one_line(block, tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("jaxcal compare: error:"), err
         assert "Traceback" not in err[0]
         assert not out.exists()
+
+
+@pytest.mark.colmap
+def test_two_gcps_give_a_free_network_and_say_so(block, tmp_path):
+    src, truth, rec, pick, _ = block
+    full = _odm(block, tmp_path / "g.txt").read_text().splitlines()
+    two = [full[0]] + [ln for ln in full[1:] if ln.endswith((" G0", " G1"))]
+    gcp = tmp_path / "two.txt"
+    gcp.write_text("\n".join(two) + "\n")
+    out = tmp_path / "o"
+    assert cli(["adjust", str(src), "--gcp", str(gcp), "--out", str(out), "--quiet"]) == 0
+    rep = _report(out)
+    assert rep["datum"].startswith("free network")
+    assert any("no datum" in w for w in rep["warnings"])
+    assert all(r["dz_m"] is None and "no datum" in r["role"] for r in rep["control"])
