@@ -115,6 +115,13 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
         if unknown:
             raise ValueError(f"--check {','.join(unknown)}: no such point in {gcp} (points: "
                              f"{', '.join(control.names)})")
+        if control.pixels_normalized:  # OpenSfM: normalized coordinates -> the block's pixels
+            from ..io.gcp import _control_pixels
+            from .control import match_images
+
+            img = match_images(problem.image_names or (), control.obs_image_name)
+            control = dataclasses.replace(control, obs_pixels=_control_pixels(problem, control, img),
+                                          pixels_normalized=False)
         frame = _frame_for(control)
         crs = control.crs
         control = dataclasses.replace(control, xyz=frame.to_local(np.asarray(control.xyz, np.float64)))
