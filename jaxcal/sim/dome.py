@@ -107,11 +107,11 @@ class Scenario:
 
 @dataclasses.dataclass(eq=False)
 class ScenarioResult:
-    """Metrics (JSON-able dict), trial-0 check-point errors (for plots), the block."""
+    """Metrics (JSON-able dict), check-point errors (mean over trials, for plots), the block."""
 
     scenario: Scenario
     metrics: dict
-    check_errors: np.ndarray  # (n_chk, 3) trial 0, est - true (m)
+    check_errors: np.ndarray  # (n_chk, 3) est - true (m), mean over the Monte Carlo trials
     block: SimBlock
     trial_metrics: list
 
@@ -188,6 +188,35 @@ def _corr(names, cov, a, b):
     return float(c[names.index(a), names.index(b)])
 
 
+def dome_significance(amplitudes) -> dict:
+    """The dome over Monte Carlo trials: {"dome_amplitude_m": mean, "dome_amplitude_se_m":
+    standard error of the mean (None for one draw), "dome_significant": |mean| > 2 SE (None
+    for one draw), "dome_shape": "dome" / "bowl" / "not significant", "dome_draws": n,
+    "dome_percent_of_height" is left to the caller}."""
+    a = np.asarray(amplitudes, float)
+    n = len(a)
+    mean = float(a.mean())
+    if n < 2:
+        return {"dome_amplitude_m": mean, "dome_amplitude_se_m": None, "dome_significant": None,
+                "dome_shape": "dome" if mean > 0 else "bowl", "dome_draws": n}
+    se = float(a.std(ddof=1) / np.sqrt(n))
+    sig = bool(abs(mean) > 2 * se)
+    return {"dome_amplitude_m": mean, "dome_amplitude_se_m": se, "dome_significant": sig,
+            "dome_shape": ("dome" if mean > 0 else "bowl") if sig else "not significant", "dome_draws": n}
+
+
+def geometry_label(d: BlockDesign) -> str:
+    """'nadir', 'nadir + obliques', 'nadir + cross strips', ... with D and H."""
+    parts = ["nadir"]
+    if d.oblique_every:
+        parts.append(f"obliques {d.oblique_tilt_deg:g} deg")
+    if d.cross_strips or d.double_grid:
+        parts.append("cross strips" if d.cross_strips else "double grid")
+    if d.second_height_m:
+        parts.append(f"2nd height {d.second_height_m:g} m")
+    return f"{' + '.join(parts)}, D={d.width_m:g} m, H={d.height_m:g} m"
+
+
 def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress=None,
                  monte_carlo: bool = True) -> ScenarioResult:
     """Simulate, adjust and evaluate one scenario; trials > 1 adds a vmapped Monte Carlo."""
@@ -230,6 +259,8 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         intrinsics_sigma=({n: float(np.sqrt(out.intrinsic_cov[i, i])) for i, n in enumerate(out.cov_names)}
                           if len(out.cov_names) and estimated else {}),
         dk1=sc.dk1 if sc.calibration == "dk1_fixed" else None,
+        precal_focal_error=sc.precal_focal_error if sc.calibration.startswith("precal") else None,
+        geometry=geometry_label(sc.design),
     )
     if out.point_cov is not None and len(out.point_cov):
         sz = np.sqrt(out.point_cov[:, 2, 2])
@@ -244,10 +275,18 @@ def run_scenario(sc: Scenario, *, precal: PreCalibration | None = None, progress
         # pooled over trials: the expected accuracy of this configuration
         met["z_rmse_m"] = mc["summary"]["z_rmse_m"]["pooled"]
         met["xy_rmse_m"] = mc["summary"]["xy_rmse_m"]["pooled"]
+        # dome, mean Z and the heat map from all trials too, not from trial 0's draw
+        err = mc["check_errors"].mean(axis=0)
+        met.update(M.dome_metrics(block.check_xyz, err[:, 2], sc.design.width_m, sc.design.height_m))
+        met["z_mean_m"] = mc["summary"]["z_mean_m"]["mean"]
+    met.update(dome_significance([t["dome_amplitude_m"] for t in trial_metrics]))
+    met["dome_percent_of_height"] = 100.0 * met["dome_amplitude_m"] / sc.design.height_m
     met["time_s"] = time.perf_counter() - t0
     met["solve_call_s"] = t_solve
-    say(f"  {sc.name}: Z RMSE {1000 * met['z_rmse_m']:.1f} mm, dome {1000 * met['dome_amplitude_m']:+.1f} mm "
-        f"({met['dome_shape']}), {met['time_s']:.1f} s")
+    se = met["dome_amplitude_se_m"]
+    dome = f"{1000 * met['dome_amplitude_m']:+.1f}" + ("" if se is None else f" +- {1000 * se:.1f}")
+    say(f"  {sc.name}: Z RMSE {1000 * met['z_rmse_m']:.1f} mm, dome {dome} mm ({met['dome_shape']}), "
+        f"{met['time_s']:.1f} s")
     return ScenarioResult(scenario=sc, metrics=met, check_errors=err, block=block,
                           trial_metrics=trial_metrics)
 
@@ -272,7 +311,8 @@ def dome_law_entry(res: ScenarioResult) -> dict:
     meas = res.metrics["dome_amplitude_m"]
     return {"dk1": sc.dk1, "width_m": sc.design.width_m, "height_m": sc.design.height_m,
             "predicted_m": pred, "measured_m": meas,
-            "ratio": meas / pred if pred else None, "name": sc.name}
+            "ratio": meas / pred if pred else None, "name": sc.name,
+            "geometry": geometry_label(sc.design)}
 
 
 # ----------------------------------------------------------------------------- suites
@@ -295,7 +335,9 @@ def demo_suite(quick: bool = False) -> Suite:
 
     Block: 200 x 200 m at 100 m (20 MP 1-inch camera, 75/60 % overlap, 45 nadir images),
     gently undulating terrain, 4 corner GCPs and standalone GNSS (3 m) as the weak control,
-    0.5 px image noise. quick: fewer tie points, one trial per scenario, one dome-law geometry.
+    0.5 px image noise. quick: fewer tie points, one trial per scenario. The dome law: a dk1
+    sweep on the nadir block and dk1 = +-0.005 on the oblique and cross-strip blocks (one
+    (D, H); tests/sim/test_dome_solver.py checks two more).
     """
     terrain = Terrain(kind="undulating", amplitude_m=4.0, wavelength_m=260.0)
     base = BlockDesign(width_m=200.0, length_m=200.0, height_m=100.0, terrain=terrain,
@@ -321,18 +363,21 @@ def demo_suite(quick: bool = False) -> Suite:
         S("precal_fixed_f_drift_rtk", "pre-cal fixed, f +0.4 %, RTK positions", base, rtk,
           "precal_fixed", precal_focal_error=0.004, trials=trials),
     )
-    # dome law: k1 + dk1 held fixed. quick: on the same block and control (shares the compiled
-    # solve of the pre-calibration-fixed scenarios); default: corner GCPs only (shares the solve
-    # of nadir_selfcal_gcp_only) plus a second (D, H)
-    dk1 = 0.005
+    # dome law: k1 + dk1 held fixed, a dk1 sweep on the nadir block and dk1 = +-0.005 on the
+    # oblique and cross-strip blocks. Every law solve shares the compiled solve of its block's
+    # scenarios (quick: the nadir sweep with the weak control of precal_fixed; default: corner
+    # GCPs only, as nadir_selfcal_gcp_only; the other blocks with the weak control of their
+    # self-calibration scenarios), so the sweep costs solves, not compiles.
     gcp_only = NoiseSpec(sigma_px=0.5)
     law_noise = weak if quick else gcp_only
     law = [S(f"dk1_{s:+g}", "true camera with k1 + dk1 held fixed", base, law_noise, "dk1_fixed", dk1=s)
-           for s in (dk1, -dk1)]
+           for s in (0.005, -0.005, 0.0025, -0.0025)]
+    law += [S(f"dk1_{s:+g}_{tag}", f"true camera with k1 + dk1 held fixed, {tag.replace('_', ' ')}", d, weak,
+              "dk1_fixed", dk1=s)
+            for tag, d in (("obliques", obl), ("cross_strips", cross)) for s in (0.005, -0.005)]
     if not quick:
         scen = scen + (S("nadir_selfcal_gcp_only", "nadir block, self-calibration, 4 corner GCPs, no GNSS",
                          base, gcp_only, "self", trials=trials),)
-        # a second (D, H) costs one more compile; tests/sim/test_dome_solver.py checks two
     return Suite("jaxcal dome-effect demo", scen, tuple(law),
                  description="Self-calibration of a nadir UAV block vs pre-calibration, obliques, "
                              "cross strips and RTK camera positions, and the dk1 dome law.")
@@ -379,39 +424,31 @@ def findings(scen: dict, law: list) -> dict:
     return f
 
 
-def _run_jobs(jobs, say, workers: int):
-    """Run scenarios; those on the same block run in order (they share one compiled solve),
-    different blocks in up to `workers` threads (XLA compiles release the GIL)."""
+def _run_jobs(jobs, say):
+    """Run scenarios one after another, grouped by block (those on the same block share one
+    compiled solve, so they run back to back).
+
+    Never from several Python threads: two XLA:CPU executions started concurrently from
+    threads (the vmapped Monte Carlo solves of two blocks) can deadlock XLA's intra-op thread
+    pool, with both threads waiting in `block_until_ready` forever. Each solve already uses all
+    cores through XLA, so threads bought only overlap of compiles (issue 16)."""
     n = len(jobs)
     groups: dict = {}
     for k, job in enumerate(jobs):
         groups.setdefault(job[0].design, []).append(k)
     out = [None] * n
-
-    def run_group(ks):
+    for ks in groups.values():
         for k in ks:
             sc, pc, mc, what = jobs[k]
             say(f"[{k + 1}/{n}] {sc.name}: {what}")
             out[k] = run_scenario(sc, precal=pc, progress=say, monte_carlo=mc)
-
-    if workers <= 1 or len(groups) == 1:
-        for ks in groups.values():
-            run_group(ks)
-        return out
-    for d in groups:  # simulate blocks up front (numpy work, not worth threading)
-        get_block(d)
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=workers) as ex:
-        for f in [ex.submit(run_group, ks) for ks in sorted(groups.values(), key=len, reverse=True)]:
-            f.result()
     return out
 
 
-def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers: int = 2) -> dict:
-    """Run every scenario of `suite`; returns {"report": JSON-able dict, "results": [...],
-    "dome_results": [...], "blocks": {...}}. `trials` overrides each scenario's trial count;
-    `workers` threads run scenarios of different blocks concurrently."""
+def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict:
+    """Run every scenario of `suite`, one after another; returns {"report": JSON-able dict,
+    "results": [...], "dome_results": [...], "blocks": {...}}. `trials` overrides each
+    scenario's trial count."""
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     scen = list(suite.scenarios)
@@ -428,30 +465,40 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers
     from ..ba.adjustment import num_compiled
 
     compiled_before = num_compiled()
-    done = _run_jobs(jobs, say, workers)
+    done = _run_jobs(jobs, say)
     results, dome_results = done[:len(scen)], done[len(scen):]
     compiles = dict(adjustments=len(jobs), blocks=len({sc.design for sc, *_ in jobs}),
                     compiled_solvers=num_compiled() - compiled_before)
     say(f"solver compiles: {compiles['compiled_solvers']} for {compiles['adjustments']} "
         f"adjustments of {compiles['blocks']} blocks (fix patterns share a block's compile)")
+    from .report import block_warnings
+
+    warnings = [w for r in results + dome_results for w in block_warnings(r.metrics)]
+    degenerate = {r.metrics["name"] for r in results + dome_results if block_warnings(r.metrics)}
+    for w in warnings:
+        say(f"warning: {w}")
     law = [dome_law_entry(r) for r in dome_results]
-    by_name = {r.metrics["name"]: r.metrics for r in results}
+    by_name = {r.metrics["name"]: r.metrics for r in results if r.metrics["name"] not in degenerate}
     report = {
         "title": suite.title,
         "description": suite.description,
         "scenarios": [to_json(r.metrics) for r in results],
         "dome_law": law,
         "dome_law_scenarios": [to_json(r.metrics) for r in dome_results],
-        "findings": findings(by_name, law),
+        "findings": findings(by_name, [e for e in law if e["name"] not in degenerate and e["predicted_m"]]),
+        "warnings": warnings,
         "precalibration": None if precal is None else {
             "params": precal.params.tolist(), "names": list(precal.names),
             "sigma": np.sqrt(np.diag(precal.cov)).tolist(), "rms_px": precal.rms_px,
             "num_images": precal.num_images},
         "conventions": {
             "dome_amplitude_m": "centre-to-edge height error -d (D/2)^2 of the paraboloid dz = a + b x + "
-                                "c y + d (x^2 + y^2) fitted to check-point Z errors; > 0 dome, < 0 bowl",
+                                "c y + d (x^2 + y^2) fitted to check-point Z errors; > 0 dome, < 0 bowl; "
+                                "with Monte Carlo trials the mean over trials, dome_amplitude_se_m its "
+                                "standard error, 'not significant' within 2 standard errors of zero",
             "xy_rmse_m": "sqrt(mean(dx^2 + dy^2)) over check points",
             "z_rmse_m": "check-point Z RMSE (pooled over Monte Carlo trials when trials > 1)",
+            "z_mean_m": "mean check-point Z error (mean over Monte Carlo trials when trials > 1)",
             "dk1": "k1 error, forward convention, normalised image coordinates (estimated - true)",
             "predicted_m": "dome law dk1 D^2 / (4 H)",
         },

@@ -23,9 +23,12 @@ def test_demo_quick_writes_the_contract_report_plots_and_exports(tmp_path):
         assert np.isclose(s["dome_percent_of_height"], 100 * s["dome_amplitude_m"] / s["height_m"])
     law = rep["dome_law"]
     assert law and all({"dk1", "width_m", "height_m", "predicted_m", "measured_m"} <= set(e) for e in law)
+    assert len({e["geometry"] for e in law}) >= 3 and len({e["dk1"] for e in law}) >= 4  # a sweep
     for e in law:
         assert np.isclose(e["predicted_m"], e["dk1"] * e["width_m"] ** 2 / (4 * e["height_m"]))
-        assert abs(e["measured_m"] / e["predicted_m"] - 1) < 0.15
+        assert np.sign(e["measured_m"]) == np.sign(e["dk1"])
+        if "obliques" not in e["geometry"]:  # the law is for near-vertical imaging
+            assert abs(e["measured_m"] / e["predicted_m"] - 1) < 0.15
     assert (out / "report.md").read_text().startswith("# ")
     for png in ("flight_plan.png", "dome_heatmap.png", "checkpoint_rmse.png", "intrinsics_error.png", "dome_law.png"):
         assert (out / png).stat().st_size > 1000
