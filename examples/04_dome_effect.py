@@ -4,8 +4,11 @@ Simulates a 200 m x 200 m block flown at 100 m with a 20 MP camera, weak control
 GCPs and standalone GNSS), and adjusts it with jaxcal's bundle adjuster three ways: nadir-only
 self-calibration, self-calibration with 30 deg obliques at every 4th station, and the true
 camera with a deliberately wrong k1 (dk1 = +0.005) held fixed, which shows the dome law
-dz = dk1 D^2 / (4 H). Prints check-point Z RMSE, the posterior (expected) Z sigma, the fitted
-dome amplitude and the dome law's prediction, and writes a Z-error heat map to --out.
+dz = dk1 D^2 / (4 H). The two self-calibrations run as small Monte Carlo experiments (several
+noise draws), since one draw's dome has a random sign. Prints check-point Z RMSE, the posterior
+(expected) Z sigma, the fitted dome amplitude (mean +- standard error over the draws, 'not
+significant' within two standard errors of zero) and the dome law's prediction, and writes a
+Z-error heat map to --out.
 
 Run: python examples/04_dome_effect.py [--quick] [--out DIR]   (about 1-2 min on a laptop CPU
 the first time, mostly compilation; --quick uses a smaller block).
@@ -40,24 +43,32 @@ def main(argv=None) -> int:
                        terrain=Terrain(kind="undulating", amplitude_m=3.0, wavelength_m=250.0))
     weak = NoiseSpec(sigma_px=0.5, position_sigma_m=3.0)
     dk1 = 0.005
+    trials = 4 if args.quick else 8  # "loop": each trial reuses the compiled solve of its block
     suite = Suite("dome effect example", (
-        Scenario("nadir_selfcal", "nadir, self-calibration", base, weak, "self"),
-        Scenario("selfcal_obliques", "+ 30 deg obliques", base.replace(oblique_every=4), weak, "self"),
+        Scenario("nadir_selfcal", "nadir, self-calibration", base, weak, "self", trials=trials, mc_method="loop"),
+        Scenario("selfcal_obliques", "+ 30 deg obliques", base.replace(oblique_every=4), weak, "self",
+                 trials=trials, mc_method="loop"),
     ), (Scenario("dk1_fixed", "k1 + dk1 held fixed", base, weak, "dk1_fixed", dk1=dk1),))
     out = run_suite(suite, progress=print)
     rep = out["report"]
-    print(f"\n{'scenario':18s} {'Z RMSE mm':>10s} {'Z sigma mm':>11s} {'dome mm':>9s}")
+    print(f"\n{'scenario':18s} {'Z RMSE mm':>10s} {'Z sigma mm':>11s}  dome mm (mean +- std. error over draws)")
     for s in rep["scenarios"] + rep["dome_law_scenarios"]:
-        print(f"{s['name']:18s} {1000 * s['z_rmse_m']:10.1f} {1000 * s['z_sigma_posterior_m']:11.1f} "
-              f"{1000 * s['dome_amplitude_m']:+9.1f}")
+        se = s["dome_amplitude_se_m"]
+        dome = f"{1000 * s['dome_amplitude_m']:+.1f}" + ("" if se is None else f" +- {1000 * se:.1f}")
+        draws = s["dome_draws"]
+        print(f"{s['name']:18s} {1000 * s['z_rmse_m']:10.1f} {1000 * s['z_sigma_posterior_m']:11.1f}  "
+              f"{dome} ({s['dome_shape']}, {draws} draw{'s' if draws > 1 else ''})")
     e = rep["dome_law"][0]
     print(f"dome law: dk1 = {dk1:+g}, D = {size:g} m, H = {height:g} m -> predicted "
           f"{1000 * predicted_dome_m(dk1, size, height):+.1f} mm, measured {1000 * e['measured_m']:+.1f} mm")
     Path(args.out).mkdir(parents=True, exist_ok=True)
     res = out["results"] + out["dome_results"]
     png = plot_dome_heatmaps([{"name": r.metrics["name"], "check_xyz": r.block.check_xyz, "dz": r.check_errors[:, 2],
-                               "dome_amplitude_m": r.metrics["dome_amplitude_m"]} for r in res],
-                             Path(args.out) / "dome_heatmap.png")
+                               "dome_amplitude_m": r.metrics["dome_amplitude_m"],
+                               "dome_amplitude_se_m": r.metrics["dome_amplitude_se_m"],
+                               "dome_shape": r.metrics["dome_shape"], "draws": r.metrics["dome_draws"],
+                               "group": "dome law" if r in out["dome_results"] else "self-calibration"}
+                              for r in res], Path(args.out) / "dome_heatmap.png")
     print(f"wrote {png}")
     return 0
 
