@@ -209,7 +209,8 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         results.append(dict(
             name=st["name"], check_rmse_m=_rmse(rows), check_source=src, num_checks=len(rows),
             dome_amplitude_m=amp, dome_source=dome_src, intrinsics=intr_v, intrinsics_sigma=intr_s,
-            corr_f_k1=corr, rms_px=float(res.summary.rms_px), termination=res.summary.termination,
+            corr_f_k1=corr, rms_px=float(res.summary.rms_px),
+            warnings=list(g0["warnings"]) if g0 is not None else [], termination=res.summary.termination,
             check_rows=rows, note=note, time_s=time.perf_counter() - t0,
             _dz=dz, _calib=_calibration(res, names, g0)))
         progress(f"{st['name']}: check RMSE ({src}) " + ", ".join(
@@ -338,8 +339,9 @@ def compare_markdown(out, figs) -> str:
             L += [f"![{r['name']}]({figs[r['name']]})", ""]
     if out["skipped"]:
         L += ["## Not run", ""] + [f"- {s['name']}: {s['why']}" for s in out["skipped"]] + [""]
-    if out["warnings"]:
-        L += ["## Warnings", ""] + [f"- {w}" for w in out["warnings"]] + [""]
+    strat_w = [f"{r['name']}: {w}" for r in out["strategies"] for w in r.get("warnings", [])]
+    if out["warnings"] or strat_w:
+        L += ["## Warnings", ""] + [f"- {w}" for w in out["warnings"] + strat_w] + [""]
     return "\n".join(L)
 
 
