@@ -213,3 +213,29 @@ def test_two_gcps_give_a_free_network_and_say_so(block, tmp_path):
     assert rep["datum"].startswith("free network")
     assert any("no datum" in w for w in rep["warnings"])
     assert all(r["dz_m"] is None and "no datum" in r["role"] for r in rep["control"])
+
+
+@pytest.mark.colmap
+def test_pre_calibration_fixed_is_held_and_a_wrong_size_is_refused(block, tmp_path, capsys):
+    from jaxcal._fileio import atomic_write_json
+    from jaxcal.io.calibration import calibration_dict_from_params
+
+    src, truth, rec, pick, _ = block
+    cam = truth.cameras[next(iter(truth.cameras))]
+    good = tmp_path / "calib.json"
+    atomic_write_json(good, calibration_dict_from_params("SIMPLE_RADIAL", 1024, 768, list(cam.params),
+                                                         sigma=[1.0, 0.5, 0.5, 1e-3]))
+    gcp = _odm(block, tmp_path / "g.txt")
+    out = tmp_path / "fixed"
+    assert cli(["adjust", str(src), "--gcp", str(gcp), "--calibration", str(good), "--calibration-mode",
+                "fixed", "--out", str(out), "--quiet"]) == 0
+    rep = _report(out)
+    np.testing.assert_array_equal([rep["intrinsics"][n] for n in ("f", "cx", "cy", "k")], list(cam.params))
+    bad = tmp_path / "bad.json"
+    atomic_write_json(bad, calibration_dict_from_params("SIMPLE_RADIAL", 2048, 1536, list(cam.params)))
+    capsys.readouterr()
+    assert cli(["adjust", str(src), "--gcp", str(gcp), "--calibration", str(bad), "--calibration-mode",
+                "prior", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "2048x1536" in err[0]
+    assert not (tmp_path / "b").exists()
