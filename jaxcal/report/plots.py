@@ -182,12 +182,12 @@ def plot_rmse_bars(names, z_rmse_m, xy_rmse_m, path, z_sigma_m=None, z_std_m=Non
     top = _clip_limit(np.concatenate([z, xy, zs]))
     if top is not None:
         ax.set_ylim(0, top)
-        cut = ([(xi - 0.2, v, "w") for xi, v in zip(x, z)] + [(xi + 0.2, v, "w") for xi, v in zip(x, xy)]
-               + [(xi - 0.2, v, "k") for xi, v in zip(x, zs)])
-        for xi, v, colour in cut:
+        cut = ([(xi - 0.2, v) for xi, v in zip(x, z)] + [(xi + 0.2, v) for xi, v in zip(x, xy)]
+               + [(xi - 0.2, v) for xi, v in zip(x, zs)])
+        for xi, v in cut:
             if np.isfinite(v) and v > top:
-                ax.annotate(f"{v:.0f} mm\n(cut)", (xi, top), xytext=(0, -4), textcoords="offset points",
-                            ha="center", va="top", fontsize=7, color=colour, fontweight="bold")
+                ax.annotate(f"{v:.0f} mm (cut)", (xi, top), xytext=(0, 2), textcoords="offset points",
+                            ha="center", va="bottom", fontsize=7, color="k", annotation_clip=False)
     else:
         ax.set_ylim(0, None)
     ax.set_xticks(x)
