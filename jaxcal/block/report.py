@@ -108,6 +108,10 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     warnings = list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes) + list(run.notes)
     if s.termination != "converged":
         warnings.append(f"the adjustment did not converge: {s.termination} ({s.termination_message})")
+    for r in outcome.get("loo_rows") or []:
+        if r.get("termination") != "converged":
+            warnings.append(f"leave-one-out without {r['name']} did not converge ({r.get('termination')}); "
+                            f"its check figure is where the solver stopped")
     for g in res.intrinsics_report or []:
         warnings.extend(f"camera {g['camera']}: {w}" for w in g["warnings"])
     for r in intr_rows:
@@ -238,10 +242,15 @@ def report_markdown(rep: dict, figures: dict) -> str:
         L.append("")
         if rep["leave_one_out"]:
             L += ["Leave-one-out: each GCP in turn a check point, adjusted on the others.", "",
-                  "| left out | dX m | dY m | dZ m | reprojection px | datum |", "|---|---|---|---|---|---|"]
+                  "| left out | dX m | dY m | dZ m | reprojection px | datum | adjustment |",
+                  "|---|---|---|---|---|---|---|"]
             for r in rep["leave_one_out"]:
                 L.append(f"| {r['name']} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
-                         f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['datum']} |")
+                         f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['datum']} | "
+                         f"{r.get('termination', '')} |")
+            bad = [r["name"] for r in rep["leave_one_out"] if r.get("termination") != "converged"]
+            if bad:
+                L += ["", f"Not converged: {', '.join(bad)} (their figures are where the solver stopped)."]
             L.append("")
         c = rep["check_rmse_m"]
         if rep["check_rmse_source"] != "none":
