@@ -42,6 +42,10 @@ _TYPICAL = {
                         float(WIDTH), float(HEIGHT)],
     "BAL": [500.0, -0.12, 0.03],
     "BROWN": [500.0, 321.5, 238.75, -0.15, 0.05, -0.01, 2e-4, -4e-4, 0.4, -0.2],
+    # xi < 1: the whole 640 x 480 frame lies inside the domain (corners ~110 deg off-axis)
+    "MEI": [0.9, 250.0, 252.0, 320.5, 240.25, -0.02, 0.003, 2e-4, -1e-4],
+    # f, cx, cy, k2, k3, k4, c, d, e: 190 degrees at ~270 px, the frame corners at ~125 degrees
+    "OCAM": [150.0, 320.5, 240.25, -0.3, -0.01, -0.01, 1.0008, 3e-4, -2e-4],
 }
 
 

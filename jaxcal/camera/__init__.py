@@ -8,7 +8,8 @@ Models (parameter order in code, ``jaxcal models`` prints it):
   RAD_TAN_THIN_PRISM_FISHEYE, SIMPLE_FISHEYE, FISHEYE, EQUIRECTANGULAR (unit rays).
 * OPENCV_FULL14 (cv2.projectPoints, 14 distCoeffs), METASHAPE_FRAME (Agisoft frame camera; image
   size carried as metadata params), BROWN (Brown-Conrady/Fraser, forward form, px units),
-  BAL (Snavely, looks down -z).
+  BAL (Snavely, looks down -z), MEI (Mei's unified omnidirectional model, OpenCV omnidir's
+  xi, K, D; unit rays), OCAM (Scaramuzza's OCamCalib polynomial; unit rays).
 
 Entry points (batched, numpy or jax in): ``img_from_cam(name, params, points_cam) -> (pixels,
 valid)``, ``cam_from_img(name, params, pixels)``, ``cam_ray_from_img(name, params, pixels) ->
