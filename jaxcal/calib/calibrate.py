@@ -157,25 +157,35 @@ def _fisheye_focal(model, views, width, height) -> float:
     f0 = max(width, height) / np.pi
     best, best_f = np.inf, f0
     for f in f0 * np.geomspace(0.4, 2.5, 25):
-        p = _params_from_pinhole(m, width, height, f, f, (width - 1) / 2, (height - 1) / 2)
-        err = 0.0
-        for v in views:
-            xy, ok = _normalized(m, p, v.pixels)
-            if ok.sum() < 6:
-                err += 1e3
-                continue
-            H = zhang.homography(v.object_points[ok, :2], xy[ok], refine_steps=0)
-            pred = zhang._apply_h(H, v.object_points[ok, :2])
-            err += float(np.mean(np.sum((pred - xy[ok]) ** 2, 1))) * f * f
+        with np.errstate(all="ignore"):  # a grid focal far off (MEI, OCAM) can give a degenerate H
+            err = _homography_misfit(m, views, width, height, f)
         if err < best:
             best, best_f = err, f
     return best_f
 
 
+def _homography_misfit(m, views, width, height, f) -> float:
+    """How badly plane homographies explain the board points unprojected with focal `f` (px^2);
+    nan where they cannot (never preferred)."""
+    p = _params_from_pinhole(m, width, height, f, f, (width - 1) / 2, (height - 1) / 2)
+    err = 0.0
+    for v in views:
+        xy, ok = _normalized(m, p, v.pixels)
+        if ok.sum() < 6:
+            err += 1e3
+            continue
+        H = zhang.homography(v.object_points[ok, :2], xy[ok], refine_steps=0)
+        pred = zhang._apply_h(H, v.object_points[ok, :2])
+        err += float(np.mean(np.sum((pred - xy[ok]) ** 2, 1))) * f * f
+    return err
+
+
 def initialise(model, views, width: int, height: int):
     """(params (num_params,), rotations (n, 3, 3), translations (n, 3)): Zhang's closed form
     (perspective models; principal point held at the centre if the full form is implausible)
-    or a focal search (fisheye models), distortion zero, then cv2.solvePnP per view."""
+    or a focal search (unit-ray models: fisheye; MEI from xi = 1, as cv2.omnidir starts; OCAM
+    from its polynomial fitted to the equidistant lens), distortion zero, then cv2.solvePnP per
+    view."""
     m = get_model(model)
     cx0, cy0 = (width - 1) / 2, (height - 1) / 2
     if is_wide_model(m):
@@ -245,6 +255,23 @@ def resect(model, params, views, R0, t0) -> Refined:
     return _solve(m, views, params, R0, t0, np.zeros(m.num_params, bool), "dense", covariance=False)
 
 
+# One parameter of these models is a gauge freedom of a planar-target calibration: OCAM's affine
+# c, d, e absorbs a roll of the camera frame about its axis (A R(alpha) is again of the form
+# f [[1, e], [d, c]]), so holding e (or d) at its start removes it.
+GAUGE = {"OCAM": (("d", "e"), "e", "a roll of the camera frame about its axis is absorbed by the "
+                                   "affine c, d, e")}
+
+
+def _gauge_fix(model, fix, log) -> tuple[str, ...]:
+    """The parameter held to remove `model`'s gauge freedom, unless `fix` already holds one."""
+    entry = GAUGE.get(model.name)
+    if entry is None or any(n in fix for n in entry[0]):
+        return ()
+    log(f"{model.name}: {entry[1]} held at its start ({entry[2]}; pass --fix {entry[0][0]} to hold "
+        f"{entry[0][0]} instead)")
+    return (entry[1],)
+
+
 def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), engine="auto",
                     board: Board | None = None, reject_outliers: bool = False, holdout: int = 0,
                     image_names=None, log=None) -> CalibrationResult:
@@ -267,9 +294,9 @@ def calibrate_views(views, width: int, height: int, *, model="OPENCV", fix=(), e
     """
     require_x64()
     m = get_model(model)
-    fix = tuple(fix)
-    free = _free_mask(m, fix)
     log = log or (lambda s: None)
+    fix = tuple(fix) + _gauge_fix(m, fix, log)
+    free = _free_mask(m, fix)
     found = []
     skipped: dict[str, str] = {}
     for v in views:

@@ -21,8 +21,14 @@ def register(sub) -> None:
                                    "report.md into --out. Unreadable files and images without the "
                                    "target are skipped and listed.",
                        formatter_class=defaults_formatter())
-    p.add_argument("images", nargs="+", metavar="IMAGES",
-                   help="image files, folders of images, or globs (quoted globs are expanded)")
+    p.add_argument("images", nargs="*", metavar="IMAGES",
+                   help="image files, folders of images, or globs (quoted globs are expanded); "
+                        "or none, with --corners")
+    p.add_argument("--corners", default=None, metavar="FILE",
+                   help="calibrate from corners detected elsewhere instead of images: .npz "
+                        "(object_points views x points x 3, image_points views x points x 2, "
+                        "image_size w h) or OpenCV FileStorage .xml/.yml (objectPoints, "
+                        "imagePoints, imageSize)")
     p.add_argument("--pattern", choices=("chessboard", "charuco", "circles", "acircles"),
                    default="chessboard", help="calibration target type")
     p.add_argument("--inner-corners", default=None, metavar="COLSxROWS",
@@ -95,6 +101,10 @@ def run(args) -> int:
     from ..calib.outputs import write_outputs
     from ._common import CLIError, output_folder
 
+    if args.corners is not None:
+        return _run_corners(args)
+    if not args.images:
+        raise CLIError("give IMAGES (files, folders or globs) or --corners FILE.")
     paths = _expand(args.images)
     missing = [str(p) for p in paths if not p.is_file()]
     if missing:
@@ -167,4 +177,57 @@ def run(args) -> int:
                                      zip(m.param_names, result.params, result.sigma)))
     print(f"RMS {result.rms_px:.4f} px over {len(result.used_views())} views "
           f"({result.engine}, {result.iterations} iterations, {result.termination}); wrote {out}/")
+    return 0
+
+
+def _run_corners(args) -> int:
+    """`calibrate --corners FILE`: the same calibration and outputs, from a corners file."""
+    from ..calib import parse_size
+    from ..calib.corners_io import calibrate_corners, read_corners
+    from ..calib.outputs import write_outputs
+    from ..camera import get_model
+    from ._common import CLIError, output_folder
+
+    if args.images:
+        raise CLIError(f"give IMAGES or --corners FILE, not both (got {len(args.images)} image "
+                       f"argument(s) and --corners {args.corners}).")
+    if args.holdout < 0 or args.holdout == 1:
+        raise CLIError(f"--holdout K must be 0 (none) or >= 2 folds, got {args.holdout}.")
+    try:
+        m = get_model(args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV"))
+        fix = tuple(s.strip() for s in args.fix.split(",") if s.strip())
+        for name in fix:
+            try:
+                m.index(name)
+            except ValueError as e:
+                raise ValueError(f"--fix: {e}") from None
+        sensor = None
+        if args.sensor_size:
+            try:
+                sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
+            except ValueError:
+                sensor = ()
+            if len(sensor) != 2 or not min(sensor) > 0:
+                raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
+        scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
+        corners = read_corners(args.corners)  # a malformed file fails here, before any work
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    folder = output_folder(args.out, args.overwrite)
+    n_pts = sum(len(v.pixels) for v in corners.views)
+    print(f"calibrating from {args.corners}: {len(corners.views)} views, {n_pts} corners, "
+          f"{corners.width}x{corners.height} px, model {m.name}" + (f", fixed {','.join(fix)}" if fix else ""),
+          flush=True)
+    try:
+        result, _ = calibrate_corners(corners, model=m.name, fix=fix, engine=args.engine,
+                                      reject_outliers=args.reject_outliers, holdout=args.holdout,
+                                      log=lambda msg: print(msg, flush=True))
+        with folder as tmp:
+            write_outputs(result, tmp, sensor_size_mm=sensor, images=False, scale_to=scale_to)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    print(f"{m.name}: " + ", ".join(f"{n} {v:.6g} +- {s:.2g}" for n, v, s in
+                                     zip(m.param_names, result.params, result.sigma)))
+    print(f"RMS {result.rms_px:.4f} px over {len(result.used_views())} views "
+          f"({result.engine}, {result.iterations} iterations, {result.termination}); wrote {folder.out}/")
     return 0
