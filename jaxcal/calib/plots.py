@@ -53,11 +53,17 @@ def plot_residual_vectors(result, path, scale: float | None = None) -> None:
     mag = np.linalg.norm(res, axis=1)
     if scale is None:
         scale = 0.05 * max(result.width, result.height) / max(np.percentile(mag, 95), 1e-9)
-    q = ax.quiver(pts[:, 0], pts[:, 1], res[:, 0] * scale, -res[:, 1] * scale, mag,
-                  angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.002)
+    # the image axes point down (v), and quiver's "xy" vectors are in data units, so a residual
+    # (du, dv) is drawn as it is; arrows longer than the 99th percentile are drawn at that length
+    cap = max(float(np.percentile(mag, 99)), 1e-12)
+    shrink = np.minimum(1.0, cap / np.maximum(mag, 1e-300))[:, None]
+    n_cap = int(np.sum(mag > cap))
+    q = ax.quiver(pts[:, 0], pts[:, 1], res[:, 0] * shrink[:, 0] * scale, res[:, 1] * shrink[:, 0] * scale,
+                  mag, angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.002)
     fig.colorbar(q, ax=ax, label="|residual| (px)")
     _frame(ax, result.width, result.height)
-    ax.set_title(f"Residuals x{scale:.0f} (RMS {result.rms_px:.3f} px)")
+    ax.set_title(f"Residuals (projected - observed) x{scale:.0f}, RMS {result.rms_px:.3f} px"
+                 + (f"; {n_cap} longest capped" if n_cap else ""), fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -75,10 +81,13 @@ def plot_distortion_field(result, path, n: int = 20) -> None:
     cs = ax.contour(u, v, mag, levels=8, cmap="magma", linewidths=0.8)
     ax.clabel(cs, fontsize=6, fmt="%.0f")
     ok = np.all(np.isfinite(d), 1)
-    ax.quiver(ideal[ok, 0], ideal[ok, 1], d[ok, 0], -d[ok, 1], angles="xy", scale_units="xy",
+    # arrows from the ideal (undistorted pinhole) pixel to where the lens images it; image axes
+    # point down and quiver's "xy" vectors are in data units, so (du, dv) is drawn as it is
+    ax.quiver(ideal[ok, 0], ideal[ok, 1], d[ok, 0], d[ok, 1], angles="xy", scale_units="xy",
               scale=1, width=0.002, color="tab:blue")
     _frame(ax, result.width, result.height)
-    ax.set_title(f"Distortion field ({result.model}, px; contours = |displacement|)")
+    ax.set_title(f"Distortion ({result.model}): arrows ideal -> distorted pixel, true length;\n"
+                 f"contours = |displacement| (px)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
