@@ -94,9 +94,37 @@ def default_refine_intrinsics(problem, kind: str):
     return tuple(n for n in model.param_names if n not in model.principal_point_names)
 
 
+FAR_POINT_FACTOR = 1000.0  # a point this many times farther out than the median point is flagged
+
+
+def weak_points(points, factor: float = FAR_POINT_FACTOR) -> dict | None:
+    """Adjusted points far outside the block (distance from the median point > `factor` x the
+    median distance): nearly parallel rays leave them weakly determined. None when there are none;
+    else dict(count, max_distance, median_distance, indices (first 20))."""
+    import numpy as np
+
+    X = np.asarray(points, np.float64)
+    if not len(X):
+        return None
+    d = np.linalg.norm(X - np.median(X, axis=0), axis=1)
+    med = float(np.median(d))
+    far = np.flatnonzero(d > factor * max(med, 1e-12))
+    if not far.size:
+        return None
+    return {"count": int(far.size), "max_distance": float(d[far].max()), "median_distance": med,
+            "indices": far[:20].tolist()}
+
+
 def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, options, notes, calib, mode) -> dict:
     """report.json: the Contract keys first, then inputs, then the solver's full report."""
     s = result.summary
+    weak = weak_points(result.problem.points)
+    if weak is not None:
+        notes = list(notes) + [
+            f"{weak['count']} adjusted points lie more than {FAR_POINT_FACTOR:g}x farther from the block's "
+            f"median point than the median point does (up to {weak['max_distance']:.3g} vs "
+            f"{weak['median_distance']:.3g}): weakly determined (nearly parallel rays); their "
+            f"coordinates are not meaningful (report.json weak_points)"]
     rep = {
         "initial_cost": float(s.initial_cost),
         "final_cost": float(s.final_cost),
@@ -117,6 +145,7 @@ def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, optio
                      "linear_solver": str(s.linear_solver),
                      "linear_solver_requested": options.linear_solver,
                      "calibration": None if calib is None else {"path": calib["_path"], "mode": mode}},
+        "weak_points": weak,
         "solver": result.report(),
     }
     return to_json(rep)

@@ -35,6 +35,13 @@ def format_summary(report: dict, solver_full: str = "") -> str:
         rows.append(("note", note))
     width = max(len(k) for k, _ in rows)
     text = "jaxcal adjust summary\n\n" + "\n".join(f"{k:<{width}}  {v}" for k, v in rows) + "\n"
+    groups = (report.get("solver") or {}).get("intrinsics") or []
+    for g in groups:
+        text += f"\nAdjusted intrinsics, group {g.get('camera')} (sigma: posterior, sigma0-scaled)\n"
+        for n, v, s in zip(g.get("names", []), g.get("values", []), g.get("sigma", [])):
+            text += f"  {n:<8} {_g(v, '.10g')}  +- {_g(s, '.3g')}\n"
+        for w in g.get("warnings", []):
+            text += f"  warning: {w}\n"
     if solver_full:
         text += "\nSolver report\n\n" + solver_full.rstrip() + "\n"
     return text
