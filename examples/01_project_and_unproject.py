@@ -75,7 +75,10 @@ def main(argv=None) -> int:
             cv_err = np.abs(uv_front - ref).max()
             cam = pycolmap.Camera(model=name, width=w, height=h, params=params)
             col_err = np.abs(uv_front - cam.img_from_cam(front)).max()
-        print(f"{name:16s} {round_trip:14.2e} {cv_err:10.2e} {col_err:15.2e} {angle:9.2f}°"
+        def _e(v, width):
+            return f"{'n/a':>{width}s}" if not np.isfinite(v) else f"{v:{width}.2e}"
+
+        print(f"{name:16s} {round_trip:14.2e} {_e(cv_err, 10)} {_e(col_err, 15)} {angle:9.2f}°"
               f"  ({int(valid.sum())}/{len(pix)} pixels valid)")
     name, params, _ = cameras[0]
     J_params, J_point = img_from_cam_jacobians(name, params, np.array([0.3, -0.2, 1.0]))
