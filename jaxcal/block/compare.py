@@ -209,7 +209,7 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         results.append(dict(
             name=st["name"], check_rmse_m=_rmse(rows), check_source=src, num_checks=len(rows),
             dome_amplitude_m=amp, dome_source=dome_src, intrinsics=intr_v, intrinsics_sigma=intr_s,
-            corr_f_k1=corr, rms_px=float(res.summary.rms_px),
+            corr_f_k1=corr, rms_px=_tie_rms(prep, res.problem),
             warnings=list(g0["warnings"]) if g0 is not None else [], termination=res.summary.termination,
             check_rows=rows, note=note, time_s=time.perf_counter() - t0,
             _dz=dz, _calib=_calibration(res, names, g0)))
@@ -244,6 +244,16 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         atomic_write_text(tmp / "compare.md", md)
         write_html(tmp / "compare.html", md, tmp, "jaxcal compare")
     return out
+
+
+def _tie_rms(prep, p) -> float:
+    """Reprojection RMS (px) of the tie-point observations (GCP image observations left out)."""
+    from ..ba.result import project_all
+
+    uv, _ = project_all(p)
+    n = prep.num_tie_obs
+    e = uv[:n] - np.asarray(p.obs_pixels)[:n]
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
 
 
 def _calibration(res, names, g0) -> dict:
@@ -323,7 +333,7 @@ def compare_markdown(out, figs) -> str:
          f"Block: {out['block']}; GCPs: {out['gcp']} ({out['crs']}). {len(out['strategies'])} strategies, "
          f"{out['num_compiled']} compiled solver(s), {out['time_s']:.0f} s.", "", "## Recommendation", ""]
     L += [f"- {s}" for s in out["recommendation"]] + [""]
-    L += ["## Strategies", "", "| strategy | check RMSE X m | Y m | Z m | checks | dome m | f-k1 rho | RMS px |",
+    L += ["## Strategies", "", "| strategy | check RMSE X m | Y m | Z m | checks | dome m | f-k1 rho | tie RMS px |",
           "|---|---|---|---|---|---|---|---|"]
     for r in out["strategies"]:
         c = r["check_rmse_m"]
