@@ -29,7 +29,8 @@ class PlanIndex(eqx.Module):
     obs_cols: Int[Array, "n_obs m"]  # flat camera-side columns of each observation
     img_cols: Int[Array, "n_img m"]
     img_grp: Int[Array, " n_img"]
-    pair_a: Int[Array, " n_pairs"]  # track pairs, sorted by image pair
+    pair_a: Int[Array, " n_pairs"]  # track pairs, sorted by image pair; padded to whole
+    # PAIR_CHUNKs with dump pairs (0, 0) in the dump image pair n_ip
     pair_b: Int[Array, " n_pairs"]
     pair_ip: Int[Array, " n_pairs"]
     ip_a: Int[Array, " n_ip"]  # image pairs

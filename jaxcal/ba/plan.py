@@ -43,7 +43,7 @@ class Structure:
     n_img: int
     n_pt: int
     n_obs: int
-    n_pairs: int  # track pairs (a != b) of observations of one point
+    n_pairs: int  # track pairs (a != b) of observations of one point (index arrays: padded)
     n_ip: int  # image pairs (a <= b) sharing a point
     merged_blocks: bool  # every intrinsic group has exactly one image (BAL)
     linear_solver: str  # one of RESOLVED_SOLVERS
@@ -192,6 +192,14 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         raise ValueError("SolveOptions(linear_solver='banded_cholesky') cannot take "
                          "solve(terms=...): their couplings are outside the track band; use "
                          "'cholesky', 'sparse_cholesky' or 'pcg'.")
+    n_pairs = len(pair_a)
+    if n_pairs:
+        # padded in the plan to whole scan chunks of the Schur assembly (dump pairs (0, 0)
+        # into the dump image pair n_ip): else the scan pads, i.e. copies, all three arrays
+        # on every trial (66 MB on the 1000-image UAV grid)
+        pad = (-n_pairs) % PAIR_CHUNK
+        pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
+        pair_ip = np.concatenate([pair_ip, np.full(pad, len(ip_a), pair_ip.dtype)])
     band, band_perm = 0, np.zeros(0, np.int64)
     if linear_solver in ("auto", "cholesky", "banded_cholesky") and n_c and not extra_terms:
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
@@ -212,7 +220,7 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
                  pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip), ip_a=i32(ip_a),
                  ip_b=i32(ip_b), band_perm=i32(band_perm))
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
-                          n_pt=n_pt, n_obs=n_obs, n_pairs=len(pair_a), n_ip=len(ip_a),
+                          n_pt=n_pt, n_obs=n_obs, n_pairs=n_pairs, n_ip=len(ip_a),
                           merged_blocks=merged, linear_solver=linear_solver, band=band)
     return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
                 cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
@@ -248,11 +256,15 @@ def band_ordering(n_c, img_cols, ip_a, ip_b, always=False):
     return bs, perm
 
 
-def track_pairs(obs_pt, n_pt, obs_img):
+def track_pairs(obs_pt, n_pt, obs_img, chunk_pairs=1 << 22):
     """Pairs (a, b), a != b, of observations of the same point with image(a) <= image(b)
     (both orders when the images are equal), sorted by image pair; plus the unique image
-    pairs: returns pair_a, pair_b, pair_ip (index into the image pairs), ip_a, ip_b. The self
-    terms (a, a) are summed per observation instead (`linear.ReducedCameraSystem`)."""
+    pairs: returns pair_a, pair_b (int32), pair_ip (index into the image pairs), ip_a, ip_b.
+    The self terms (a, a) are summed per observation instead (`linear.ReducedCameraSystem`).
+    Within an image pair the pairs keep the order (point, then position in the track).
+    Built in chunks of points (at most ~chunk_pairs candidate pairs at a time) so the
+    all-pairs candidates are never held at once (1000-image UAV grid: 5M pairs, analyze's
+    peak was ~650 MB above the problem's)."""
     ok = np.flatnonzero(obs_pt < n_pt)
     order = ok[np.argsort(obs_pt[ok], kind="stable")]
     pts = obs_pt[order]
@@ -260,19 +272,38 @@ def track_pairs(obs_pt, n_pt, obs_img):
     if len(order) == 0:
         return z, z, z, z, z
     _, start, count = np.unique(pts, return_index=True, return_counts=True)
-    sq = count * count
-    total = int(sq.sum())
-    seg = np.repeat(np.arange(len(count)), sq)
-    within = np.arange(total) - np.repeat(np.cumsum(sq) - sq, sq)
-    L = count[seg]
-    a = order[start[seg] + within // L]
-    b = order[start[seg] + within % L]
-    keep = (obs_img[a] <= obs_img[b]) & (a != b)
-    a, b = a[keep], b[keep]
+    img = np.asarray(obs_img, np.int64)
+    sq = count.astype(np.int64) ** 2
+    csq = np.cumsum(sq)
+    As, Bs = [], []
+    lo = 0
+    while lo < len(count):
+        hi = int(np.searchsorted(csq, (csq[lo - 1] if lo else 0) + chunk_pairs, "right"))
+        hi = max(hi, lo + 1)
+        c, s, q = count[lo:hi], start[lo:hi], sq[lo:hi]
+        total = int(q.sum())
+        seg = np.repeat(np.arange(len(c)), q)
+        within = np.arange(total) - np.repeat(np.cumsum(q) - q, q)
+        L = c[seg]
+        base = s[seg]
+        a = order[base + within // L]
+        b = order[base + within % L]
+        keep = (img[a] <= img[b]) & (a != b)
+        As.append(a[keep].astype(np.int32))
+        Bs.append(b[keep].astype(np.int32))
+        del seg, within, L, base, a, b, keep
+        lo = hi
+    a, b = np.concatenate(As), np.concatenate(Bs)
+    del As, Bs
     if len(a) == 0:
         return z, z, z, z, z
-    o = np.lexsort((obs_img[b], obs_img[a]))
-    a, b = a[o], b[o]
-    key = obs_img[a].astype(np.int64) * (int(obs_img.max()) + 1) + obs_img[b]
-    _, first, pair_ip = np.unique(key, return_index=True, return_inverse=True)
-    return a, b, pair_ip.reshape(-1), obs_img[a[first]], obs_img[b[first]]
+    key = img[a] * (int(img.max()) + 1) + img[b]
+    o = np.argsort(key, kind="stable")  # = lexsort((img[b], img[a])): stable, same order
+    a, b, key = a[o], b[o], key[o]
+    del o
+    new = np.empty(len(key), bool)
+    new[0] = True
+    np.not_equal(key[1:], key[:-1], out=new[1:])
+    first = np.flatnonzero(new)
+    pair_ip = (np.cumsum(new) - 1).astype(np.int32)
+    return a, b, pair_ip, img[a[first]], img[b[first]]
