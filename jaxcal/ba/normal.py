@@ -75,6 +75,62 @@ def to_flat(st: Structure, data: ProblemData, per_obs):
     return K.segsum(per_img.reshape(-1), data.index.img_cols.reshape(-1), st.n_c)
 
 
+# Problems with at least CHUNKED_MIN_OBS observations linearise the reprojection term in
+# chunks of OBS_CHUNK (`_reprojection_blocks`): same blocks to ~1e-16 relative, ~300 MB fewer
+# temporaries on the 1000-image UAV grid and less CPU time. Below it the whole-array form is
+# kept, bit for bit as the v2 core recorded its golden results: the inexact (PCG) solves of
+# those small problems amplify last-bit differences (a changed fusion reorders float
+# operations) into 1e-8..1e-3 differences of where they stop.
+CHUNKED_MIN_OBS = 100_000
+OBS_CHUNK = 8192  # observations per step of the chunked reprojection linearisation
+
+
+def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
+    """The reprojection term's blocks in one chunked pass over the observations (lax.scan):
+    per chunk its Jacobian, then W = Jc^T Jp (written into place), the per-image
+    [Jc^T Jc | Jc^T e], the point blocks V = Jp^T Jp, gp = Jp^T e and the ray support, so no
+    (n_obs, ...) Jacobian array is ever materialised (the 1000-image UAV grid's were ~330 MB
+    of the solve's temporaries). Returns W (unmasked by point activity), U_aug (n_img, m,
+    m + 1), V (n_pt, 3, 3), gp (n_pt, 3), cnt (n_pt,). The last chunk is shifted back to
+    end at n_obs; its observations already counted go to the dump segments."""
+    term = data.reprojection
+    n_obs, n_img, n_pt, m = st.n_obs, st.n_img, st.n_pt, st.m
+    dtype = data.translation.dtype
+    chunk = max(1, min(OBS_CHUNK, n_obs))
+    n_chunks = -(-n_obs // chunk)
+    fields = lambda t: (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)  # noqa: E731
+
+    def body(carry, k):
+        W, U_aug, V, gp, cnt = carry
+        start = jnp.minimum(k * chunk, n_obs - chunk)
+        sub = eqx.tree_at(fields, term, tuple(jax.lax.dynamic_slice_in_dim(a, start, chunk)
+                                              for a in fields(term)))
+        tb = sub.linearize(st, fr)
+        new = start + jnp.arange(chunk) >= k * chunk  # not in an earlier chunk
+        e = tb.residual
+        Jc = tb.cam_jac * cmask_ext[tb.cam_cols][:, None, :]
+        Jp = tb.pt_jac
+        W = jax.lax.dynamic_update_slice_in_dim(W, K.btb(Jc, Jp), start, 0)
+        J = jnp.concatenate([Jc, e[:, :, None]], axis=2)  # (chunk, 2, m + 1)
+        gram = Jc[:, 0, :, None] * J[:, 0, None, :] + Jc[:, 1, :, None] * J[:, 1, None, :]
+        img = jnp.where(new, sub.obs_img, n_img)
+        pt = jnp.where(new, tb.pt_idx, n_pt)
+        U_aug = U_aug.at[img].add(gram)
+        V = V.at[pt].add(K.btb(Jp, Jp))
+        gp = gp.at[pt].add(K.btv_reduce(Jp, e))
+        cnt = cnt.at[pt].add(tb.pt_support)
+        return (W, U_aug, V, gp, cnt), None
+
+    init = (jnp.zeros((n_obs, m, 3), dtype), jnp.zeros((n_img + 1, m, m + 1), dtype),
+            jnp.zeros((n_pt + 1, 3, 3), dtype), jnp.zeros((n_pt + 1, 3), dtype),
+            jnp.zeros(n_pt + 1, dtype))
+    if n_obs == 0:
+        W, U_aug, V, gp, cnt = init
+    else:
+        (W, U_aug, V, gp, cnt), _ = jax.lax.scan(body, init, jnp.arange(n_chunks))
+    return W, U_aug[:-1], V[:-1], gp[:-1], cnt[:-1]
+
+
 def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> NormalBlocks:
     """The block normal equations at y with the camera mask of `pose_mask` (the solve's or
     the covariance's)."""
@@ -85,31 +141,42 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> N
     cmask_ext = K.ext(cmask)
     pmask = data.point_mask
     idx = data.index
-    rep: TermBlocks = data.reprojection.linearize(st, fr)
     priors = [t.linearize(st, fr) for t in data.priors]
+    chunked = st.n_obs >= CHUNKED_MIN_OBS
+    if chunked:
+        W, U_aug, V, gp, cnt = _reprojection_blocks(st, fr, data, cmask_ext)
+    else:
+        rep: TermBlocks = data.reprojection.linearize(st, fr)
+        cnt = K.segsum(rep.pt_support, idx.obs_pt, n_pt)
 
     # points seen by fewer than two weighted rays (and no 3-D prior) are held: not estimable
-    cnt = K.segsum(rep.pt_support, idx.obs_pt, n_pt)
     for b in priors:
         if b.pt_jac is not None:
             cnt = cnt + K.segsum(b.pt_support, b.pt_idx, n_pt)
     active = (cnt >= 2) & (pmask > 0)
     act = active.astype(dtype)
 
-    e = rep.residual
-    Jc = rep.cam_jac * cmask_ext[idx.obs_cols][:, None, :]
-    Jp = rep.pt_jac * act[idx.obs_pt][:, None, None]
-    gc = to_flat(st, data, K.btv_reduce(Jc, e))
-    diag_c = to_flat(st, data, jnp.sum(Jc * Jc, axis=1))
-    gp = K.segsum(K.btv_reduce(Jp, e), idx.obs_pt, n_pt)
-    V = K.segsum(K.btb(Jp, Jp), idx.obs_pt, n_pt)
+    if chunked:
+        W = W * act[idx.obs_pt][:, None, None]  # held points: no coupling (V, gp: set below)
+        U_img = U_aug[:, :, :-1]
+        ic = idx.img_cols.reshape(-1)
+        gc = K.segsum(U_aug[:, :, -1].reshape(-1), ic, n_c)
+        diag_c = K.segsum(jnp.einsum("nii->ni", U_img).reshape(-1), ic, n_c)
+    else:
+        e = rep.residual
+        Jc = rep.cam_jac * cmask_ext[idx.obs_cols][:, None, :]
+        Jp = rep.pt_jac * act[idx.obs_pt][:, None, None]
+        gc = to_flat(st, data, K.btv_reduce(Jc, e))
+        diag_c = to_flat(st, data, jnp.sum(Jc * Jc, axis=1))
+        gp = K.segsum(K.btv_reduce(Jp, e), idx.obs_pt, n_pt)
+        V = K.segsum(K.btb(Jp, Jp), idx.obs_pt, n_pt)
 
-    def gram(i):
-        J = Jc[i]
-        return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
+        def gram(i):
+            J = Jc[i]
+            return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
 
-    U_img = K.scan_segment_sum(gram, (jnp.arange(st.n_obs),), idx.obs_img, st.n_img)
-    W = K.btb(Jc, Jp)
+        U_img = K.scan_segment_sum(gram, (jnp.arange(st.n_obs),), idx.obs_img, st.n_img)
+        W = K.btb(Jc, Jp)
 
     camera_terms = []
     for b in priors:
