@@ -55,44 +55,9 @@ class NormalBlocks(eqx.Module):
 
 
 def residual_fn(st: Structure, y: Unknowns, data: ProblemData):
-    """Residual pytree (reprojection, then each prior term); cost = 0.5 |.|^2. From
-    CHUNKED_MIN_OBS observations the reprojection rows are evaluated in chunks (no
-    per-observation copies of the camera and point parameters at once)."""
+    """Residual pytree (reprojection, then each prior term); cost = 0.5 |.|^2."""
     fr = frame(st, y, data)
-    if st.n_obs >= CHUNKED_MIN_OBS:
-        rep = _chunked_reprojection_residual(st, fr, data)
-    else:
-        rep = data.reprojection.residual(st, fr)
-    return (rep,) + tuple(t.residual(st, fr) for t in data.priors)
-
-
-def _obs_chunk(st: Structure, term, k):
-    """Chunk k of the observations as a ReprojectionTerm (the last one shifted back to end
-    at n_obs) and (start, new): new marks observations not in an earlier chunk."""
-    chunk = max(1, min(OBS_CHUNK, st.n_obs))
-    start = jnp.minimum(k * chunk, st.n_obs - chunk)
-    sub = eqx.tree_at(_obs_fields, term, tuple(jax.lax.dynamic_slice_in_dim(a, start, chunk)
-                                               for a in _obs_fields(term)))
-    return sub, start, start + jnp.arange(chunk) >= k * chunk
-
-
-def _obs_fields(t):
-    return (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)
-
-
-def _num_chunks(st: Structure):
-    return -(-st.n_obs // max(1, min(OBS_CHUNK, st.n_obs)))
-
-
-def _chunked_reprojection_residual(st: Structure, fr, data: ProblemData):
-    term = data.reprojection
-
-    def body(out, k):
-        sub, start, _ = _obs_chunk(st, term, k)
-        return jax.lax.dynamic_update_slice_in_dim(out, sub.residual(st, fr), start, 0), None
-
-    out = jnp.zeros(term.pixels.shape, data.translation.dtype)
-    return jax.lax.scan(body, out, jnp.arange(_num_chunks(st)))[0]
+    return (data.reprojection.residual(st, fr),) + tuple(t.residual(st, fr) for t in data.priors)
 
 
 def cost_of(r) -> Float[Array, ""]:
@@ -131,11 +96,17 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
     term = data.reprojection
     n_obs, n_img, n_pt, m = st.n_obs, st.n_img, st.n_pt, st.m
     dtype = data.translation.dtype
+    chunk = max(1, min(OBS_CHUNK, n_obs))
+    n_chunks = -(-n_obs // chunk)
+    fields = lambda t: (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)  # noqa: E731
 
     def body(carry, k):
         W, U_aug, V, gp, cnt = carry
-        sub, start, new = _obs_chunk(st, term, k)
+        start = jnp.minimum(k * chunk, n_obs - chunk)
+        sub = eqx.tree_at(fields, term, tuple(jax.lax.dynamic_slice_in_dim(a, start, chunk)
+                                              for a in fields(term)))
         tb = sub.linearize(st, fr)
+        new = start + jnp.arange(chunk) >= k * chunk  # not in an earlier chunk
         e = tb.residual
         Jc = tb.cam_jac * cmask_ext[tb.cam_cols][:, None, :]
         Jp = tb.pt_jac
@@ -156,7 +127,7 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
     if n_obs == 0:
         W, U_aug, V, gp, cnt = init
     else:
-        (W, U_aug, V, gp, cnt), _ = jax.lax.scan(body, init, jnp.arange(_num_chunks(st)))
+        (W, U_aug, V, gp, cnt), _ = jax.lax.scan(body, init, jnp.arange(n_chunks))
     return W, U_aug[:-1], V[:-1], gp[:-1], cnt[:-1]
 
 
