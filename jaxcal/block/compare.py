@@ -260,13 +260,10 @@ def _calibration(res, names, g0) -> dict:
     """The strategy's camera as a jaxcal calibration.json (for `jaxcal calib-diff`)."""
     from ..io.calibration import calibration_dict_from_params
 
+    from .report import group_sigma_cov
+
     p = res.problem
-    sigma = np.zeros(len(names))
-    cov = np.zeros((len(names), len(names)))
-    if g0 is not None:
-        idx = [names.index(n) for n in g0["names"]]
-        sigma[idx] = g0["sigma"]
-        cov[np.ix_(idx, idx)] = np.asarray(g0["correlation"]) * np.outer(g0["sigma"], g0["sigma"])
+    sigma, cov = group_sigma_cov(names, g0)
     w, h = np.asarray(p.camera_sizes)[0]
     return calibration_dict_from_params(p.model, int(w), int(h), np.asarray(p.intrinsics)[0],
                                         pixel_origin="colmap", sigma=sigma, covariance=cov,

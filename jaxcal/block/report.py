@@ -20,6 +20,19 @@ from .._json import to_json
 FAR_PERCENT = 5.0  # an intrinsic that moved more than this (%) from its initial value is flagged
 
 
+def group_sigma_cov(names, g0):
+    """(sigma (p,), covariance (p, p)) in the model's parameter order `names` from one group of
+    BundleResult.intrinsics_report (held parameters 0); (None, None) without a report."""
+    if g0 is None:
+        return None, None
+    sigma = np.zeros(len(names))
+    cov = np.zeros((len(names), len(names)))
+    idx = [names.index(n) for n in g0["names"]]
+    sigma[idx] = g0["sigma"]
+    cov[np.ix_(idx, idx)] = np.asarray(g0["correlation"]) * np.outer(g0["sigma"], g0["sigma"])
+    return sigma, cov
+
+
 def _intrinsic_tables(block, result):
     from ..camera import get_model
 

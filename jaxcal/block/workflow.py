@@ -306,7 +306,7 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
     from ..io.colmap import write_colmap
     from ..io.exports import write_block_exports
     from ..report.html import write_html
-    from .report import block_report, report_markdown, write_block_figures
+    from .report import block_report, group_sigma_cov, report_markdown, write_block_figures
 
     t0 = time.perf_counter()
     rep = block_report(block, outcome, title=title, extra=extra)
@@ -325,15 +325,7 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
     g0 = next((g for g in res.intrinsics_report or [] if g["camera"] == 0), None)
     from ..camera import get_model
 
-    names = list(get_model(p.model).param_names)
-    sigma = cov = None
-    if g0 is not None:
-        sigma = np.zeros(len(names))
-        cov = np.zeros((len(names), len(names)))
-        idx = [names.index(n) for n in g0["names"]]
-        sigma[idx] = g0["sigma"]
-        C = np.asarray(g0["correlation"]) * np.outer(g0["sigma"], g0["sigma"])
-        cov[np.ix_(idx, idx)] = C
+    sigma, cov = group_sigma_cov(list(get_model(p.model).param_names), g0)
     colors = p.meta.get("colmap", {}).get("colors")
     pts = np.asarray(p.points)[:prep.num_tie_points]
     if frame is not None:

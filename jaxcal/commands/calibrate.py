@@ -96,6 +96,22 @@ def _positive(value, flag: str, unit: str):
         raise CLIError(f"{flag} must be a positive length in {unit}, got {value:g}.")
 
 
+def _sensor_and_scale(args):
+    """(--sensor-size as (w, h) mm or None, --scale-to as (w, h) px or None); ValueError if bad."""
+    from ..calib.checkerboard import parse_size
+
+    sensor = None
+    if args.sensor_size:
+        try:
+            sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
+        except ValueError:
+            sensor = ()
+        if len(sensor) != 2 or not min(sensor) > 0:
+            raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
+    scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
+    return sensor, scale_to
+
+
 def run(args) -> int:
     from ..calib import Board, calibrate_checkerboard, parse_size
     from ..calib.outputs import write_outputs
@@ -128,15 +144,7 @@ def run(args) -> int:
             cols, rows = parse_size(args.inner_corners)
         board = Board(args.pattern, cols, rows, args.square, args.marker,
                       args.dictionary if args.pattern == "charuco" else None)
-        sensor = None
-        if args.sensor_size:
-            try:
-                sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
-            except ValueError:
-                sensor = ()
-            if len(sensor) != 2 or not min(sensor) > 0:
-                raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
-        scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
+        sensor, scale_to = _sensor_and_scale(args)
         model = args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV")
         from ..camera import get_model
 
@@ -182,7 +190,6 @@ def run(args) -> int:
 
 def _run_corners(args) -> int:
     """`calibrate --corners FILE`: the same calibration and outputs, from a corners file."""
-    from ..calib import parse_size
     from ..calib.corners_io import calibrate_corners, read_corners
     from ..calib.outputs import write_outputs
     from ..camera import get_model
@@ -201,15 +208,7 @@ def _run_corners(args) -> int:
                 m.index(name)
             except ValueError as e:
                 raise ValueError(f"--fix: {e}") from None
-        sensor = None
-        if args.sensor_size:
-            try:
-                sensor = tuple(float(x) for x in args.sensor_size.lower().split("x"))
-            except ValueError:
-                sensor = ()
-            if len(sensor) != 2 or not min(sensor) > 0:
-                raise ValueError(f"--sensor-size must be WxH in mm, got {args.sensor_size!r}.")
-        scale_to = parse_size(args.scale_to, "--scale-to") if args.scale_to else None
+        sensor, scale_to = _sensor_and_scale(args)
         corners = read_corners(args.corners)  # a malformed file fails here, before any work
     except ValueError as e:
         raise CLIError(str(e)) from None
