@@ -242,7 +242,7 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     control, rmse = evaluate_control(prep, result.problem, roles)
     if gauge_kind != "controlled" and free_net is None:
         for r in control:
-            r.update(dx_m=float("nan"), dy_m=float("nan"), dz_m=float("nan"), role=r["role"] + " (no datum)")
+            r.update(dx_m=float("nan"), dy_m=float("nan"), dz_m=float("nan"), no_datum=True)
         rmse = {"x": float("nan"), "y": float("nan"), "z": float("nan")}
     return BlockRun(result=result, roles=roles, control=control, check_rmse_m=rmse, datum=datum,
                     notes=notes)

@@ -250,7 +250,8 @@ def report_markdown(rep: dict, figures: dict) -> str:
               f"sigma {rep['marker_sigma_px']:.1f} px.", "",
               "| point | role | dX m | dY m | dZ m | reprojection px | images |", "|---|---|---|---|---|---|---|"]
         for r in rep["control"]:
-            L.append(f"| {r['name']} | {r['role']} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
+            role = r["role"] + (" (no datum)" if r.get("no_datum") else "")
+            L.append(f"| {r['name']} | {role} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
                      f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['n_images']} |")
         L.append("")
         if rep["leave_one_out"]:

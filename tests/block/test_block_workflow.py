@@ -212,7 +212,7 @@ def test_two_gcps_give_a_free_network_and_say_so(block, tmp_path):
     rep = _report(out)
     assert rep["datum"].startswith("free network")
     assert any("no datum" in w for w in rep["warnings"])
-    assert all(r["dz_m"] is None and "no datum" in r["role"] for r in rep["control"])
+    assert all(r["dz_m"] is None and r["role"] == "gcp" and r["no_datum"] for r in rep["control"])
 
 
 @pytest.mark.colmap
