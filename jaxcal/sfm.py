@@ -144,7 +144,7 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
         outcome = adjust_block(block, refine_intrinsics=() if calibration_mode == "fixed" else "all",
                                check_loo=check_loo, progress=progress)
         times["jaxcal_adjust"] = time.perf_counter() - t0
-        rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report",
+        rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report", model_dirname="model",
                                   exif={"make": priors[0].make or "unknown",
                                         "model": priors[0].model or "unknown"})
         res = outcome["run"].result

@@ -299,9 +299,11 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
 
 
 def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: str,
-                        extra: dict | None = None, exif: dict | None = None) -> dict:
-    """Write report.json/.md/.html, PNGs, adjusted/ (COLMAP, georeferenced) and exports/ into
-    `out` (an empty folder: the caller swaps it in). Returns the report dict."""
+                        extra: dict | None = None, exif: dict | None = None,
+                        model_dirname: str = "adjusted") -> dict:
+    """Write report.json/.md/.html, PNGs, the adjusted COLMAP model (georeferenced) in
+    out/`model_dirname` and exports/ into `out` (an empty folder: the caller swaps it in).
+    Returns the report dict."""
     from .._fileio import atomic_write_json, atomic_write_text
     from ..io.colmap import write_colmap
     from ..io.exports import write_block_exports
@@ -316,11 +318,13 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
     if frame is not None:
         rep["frame"] = {"origin": np.asarray(frame.origin).tolist(),
                         "work_crs": str(getattr(frame, "work_crs", None) or block.crs),
-                        "note": "adjusted/ and points.ply are in work_crs (map coordinates, m)"}
+                        "note": f"{model_dirname}/ and exports/points.ply are in work_crs (map "
+                                f"coordinates, m)"}
     figs = write_block_figures(block, outcome, rep, out)
     md = report_markdown(rep, figs)
     adjusted = p if frame is None else p.replace(origin=np.asarray(frame.origin, np.float64))
-    write_colmap(adjusted, out / "adjusted", "bin", reference=block.model_dir)
+    write_colmap(adjusted, out / model_dirname, "bin", reference=block.model_dir)
+    rep["adjusted_model"] = model_dirname
     prep = block.prep
     g0 = next((g for g in res.intrinsics_report or [] if g["camera"] == 0), None)
     from ..camera import get_model
