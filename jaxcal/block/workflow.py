@@ -116,17 +116,15 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
             raise ValueError(f"--check {','.join(unknown)}: no such point in {gcp} (points: "
                              f"{', '.join(control.names)})")
         if control.pixels_normalized:  # OpenSfM: normalized coordinates -> the block's pixels
-            from ..io.gcp import _control_pixels
+            from ..io.gcp import control_pixels
             from .control import match_images
 
             img = match_images(problem.image_names or (), control.obs_image_name)
-            control = dataclasses.replace(control, obs_pixels=_control_pixels(problem, control, img),
+            control = dataclasses.replace(control, obs_pixels=control_pixels(problem, control, img),
                                           pixels_normalized=False)
         frame = _frame_for(control)
         crs = control.crs
         control = dataclasses.replace(control, xyz=frame.to_local(np.asarray(control.xyz, np.float64)))
-        if problem.camera_sizes is not None and hasattr(__import__("jaxcal.io.gcp", fromlist=["x"]), "check_pixels"):
-            pass  # pixel bounds are checked after the pixel convention is known (below)
         control, diag = diagnose_control(problem, control)
         _check_bounds(control, problem, gcp)
         for w in diag.warnings:
@@ -143,8 +141,6 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
             crs = w.to_string() if hasattr(w, "to_string") else str(w)
     prep = prepare_block(problem, control, diag, marker_sigma_px=marker_sigma_px, check=check,
                          gcp_sigma=gcp_sigma)
-    if calibration is not None and calibration_mode == "prior":
-        pass  # the prior is carried by apply_calibration's intrinsic_prior_* fields
     return LoadedBlock(prep=prep, frame=frame, diagnosis=diag, model_dir=model_dir, crs=crs,
                        notes=notes, images_total=total, initial_intrinsics=init_intr,
                        exif_prior=exif_prior, positions=pos_info)

@@ -96,6 +96,17 @@ def _positive(value, flag: str, unit: str):
         raise CLIError(f"{flag} must be a positive length in {unit}, got {value:g}.")
 
 
+def _fix_names(args, model) -> tuple[str, ...]:
+    """--fix as a tuple of parameter names of `model`; ValueError naming --fix if one is unknown."""
+    fix = tuple(s.strip() for s in args.fix.split(",") if s.strip())
+    for name in fix:
+        try:
+            model.index(name)
+        except ValueError as e:
+            raise ValueError(f"--fix: {e}") from None
+    return fix
+
+
 def _sensor_and_scale(args):
     """(--sensor-size as (w, h) mm or None, --scale-to as (w, h) px or None); ValueError if bad."""
     from ..calib.checkerboard import parse_size
@@ -149,12 +160,7 @@ def run(args) -> int:
         from ..camera import get_model
 
         m = get_model(model)
-        fix = tuple(s.strip() for s in args.fix.split(",") if s.strip())
-        for name in fix:
-            try:
-                m.index(name)
-            except ValueError as e:
-                raise ValueError(f"--fix: {e}") from None
+        fix = _fix_names(args, m)
     except ValueError as e:
         raise CLIError(str(e)) from None
     folder = output_folder(args.out, args.overwrite)
@@ -202,12 +208,7 @@ def _run_corners(args) -> int:
         raise CLIError(f"--holdout K must be 0 (none) or >= 2 folds, got {args.holdout}.")
     try:
         m = get_model(args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV"))
-        fix = tuple(s.strip() for s in args.fix.split(",") if s.strip())
-        for name in fix:
-            try:
-                m.index(name)
-            except ValueError as e:
-                raise ValueError(f"--fix: {e}") from None
+        fix = _fix_names(args, m)
         sensor, scale_to = _sensor_and_scale(args)
         corners = read_corners(args.corners)  # a malformed file fails here, before any work
     except ValueError as e:

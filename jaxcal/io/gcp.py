@@ -667,7 +667,7 @@ def transform_problem(problem, s, R, t):
     return problem.replace(quat_wxyz=qn, translation=tn, points=pts)
 
 
-def _control_pixels(problem, control: ControlPoints, img_idx):
+def control_pixels(problem, control: ControlPoints, img_idx):
     """Observation pixels in the problem's pixel origin (normalized ones via camera sizes)."""
     px = np.array(control.obs_pixels, np.float64)
     if control.pixels_normalized:
@@ -715,7 +715,7 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
     img_idx = _match_images(problem, control)
     found = img_idx >= 0
     skipped = [control.obs_image_name[k] for k in np.flatnonzero(~found)]
-    obs_pixels = _control_pixels(problem, control, img_idx)
+    obs_pixels = control_pixels(problem, control, img_idx)
     crs = control.crs_obj
     if frame is None and crs is not None:
         h = _horizontal(crs)
