@@ -255,7 +255,7 @@ def make_core(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | 
     require_x64()
     _require_gauge(gauge, "make_core")
     problem.validate()
-    return Core(analyze(problem, refine, gauge, options, extra_terms=bool(terms)), terms)
+    return Core(analyze(problem, refine, gauge, options, extra_terms=tuple(terms)), terms)
 
 
 def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None = None,
@@ -282,7 +282,7 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     require_x64()
     _require_gauge(gauge, "solve")
     problem.validate()
-    plan = analyze(problem, refine, gauge, options, extra_terms=bool(terms))
+    plan = analyze(problem, refine, gauge, options, extra_terms=tuple(terms))
     st = plan.structure
     core_opts = _core_options(options)
     if options.covariance and st.n_c > COV_DENSE_MAX:

@@ -24,6 +24,10 @@ class Refine:
     fixed_cameras: intrinsic groups held fixed entirely.
     poses / fixed_images: refine poses (all but `fixed_images`).
     points / fixed_points: refine tie points (all but `fixed_points`).
+    fixed_pose_dofs: single pose unknowns held, as (image, dof) pairs; dof 0-2 the rotation
+        increment omega (R = exp(omega) R0: about the axes of the frame the pose maps into),
+        3-5 the translation. For pose blocks of residual terms whose rows do not see every
+        DOF (a rotation axis has no roll about itself) or that are defined up to a gauge.
     """
 
     intrinsics: tuple[str, ...] | Literal["all"] = "all"
@@ -32,12 +36,15 @@ class Refine:
     fixed_images: tuple[int, ...] = ()
     points: bool = True
     fixed_points: tuple[int, ...] = ()
+    fixed_pose_dofs: tuple[tuple[int, int], ...] = ()
 
     def __post_init__(self):
         if isinstance(self.intrinsics, list):
             object.__setattr__(self, "intrinsics", tuple(self.intrinsics))
         for name in ("fixed_cameras", "fixed_images", "fixed_points"):
             object.__setattr__(self, name, tuple(int(i) for i in getattr(self, name)))
+        object.__setattr__(self, "fixed_pose_dofs",
+                           tuple((int(i), int(d)) for i, d in self.fixed_pose_dofs))
 
 
 @dataclasses.dataclass(frozen=True)

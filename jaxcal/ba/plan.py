@@ -133,11 +133,13 @@ def refine_masks(problem, refine: Refine):
 
 
 def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
-            extra_terms: bool = False) -> Plan:
+            extra_terms: bool | tuple = False) -> Plan:
     """The Plan of a solve (see module docstring). Raises ValueError for unobserved free
     parameters and undefined datums, naming the image, group or missing DOF. extra_terms:
-    user terms will be added (`solve(terms=...)`); they may couple any camera-side columns,
-    which the band ordering (built from the tracks) does not know, so no band is used."""
+    the user terms that will be added (`solve(terms=...)`; True: some, unknown here); they
+    may couple any camera-side columns, which the band ordering (built from the tracks) does
+    not know, so no band is used; poses and groups their `support` names count as observed
+    (pose blocks of a rig, hand-eye or axis term that no image observation sees)."""
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
     cols = solve_columns(problem.model)
@@ -149,12 +151,16 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
 
     # free parameters without any observation make the normal equations singular
     seen_img = np.bincount(obs_img, minlength=n_img) > 0
+    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
+    for term in extra_terms if isinstance(extra_terms, tuple) else ():
+        img_sup, grp_sup = term.support(n_img, n_cam)
+        seen_img |= np.asarray(img_sup, bool)
+        seen_grp |= np.asarray(grp_sup, bool)
     bad = np.flatnonzero(image_free & ~seen_img)
     if bad.size:
         raise ValueError(f"image {int(bad[0])} has no observations, so its pose is undetermined "
                          f"(rank-deficient normal equations; {bad.size} such images). Hold it "
                          f"with Refine(fixed_images=({int(bad[0])},)) or remove it.")
-    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
     bad = np.flatnonzero(group_free & ~seen_grp)
     if bad.size:
         raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
@@ -175,8 +181,14 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     if problem.intrinsic_prior_mean is not None:
         terms.append("intrinsic")
     gm = gauge_masks(problem, gauge, options.method, image_free, point_free, gcp_ok, pos_ok)
-    pose_mask = gm.solve * image_free[:, None]
-    cov_pose_mask = gm.covariance * image_free[:, None]
+    dof_free = np.ones((n_img, 6))
+    for i, d in refine.fixed_pose_dofs:
+        if not (0 <= i < n_img and 0 <= d < 6):
+            raise ValueError(f"Refine(fixed_pose_dofs=...) contains ({i}, {d}), out of range: "
+                             f"there are {n_img} images and DOFs 0-5 (omega xyz, t xyz).")
+        dof_free[i, d] = 0.0
+    pose_mask = gm.solve * image_free[:, None] * dof_free
+    cov_pose_mask = gm.covariance * image_free[:, None] * dof_free
 
     n_c = 6 * n_img + k * n_cam
     img_cols = np.concatenate([6 * np.arange(n_img)[:, None] + np.arange(6),
@@ -188,6 +200,7 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
     else:
         pair_a = pair_b = pair_ip = ip_a = ip_b = np.zeros(0, np.int64)
+    extra_terms = bool(extra_terms)
     if linear_solver == "banded_cholesky" and extra_terms:
         raise ValueError("SolveOptions(linear_solver='banded_cholesky') cannot take "
                          "solve(terms=...): their couplings are outside the track band; use "

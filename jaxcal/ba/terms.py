@@ -24,6 +24,7 @@ from functools import partial
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ..camera import get_model
@@ -60,6 +61,12 @@ class AbstractTerm(eqx.Module):
     @abc.abstractmethod
     def num_conditions(self) -> Float[Array, ""]:
         """Number of scalar conditions (rows with non-zero weight)."""
+
+    def support(self, n_img: int, n_cam: int) -> tuple[np.ndarray, np.ndarray]:
+        """Host side, once per plan: (images (n_img,) bool, groups (n_cam,) bool) whose
+        unknowns this term's rows determine without any image observation (pose blocks of a
+        rig, hand-eye or rotation-axis term). Default: none."""
+        return np.zeros(n_img, bool), np.zeros(n_cam, bool)
 
 
 def pose_cols(st, image_idx) -> Int[Array, "n 6"]:
