@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-GCP_LAYOUTS = ("none", "corners", "corners_centre", "perimeter", "grid")
+GCP_LAYOUTS = ("none", "centre", "corners", "corners_centre", "perimeter", "grid")
 
 #: typical camera-position sigmas (m) for `position_prior_sigma_m`
 RTK_SIGMA_M = 0.025
@@ -18,7 +18,7 @@ def gcp_layout(layout: str, width_m: float, length_m: float, *, n: int = 9,
                inset_m: float = 0.0) -> np.ndarray:
     """Horizontal GCP positions (k, 2) for a named layout.
 
-    layout: "none" (0), "corners" (4), "corners_centre" (5), "perimeter" (8: corners and
+    layout: "none" (0), "centre" (1, at the block centre), "corners" (4), "corners_centre" (5), "perimeter" (8: corners and
         edge midpoints), "grid" (a regular grid of about `n` points, rounded to a square).
     inset_m: distance of the outer GCPs from the area edge (m).
     """
@@ -30,6 +30,8 @@ def gcp_layout(layout: str, width_m: float, length_m: float, *, n: int = 9,
     corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
     if layout == "none":
         return np.zeros((0, 2))
+    if layout == "centre":
+        return np.zeros((1, 2))
     if layout == "corners":
         return corners
     if layout == "corners_centre":
