@@ -147,6 +147,8 @@ def opencv_yaml_text_from_params(model, width, height, params, pixel_origin="col
     """
     import cv2
 
+    if get_model(model).name == "MEI":
+        return _omnidir_yaml_text(model, width, height, params, pixel_origin, rms_px, extra)
     K, dist, fisheye = _opencv_equivalent("opencv_yaml_text_from_params", model, width, height,
                                           params, pixel_origin)
     fs = cv2.FileStorage(".yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
@@ -157,6 +159,32 @@ def opencv_yaml_text_from_params(model, width, height, params, pixel_origin="col
     fs.write("pixel_origin", "opencv")
     fs.write("camera_matrix", np.asarray(K, np.float64))
     fs.write("distortion_coefficients", np.asarray(dist, np.float64).reshape(-1, 1))
+    if rms_px is not None:
+        fs.write("avg_reprojection_error", float(rms_px))
+    for key, value in extra:
+        fs.write(key, value)
+    return fs.releaseAndGetString()
+
+
+def _omnidir_yaml_text(model, width, height, params, pixel_origin, rms_px, extra) -> str:
+    """MEI as cv2.omnidir's calibration sample saves it: camera_matrix (3x3, skew 0),
+    distortion_coefficients (1x4: k1, k2, p1, p2), xi (1x1), model "omnidir"; OpenCV's pixel
+    origin (cx, cy of a COLMAP-origin parameter vector minus 0.5)."""
+    import cv2
+
+    m, p = _to_colmap("opencv_yaml_text_from_params", model, params, pixel_origin)
+    _check_size("opencv_yaml_text_from_params", m, p, width, height)
+    xi, fx, fy, cx, cy, k1, k2, p1, p2 = (float(v) for v in p)
+    K = np.array([[fx, 0.0, cx - 0.5], [0.0, fy, cy - 0.5], [0.0, 0.0, 1.0]])
+    fs = cv2.FileStorage(".yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    fs.write("image_width", int(width))
+    fs.write("image_height", int(height))
+    fs.write("model", "omnidir")
+    fs.write("jaxcal_model", m.name)
+    fs.write("pixel_origin", "opencv")
+    fs.write("camera_matrix", K)
+    fs.write("distortion_coefficients", np.array([[k1, k2, p1, p2]]))
+    fs.write("xi", np.array([[xi]]))
     if rms_px is not None:
         fs.write("avg_reprojection_error", float(rms_px))
     for key, value in extra:

@@ -1,0 +1,321 @@
+"""`calibrate_axis`: the rotation axis of a turntable (rotary stage) relative to a camera, as
+one constrained bundle adjustment of every corner at every position (`jaxcal.ba.solve` with
+the terms of `term.py`), started from Niu et al.'s circle-fit + PCA baseline (`baseline.py`).
+
+Model: the board pose at position k is cam_from_board_k = inv(A) Rz(theta_k) A cam_from_board_0,
+A = axis_from_camera (its z axis the rotation axis direction, its origin a point on the axis;
+4 DOF once its roll about z and its slide along z, the two gauge freedoms, are held). The
+angles theta_k (position 0 at 0) are unknowns; with encoder angles each has a prior
+N(enc_k - enc_0, angle_sigma_deg^2). Board corners are fixed points (the datum); the camera's
+intrinsics are held at the calibration unless `refine_intrinsics`.
+
+Reported in the camera frame (x right, y down, z along the optical axis, m):
+* direction: unit; the axis about which the stage turns right-handedly from one position to the
+  next in file order, or, with encoder angles, about which those angles increase;
+* point_m: the point of the axis closest to the camera centre;
+* sigma_direction_deg: sqrt(trace Cov(direction)) in degrees (the RMS angle between the true
+  and the adjusted axis to first order; Cov has rank 2, normal to the direction);
+  sigma_point_m: per camera axis (Cov(point_m) has rank 2, normal to the direction). The
+  covariance is the adjustment's posterior, scaled by sigma0^2 (a posteriori);
+* rms_px: reprojection RMS over every corner of every position, sqrt(sum |r|^2 / n_corners).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..geometry import so3
+from .baseline import BaselineResult, circle_pca_axis
+from .simulate import frame_from_axis, rot_z
+from .term import AXIS, BOARD0, AxisReprojectionTerm, EncoderPrior, board_from_blocks
+
+DEFAULT_SIGMA_PX = 0.2
+DEFAULT_ANGLE_SIGMA_DEG = 0.01
+
+
+@dataclasses.dataclass
+class AxisResult:
+    """The adjusted axis (camera frame, see module docstring) and its diagnostics."""
+
+    direction: np.ndarray  # (3,)
+    point_m: np.ndarray  # (3,)
+    sigma_direction_deg: float
+    sigma_point_m: np.ndarray  # (3,)
+    cov_direction: np.ndarray  # (3, 3), rad^2
+    cov_point: np.ndarray  # (3, 3), m^2
+    rms_px: float
+    rms_px_per_position: np.ndarray  # (K,)
+    angle_deg: np.ndarray  # (K,) adjusted stage angle of each position (position 0: 0)
+    sigma_angle_deg: np.ndarray  # (K,) (position 0: 0, by definition)
+    encoder_deg: np.ndarray | None  # (K,) enc_k - enc_0
+    board0_R: np.ndarray  # (3, 3) cam_from_board at position 0
+    board0_t: np.ndarray  # (3,)
+    baseline: BaselineResult
+    names: list[str]
+    summary: object  # jaxcal.ba.Summary
+    sigma0: float
+    warnings: list[str]
+    intrinsics: dict  # name -> value (OpenCV pixel origin): the calibration's, or refined
+    intrinsics_sigma: dict  # name -> posterior sigma of the refined ones ({} when held)
+
+    @property
+    def angle_to_optical_axis_deg(self) -> float:
+        """Angle between the axis and the camera's optical axis (z), as lines (0-90 deg)."""
+        return line_angle_deg(self.direction, [0.0, 0.0, 1.0])
+
+    @property
+    def baseline_angle_to_adjusted_deg(self) -> float:
+        return line_angle_deg(self.direction, self.baseline.direction)
+
+    @property
+    def encoder_residual_deg(self) -> np.ndarray | None:
+        if self.encoder_deg is None:
+            return None
+        return (self.angle_deg - self.encoder_deg + 180.0) % 360.0 - 180.0
+
+    def to_json(self) -> dict:
+        """axis.json content (the contract's keys first)."""
+        b = self.baseline
+        enc = self.encoder_residual_deg
+        return {
+            "direction": self.direction.tolist(),
+            "point_m": self.point_m.tolist(),
+            "sigma_direction_deg": self.sigma_direction_deg,
+            "sigma_point_m": self.sigma_point_m.tolist(),
+            "rms_px": self.rms_px,
+            "baseline_circle_pca": {
+                "direction": b.direction.tolist(), "point_m": b.point_m.tolist(),
+                "angle_to_adjusted_deg": self.baseline_angle_to_adjusted_deg,
+                "angle_to_optical_axis_deg": line_angle_deg(b.direction, [0.0, 0.0, 1.0]),
+                "direction_source": b.direction_source, "span_deg": b.span_deg,
+                "circle_rms_m": float(np.sqrt(np.mean(b.circle_rms_m**2))),
+            },
+            "frame": "camera (x right, y down, z along the optical axis), m",
+            "sign_convention": ("direction: the stage turns right-handedly about it from one "
+                                "position to the next (file order), or as the encoder angles "
+                                "increase; point_m: the axis point closest to the camera centre"),
+            "sigma_convention": ("posterior, scaled by sigma0^2; sigma_direction_deg = "
+                                 "sqrt(trace Cov(direction)); sigma_point_m per camera axis"),
+            "angle_to_optical_axis_deg": self.angle_to_optical_axis_deg,
+            "sigma0": self.sigma0,
+            "cov_direction_rad2": self.cov_direction.tolist(),
+            "cov_point_m2": self.cov_point.tolist(),
+            "positions": [
+                {"image": n, "angle_deg": float(a), "sigma_angle_deg": float(s),
+                 "encoder_deg": None if self.encoder_deg is None else float(self.encoder_deg[k]),
+                 "encoder_residual_deg": None if enc is None else float(enc[k]),
+                 "rms_px": float(r)}
+                for k, (n, a, s, r) in enumerate(zip(self.names, self.angle_deg,
+                                                     self.sigma_angle_deg, self.rms_px_per_position))],
+            "intrinsics": self.intrinsics,
+            "intrinsics_sigma": self.intrinsics_sigma,
+            "solver": {"iterations": self.summary.iterations,
+                       "termination": self.summary.termination,
+                       "initial_cost": self.summary.initial_cost,
+                       "final_cost": self.summary.final_cost},
+            "warnings": list(self.warnings),
+        }
+
+
+def line_angle_deg(a, b) -> float:
+    """Angle between two lines with directions a, b (deg, 0-90)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
+    s = np.linalg.norm(np.cross(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arctan2(s, c)))
+
+
+def axis_frame(direction, point_m):
+    return frame_from_axis(direction, point_m)
+
+
+def predict_board_poses(direction, point_m, board0_R, board0_t, angle_deg):
+    """cam_from_board (R (n, 3, 3), t (n, 3)) at stage angles `angle_deg` (relative to
+    position 0) from an axis (camera frame) and the board pose at position 0."""
+    Ra, ta = axis_frame(direction, point_m)
+    Rs, ts = [], []
+    for a in np.radians(np.atleast_1d(np.asarray(angle_deg, np.float64))):
+        R, t = board_from_blocks(board0_R, board0_t, Ra, ta, rot_z(a))
+        Rs.append(np.asarray(R))
+        ts.append(np.asarray(t))
+    return np.asarray(Rs), np.asarray(ts)
+
+
+def _calibration(calibration):
+    """(model, params in OpenCV's pixel origin, width, height) of a calibration.json dict."""
+    from ..camera import get_model, shift_pixel_origin
+    from ..io.calibration import calibration_arrays
+
+    model = get_model(calibration["model"]).name
+    mean, _, _ = calibration_arrays(calibration)
+    if calibration.get("pixel_origin", "opencv") == "colmap":
+        mean = np.asarray(shift_pixel_origin(model, mean, -0.5))
+    return model, np.asarray(mean, np.float64), calibration.get("width"), calibration.get("height")
+
+
+def _pixels_per_position(model, params, R, t, views):
+    from ..camera import img_from_cam
+
+    out = []
+    for Rk, tk, v in zip(R, t, views):
+        uv, _ = img_from_cam(model, params, np.asarray(v.object_points) @ Rk.T + tk)
+        out.append(np.asarray(uv) - np.asarray(v.pixels))
+    return out
+
+
+def calibrate_axis(views, calibration: dict, angle_deg=None, *,
+                   angle_sigma_deg: float = DEFAULT_ANGLE_SIGMA_DEG,
+                   sigma_px: float = DEFAULT_SIGMA_PX, refine_intrinsics: bool = False,
+                   min_span_deg: float = 30.0, image_size=None, names=None,
+                   max_steps: int = 100) -> AxisResult:
+    """The rotation axis relative to the camera by one constrained bundle adjustment.
+
+    Args:
+        views: K >= 3 corner views of the board on the stage, one per position
+            (`jaxcal.calib.corners_io.CornerView`: pixels (n, 2) OpenCV origin, object_points
+            (n, 3) board frame m, point_ids (n,)); position 0 is the first.
+        calibration: the camera's calibration.json content (`jaxcal.io.calibration.
+            load_calibration`), held fixed unless `refine_intrinsics`.
+        angle_deg: optional (K,) encoder angles (deg); priors N(enc_k - enc_0,
+            angle_sigma_deg^2) on the stage angles. Without them the angles are unknowns.
+        sigma_px: a-priori corner standard deviation (px).
+        refine_intrinsics: also adjust the intrinsics with a sigma > 0 in the calibration
+            (every parameter when it has no sigmas).
+        min_span_deg: refuse positions spanning less of the circle (ValueError).
+        image_size: (w, h) of the corners, checked against the calibration's.
+        names: position names (default view.image).
+    Returns:
+        AxisResult.
+    Raises:
+        ValueError: bad input (too few positions, too small a span, size or count mismatch).
+        jaxcal.ba.SolveError: the adjustment did not converge.
+    """
+    from .. import ba
+    from .._x64 import require_x64
+    from ..camera import get_model
+
+    require_x64()
+    model, params, cw, ch = _calibration(calibration)
+    where = calibration.get("_path", "calibration")
+    if image_size is not None and cw and ch and (int(cw), int(ch)) != tuple(int(x) for x in image_size):
+        raise ValueError(f"--calibration {where}: calibrated for {cw}x{ch} px but the corners are "
+                         f"{image_size[0]}x{image_size[1]} px; rescale the calibration first.")
+    K = len(views)
+    names = [v.image for v in views] if names is None else list(names)
+    enc = None
+    if angle_deg is not None:
+        angle_deg = np.asarray(angle_deg, np.float64).ravel()
+        if angle_deg.shape != (K,) or not np.all(np.isfinite(angle_deg)):
+            raise ValueError(f"angle_deg must hold {K} finite angles (one per position), got "
+                             f"{angle_deg.shape[0]}.")
+        if not angle_sigma_deg > 0:
+            raise ValueError(f"angle_sigma_deg must be positive, got {angle_sigma_deg}.")
+        enc = angle_deg - angle_deg[0]
+    if not sigma_px > 0:
+        raise ValueError(f"sigma_px must be positive, got {sigma_px}.")
+    base = circle_pca_axis(model, params, views, angle_deg, min_span_deg=min_span_deg)
+    Ra0, ta0 = axis_frame(base.direction, base.point_m)
+    theta0 = np.radians(enc if enc is not None else base.angle_deg)
+    # points: the board's distinct corners (fixed)
+    allobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in views])
+    uniq, inverse = np.unique(np.round(allobj, 12), axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).ravel()
+    sizes = np.cumsum([0] + [len(v.pixels) for v in views])
+    pt_of = [inverse[sizes[k]:sizes[k + 1]] for k in range(K)]
+    Rblocks = [base.rotation[0], Ra0] + [rot_z(a) for a in theta0[1:]]
+    tblocks = [base.translation[0], ta0] + [np.zeros(3)] * (K - 1)
+    quat = np.asarray(so3.quat_from_matrix(jnp.asarray(np.asarray(Rblocks))))
+    problem = ba.BundleProblem(
+        model=model, intrinsics=params[None], image_camera=np.zeros(K + 1, np.int64),
+        quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=uniq,
+        obs_pixels=np.asarray(views[0].pixels, np.float64),
+        obs_image=np.zeros(len(views[0].pixels), np.int64), obs_point=pt_of[0].astype(np.int64),
+        obs_sigma_px=np.full(len(views[0].pixels), float(sigma_px)))
+    term = AxisReprojectionTerm(
+        pixels=jnp.asarray(np.concatenate([np.asarray(v.pixels, np.float64) for v in views[1:]])),
+        weight=jnp.full(int(sizes[-1] - sizes[1]), 1.0 / sigma_px),
+        obs_img=jnp.asarray(np.concatenate([np.full(len(views[k].pixels), 1 + k) for k in range(1, K)]),
+                            jnp.int32),
+        obs_pt=jnp.asarray(np.concatenate(pt_of[1:]), jnp.int32))
+    # the encoder term is there without encoder angles too (weight 0: no information), so
+    # both share one compiled solve
+    prior = EncoderPrior(image=jnp.arange(2, K + 1, dtype=jnp.int32),
+                         angle=jnp.asarray(np.radians(enc[1:]) if enc is not None else np.zeros(K - 1)),
+                         weight=jnp.full(K - 1, 1.0 / np.radians(angle_sigma_deg) if enc is not None else 0.0))
+    terms = [term, prior]
+    held = [(AXIS, 2), (AXIS, 5)] + [(1 + k, d) for k in range(1, K) for d in (0, 1, 3, 4, 5)]
+    intr = ()
+    if refine_intrinsics:
+        sig = calibration.get("sigma") or {}
+        names_m = get_model(model).param_names
+        intr = tuple(n for n in names_m if float(sig.get(n, 0.0) or 0.0) > 0) or "all"
+    result = ba.solve(problem, ba.Refine(intrinsics=intr, points=False,
+                                         fixed_pose_dofs=tuple(held)),
+                      gauge=ba.Gauge.controlled(),
+                      options=ba.SolveOptions(covariance=True, ftol=1e-12, xtol=1e-12,
+                                              max_steps=max_steps),
+                      terms=tuple(terms), throw=False)
+    s = result.summary
+    if not s.success:
+        raise ba.SolveError(f"turntable adjustment did not converge: {s.brief()}")
+    out = result.problem
+    Rf = np.asarray(so3.matrix_from_quat(jnp.asarray(out.quat_wxyz)))
+    tf = np.asarray(out.translation, np.float64)
+    params_f = np.asarray(out.intrinsics[0], np.float64)
+    R0 = np.asarray(so3.matrix_from_quat(jnp.asarray(quat)))
+    # the axis and its posterior: propagate the A block's (omega, t) covariance (omega: the
+    # solver's increment about the start rotation, R = exp(omega) R0) through
+    # (direction, point) = (R_A^T e_z, closest point of -R_A^T t_A)
+    rot_a = np.asarray(so3.log(jnp.asarray(Rf[AXIS] @ R0[AXIS].T)))
+
+    def axis_of(z):
+        Ra = so3.exp(z[:3]) @ jnp.asarray(R0[AXIS])
+        d = Ra[2]
+        c = -Ra.T @ z[3:]
+        return jnp.concatenate([d, c - jnp.dot(c, d) * d])
+
+    z = jnp.concatenate([jnp.asarray(rot_a), jnp.asarray(tf[AXIS])])
+    dp = np.asarray(axis_of(z))
+    J = np.asarray(jax.jacfwd(axis_of)(z))
+    cov = result.camera_covariance()
+    lab = {name: i for i, name in enumerate(cov["labels"])}
+    C = np.asarray(cov["cov"])
+    ia = [lab[f"image{AXIS}.{n}"] for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+    Cdp = J @ C[np.ix_(ia, ia)] @ J.T
+    cov_d, cov_p = Cdp[:3, :3], Cdp[3:, 3:]
+    theta = np.array([0.0] + [float(np.arctan2(Rf[1 + k][1, 0], Rf[1 + k][0, 0])) for k in range(1, K)])
+    theta = theta0 + (theta - theta0 + np.pi) % (2 * np.pi) - np.pi  # the start's winding
+    sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"image{1 + k}.wz"], lab[f"image{1 + k}.wz"]], 0.0)))
+                                  for k in range(1, K)])
+    Rb, tb = predict_board_poses(dp[:3], dp[3:], Rf[BOARD0], tf[BOARD0], np.degrees(theta))
+    resid = _pixels_per_position(model, params_f, Rb, tb, views)
+    n_all = sum(len(r) for r in resid)
+    rms = float(np.sqrt(sum(float(np.sum(r**2)) for r in resid) / n_all))
+    per = np.array([float(np.sqrt(np.mean(np.sum(r**2, 1)))) for r in resid])
+    warnings = list(base.warnings)
+    pnames = get_model(model).param_names
+    isig = {}
+    for g in result.intrinsics_report or []:
+        isig = {n: float(v) for n, v in zip(g["names"], g["sigma"])}
+        warnings += [f"intrinsics: {w}" for w in g["warnings"]]
+    return AxisResult(direction=dp[:3], point_m=dp[3:],
+                      sigma_direction_deg=float(np.degrees(np.sqrt(max(np.trace(cov_d), 0.0)))),
+                      sigma_point_m=np.sqrt(np.maximum(np.diag(cov_p), 0.0)), cov_direction=cov_d,
+                      cov_point=cov_p, rms_px=rms, rms_px_per_position=per,
+                      angle_deg=np.degrees(theta), sigma_angle_deg=np.degrees(sig_theta),
+                      encoder_deg=enc, board0_R=Rf[BOARD0], board0_t=tf[BOARD0], baseline=base,
+                      names=names, summary=s, sigma0=float(s.sigma0 or np.nan), warnings=warnings,
+                      intrinsics={n: float(v) for n, v in zip(pnames, params_f)},
+                      intrinsics_sigma=isig)
+
+
+def heldout_rms_px(model, params, direction, point_m, board0_R, board0_t, views, angle_deg) -> float:
+    """Reprojection RMS (px) of held-out positions predicted from an axis, the board pose at
+    position 0 and the positions' stage angles (deg, relative to position 0)."""
+    R, t = predict_board_poses(direction, point_m, board0_R, board0_t, angle_deg)
+    resid = _pixels_per_position(model, params, R, t, views)
+    return float(np.sqrt(sum(float(np.sum(r**2)) for r in resid) / sum(len(r) for r in resid)))
