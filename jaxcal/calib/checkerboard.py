@@ -108,6 +108,28 @@ class Detection:
         return int(len(self.point_ids))
 
 
+def board_from_options(pattern: str, *, inner_corners: str | None = None,
+                       squares: str | None = None, square: float, marker: float | None = None,
+                       dictionary: str | None = None) -> "Board":
+    """The Board of the command-line options every board-reading command shares: `--pattern`,
+    `--inner-corners COLSxROWS` (chessboard, circles) or `--squares COLSxROWS` (ChArUco squares;
+    inner corners = squares - 1), `--square` (m), `--marker` (m) and `--dictionary` (ChArUco).
+    ValueError naming the option otherwise."""
+    if pattern == "charuco":
+        if squares:
+            sx, sy = parse_size(squares, "--squares")
+            cols, rows = sx - 1, sy - 1
+        elif inner_corners:
+            cols, rows = parse_size(inner_corners)
+        else:
+            raise ValueError("--pattern charuco needs --squares COLSxROWS (or --inner-corners).")
+    else:
+        if not inner_corners:
+            raise ValueError(f"--pattern {pattern} needs --inner-corners COLSxROWS (e.g. 9x6).")
+        cols, rows = parse_size(inner_corners)
+    return Board(pattern, cols, rows, square, marker, dictionary if pattern == "charuco" else None)
+
+
 def parse_size(text: str, what: str = "--inner-corners") -> tuple[int, int]:
     """'9x6' -> (9, 6); ValueError naming `what` otherwise."""
     try:

@@ -93,11 +93,20 @@ def metashape_xml_text(result: CalibrationResult) -> str | None:
         return None
 
 
+def ocamcalib_file_text(result: CalibrationResult) -> str | None:
+    """OCamCalib's calib_results.txt for an OCAM result (jaxcal.io.ocamcalib), else None."""
+    if get_model(result.model).name != "OCAM":
+        return None
+    from ..io.ocamcalib import ocamcalib_text
+
+    return ocamcalib_text(result.params, result.width, result.height)
+
+
 def write_calibration_files(result: CalibrationResult, out_dir: str | os.PathLike,
                             sensor_size_mm=None) -> dict[str, Path]:
-    """Write calibration.json, calibration_opencv.yml, camera_info.yaml (ROS),
-    colmap_cameras.txt and calibration_metashape.xml (the last four when the model maps);
-    returns {kind: path}."""
+    """Write calibration.json, calibration_opencv.yml (cv2.omnidir's layout for MEI),
+    camera_info.yaml (ROS), colmap_cameras.txt, calibration_metashape.xml and, for OCAM,
+    OCamCalib's calib_results.txt (each but the JSON when the model maps); returns {kind: path}."""
     from .._fileio import atomic_write_text
 
     out = Path(out_dir)
@@ -110,6 +119,7 @@ def write_calibration_files(result: CalibrationResult, out_dir: str | os.PathLik
          "PARAMS[]\n# principal point in COLMAP's pixel origin (OpenCV's + 0.5 px)\n"
          + colmap_camera_line(result) + "\n"),
         ("metashape", "calibration_metashape.xml", metashape_xml_text(result)),
+        ("ocamcalib", "calib_results.txt", ocamcalib_file_text(result)),
     ):
         if text is not None:
             atomic_write_text(out / fname, text)

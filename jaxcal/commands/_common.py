@@ -39,3 +39,19 @@ def defaults_formatter():
             return f"{h} (default: {d})"
 
     return Formatter
+
+
+def add_board_options(p, *, pattern_default: str | None = "chessboard",
+                      square_default: float | None = 0.025) -> None:
+    """The calibration-target options of calibrate, calibrate-rig and plan-calibration (read
+    back by `jaxcal.calib.board_from_options`)."""
+    p.add_argument("--pattern", choices=("chessboard", "charuco", "circles", "acircles"),
+                   default=pattern_default, help="calibration target type")
+    p.add_argument("--inner-corners", default=None, metavar="COLSxROWS",
+                   help="chessboard inner corners (OpenCV patternSize, e.g. 9x6) or circle-grid size")
+    p.add_argument("--squares", default=None, metavar="COLSxROWS",
+                   help="ChArUco squares (e.g. 5x7); alternative to --inner-corners (= squares - 1)")
+    p.add_argument("--square", type=float, default=square_default,
+                   help="square side / circle spacing (m)")
+    p.add_argument("--marker", type=float, default=None, help="ChArUco marker side (m)")
+    p.add_argument("--dictionary", default="DICT_6X6_250", help="ArUco dictionary (ChArUco)")

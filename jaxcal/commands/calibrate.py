@@ -11,7 +11,7 @@ from pathlib import Path
 
 def register(sub) -> None:
 
-    from ._common import OVERWRITE_HELP, defaults_formatter
+    from ._common import OVERWRITE_HELP, add_board_options, defaults_formatter
 
     p = sub.add_parser("calibrate", help="calibrate a camera from images of a chessboard, ChArUco "
                                          "board or circle grid",
@@ -29,15 +29,7 @@ def register(sub) -> None:
                         "(object_points views x points x 3, image_points views x points x 2, "
                         "image_size w h) or OpenCV FileStorage .xml/.yml (objectPoints, "
                         "imagePoints, imageSize)")
-    p.add_argument("--pattern", choices=("chessboard", "charuco", "circles", "acircles"),
-                   default="chessboard", help="calibration target type")
-    p.add_argument("--inner-corners", default=None, metavar="COLSxROWS",
-                   help="chessboard inner corners (OpenCV patternSize, e.g. 9x6) or circle-grid size")
-    p.add_argument("--squares", default=None, metavar="COLSxROWS",
-                   help="ChArUco squares (e.g. 5x7); alternative to --inner-corners (= squares - 1)")
-    p.add_argument("--square", type=float, default=0.025, help="square side / circle spacing (m)")
-    p.add_argument("--marker", type=float, default=None, help="ChArUco marker side (m)")
-    p.add_argument("--dictionary", default="DICT_6X6_250", help="ArUco dictionary (ChArUco)")
+    add_board_options(p)
     p.add_argument("--model", default=None,
                    help="camera model (jaxcal models); default OPENCV, OPENCV_FISHEYE with --fisheye")
     p.add_argument("--fisheye", action="store_true", help="wide lens: default model OPENCV_FISHEYE")
@@ -124,7 +116,7 @@ def _sensor_and_scale(args):
 
 
 def run(args) -> int:
-    from ..calib import Board, calibrate_checkerboard, parse_size
+    from ..calib import board_from_options, calibrate_checkerboard
     from ..calib.outputs import write_outputs
     from ._common import CLIError, output_folder
 
@@ -141,20 +133,9 @@ def run(args) -> int:
     if args.holdout < 0 or args.holdout == 1:
         raise CLIError(f"--holdout K must be 0 (none) or >= 2 folds, got {args.holdout}.")
     try:
-        if args.pattern == "charuco":
-            if args.squares:
-                sx, sy = parse_size(args.squares, "--squares")
-                cols, rows = sx - 1, sy - 1
-            elif args.inner_corners:
-                cols, rows = parse_size(args.inner_corners)
-            else:
-                raise ValueError("--pattern charuco needs --squares COLSxROWS (or --inner-corners).")
-        else:
-            if not args.inner_corners:
-                raise ValueError(f"--pattern {args.pattern} needs --inner-corners COLSxROWS (e.g. 9x6).")
-            cols, rows = parse_size(args.inner_corners)
-        board = Board(args.pattern, cols, rows, args.square, args.marker,
-                      args.dictionary if args.pattern == "charuco" else None)
+        board = board_from_options(args.pattern, inner_corners=args.inner_corners,
+                                   squares=args.squares, square=args.square, marker=args.marker,
+                                   dictionary=args.dictionary)
         sensor, scale_to = _sensor_and_scale(args)
         model = args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV")
         from ..camera import get_model

@@ -150,6 +150,13 @@ def test_mei_calibration_of_the_omnidir_sample_matches_cv2_omnidir(tmp_path, cap
     assert p["fx"] == pytest.approx(ref["K"][0][0], rel=1e-3)
     assert p["fy"] == pytest.approx(ref["K"][1][1], rel=1e-3)
     assert cal["rms_px"] == pytest.approx(ref["rms_px"], rel=1e-2)
+    # cv2.omnidir's YAML layout beside it, with the same values
+    import cv2
+
+    fs = cv2.FileStorage(str(out / "calibration_opencv.yml"), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("model").string() == "omnidir"
+    assert float(fs.getNode("xi").mat().ravel()[0]) == pytest.approx(p["xi"], rel=1e-12)
+    assert fs.getNode("camera_matrix").mat()[0, 0] == pytest.approx(p["fx"], rel=1e-12)
 
 
 def test_ocam_fit_of_a_simulated_session_recovers_the_truth_within_3_sigma(tmp_path, capsys):
@@ -173,3 +180,9 @@ def test_ocam_fit_of_a_simulated_session_recovers_the_truth_within_3_sigma(tmp_p
         z = (cal["params"][name] - OCAM_TRUTH[i]) / cal["sigma"][name]
         assert abs(z) < 3, (name, cal["params"][name], OCAM_TRUTH[i], cal["sigma"][name])
     assert cal["rms_px"] == pytest.approx(0.3 * np.sqrt(2), rel=0.1)
+    # OCamCalib's calib_results.txt beside it, read back to the same parameters
+    from jaxcal.io.ocamcalib import read_ocamcalib
+
+    back = read_ocamcalib(out / "calib_results.txt")
+    np.testing.assert_allclose(back["params"], [cal["params"][n] for n in cal["param_names"]],
+                               rtol=1e-12, atol=1e-9)
