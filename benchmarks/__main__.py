@@ -25,7 +25,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", add_help=True)
     ap.add_argument("--only", action="append", default=None, help=f"benchmark to run (of {available()})")
     args, rest = ap.parse_known_args(argv)
-    names = args.only or available()
+    # device re-runs the others on whatever JAX sees: only when asked for
+    names = args.only or [n for n in available() if n != "device"]
     unknown = [n for n in names if n not in available()]
     if unknown:
         ap.error(f"unknown benchmark(s) {unknown}; available: {available()}")

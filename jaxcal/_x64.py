@@ -15,11 +15,14 @@ def require_x64() -> None:
 
 
 def enable_x64_and_cache() -> None:
-    """For CLI/examples only: switch x64 on and turn on the persistent compilation cache."""
+    """For CLI/examples only: switch x64 on and turn on the persistent compilation cache
+    (JAXCAL_CACHE_DIR, default ~/.cache/jaxcal/jax; "none" turns it off)."""
     import os
 
     jax.config.update("jax_enable_x64", True)
     cache = os.environ.get("JAXCAL_CACHE_DIR", os.path.expanduser("~/.cache/jaxcal/jax"))
+    if cache.strip().lower() in ("", "none", "off"):  # JAXCAL_CACHE_DIR=none: no persistent cache
+        return
     try:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -44,6 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("_"):
             continue
         importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
+    for p in sub.choices.values():  # every command computes with JAX: one device option for all
+        p.add_argument("--device", choices=("cpu", "gpu", "auto"), default="auto",
+                       help="where JAX computes: cpu, gpu (refused when JAX sees none) or auto "
+                            "(a GPU when JAX sees one; default)")
     return parser
 
 
@@ -65,6 +69,14 @@ def main(argv: list[str] | None = None) -> int:
 
     enable_x64_and_cache()
     from .commands._common import CLIError
+
+    try:
+        from ._device import use_device
+
+        use_device(getattr(args, "device", "auto"))
+    except ValueError as e:
+        print(f"{name}: error: {e}", file=sys.stderr)
+        return 2
 
     try:
         return int(args.func(args) or 0)

@@ -93,7 +93,52 @@ def _points(tmp: Path, name: str = "pts.csv") -> Path:
     return _write(tmp, name, "x,y,z\n0.1,0.2,1.0\n-0.3,0.1,2.0\n")
 
 
+def _handeye(tmp: Path, case: str = "ok") -> list[str]:
+    """handeye inputs: calib.json (640x480 OPENCV), corners.npz (3 views of a 9 x 6 board,
+    image_names a, b, c) and poses.csv broken as `case` says; every case fails before any solve."""
+    g = np.stack(np.meshgrid(np.arange(9), np.arange(6)), -1).reshape(-1, 2).astype(float)
+    obj = np.concatenate([g * 0.025, np.zeros((54, 1))], 1)
+    img = np.tile((100 + 40 * g)[None], (3, 1, 1))
+    corners = tmp / "corners.npz"
+    np.savez(corners, object_points=np.tile(obj[None], (2 if case == "counts" else 3, 1, 1)),
+             image_points=img, image_size=np.array([640, 480]), image_names=np.array(["a", "b", "c"]))
+    rows = {"mm": ["1,0,0,0,100,200,300", "1,0,0,0,110,200,300", "1,0,0,0,120,200,300"],
+            "not_unit": ["1,0,0,0,0.1,0.2,0.3", "0.9,0.1,0,0,0.1,0.2,0.3", "1,0,0,0,0.1,0.2,0.3"]}.get(
+        case, ["1,0,0,0,0.1,0.2,0.3", "0.96592583,0,0,0.25881905,0.1,0.2,0.3", "0.8660254,0,0,0.5,0.1,0.2,0.3"])
+    header = "image,qw,qx,qy,qz,tx,ty" + ("" if case == "no_tz" else ",tz")
+    poses = _write(tmp, "poses.csv", "\n".join([header] + [f"{n},{r}" for n, r in zip("abc", rows)]) + "\n")
+    return ["handeye", "--robot-poses", str(poses), "--corners", str(corners), "--calibration", str(_calibration(tmp))]
+
+
+def _turntable(tmp: Path, angles: str | None = None) -> list[str]:
+    """turntable inputs: calib.json, corners.npz (8 views of a 9 x 6 board, v0..v7) and,
+    when given, angles.csv with `angles` as its body."""
+    g = np.stack(np.meshgrid(np.arange(9), np.arange(6)), -1).reshape(-1, 2).astype(float)
+    obj = np.concatenate([g * 0.01, np.zeros((54, 1))], 1)
+    corners = tmp / "corners.npz"
+    np.savez(corners, object_points=np.tile(obj[None], (8, 1, 1)),
+             image_points=np.tile((100 + 30 * g)[None], (8, 1, 1)), image_size=np.array([640, 480]),
+             image_names=np.array([f"v{i}" for i in range(8)]))
+    argv = ["turntable", "--corners", str(corners), "--calibration", str(_calibration(tmp))]
+    if angles is not None:
+        argv += ["--angles", str(_write(tmp, "angles.csv", "image,angle_deg\n" + angles))]
+    return argv
+
+
+def _rig_dirs(tmp: Path, n_left: int = 3, n_right: int = 3) -> tuple[str, str]:
+    """Globs of two camera folders holding copies of the OpenCV chessboard images."""
+    for side, n in (("l", n_left), ("r", n_right)):
+        (tmp / side).mkdir(exist_ok=True)
+        for p in BOARD[:n]:
+            shutil.copy(p, tmp / side / p.name)
+    return str(tmp / "l" / "*.jpg"), str(tmp / "r" / "*.jpg")
+
+
+RIG_BOARD = ["--pattern", "chessboard", "--inner-corners", "9x6", "--square", "0.025"]
+
+
 OPENCV = "500,500,320,240,0,0,0,0"
+SWEEP = SCENARIO + '[sweep]\ntrials = 1\n[sweep.axes]\n"noise.sigma_px" = [0.3]\n'
 
 # name -> (command, build(tmp) -> argv without --out, out kind): out kind is "dir" (a new
 # folder), "existing" (a non-empty folder, --overwrite passed: the run must still leave it
@@ -258,6 +303,51 @@ CASES = {
                                                              "OPENCV", "--params", OPENCV], "file_in_missing"),
     # ---------------------------------------------------------------- models
     "models_unknown_option": ("models", lambda t: ["models", "--yaml"], None),
+    # ---------------------------------------------------------------- handeye
+    "handeye_missing_poses": ("handeye", lambda t: [*_handeye(t)[:2], str(t / "nope.csv"), *_handeye(t)[3:]], "dir"),
+    "handeye_poses_no_tz_column": ("handeye", lambda t: _handeye(t, "no_tz"), "dir"),
+    "handeye_poses_in_mm": ("handeye", lambda t: _handeye(t, "mm"), "existing"),
+    "handeye_rotation_not_orthonormal": ("handeye", lambda t: _handeye(t, "not_unit"), "dir"),
+    "handeye_single_axis_degenerate": ("handeye", lambda t: _handeye(t, "one_axis"), "dir"),
+    "handeye_corners_counts_disagree": ("handeye", lambda t: _handeye(t, "counts"), "dir"),
+    "handeye_robot_sigma_zero": ("handeye", lambda t: [*_handeye(t), "--robot-sigma", "0", "1e-4"], "dir"),
+    "handeye_out_not_empty": ("handeye", lambda t: _handeye(t), "not_empty"),
+    # ---------------------------------------------------------------- turntable
+    "turntable_missing_corners": ("turntable", lambda t: ["turntable", "--corners", str(t / "nope.npz"),
+                                                          "--calibration", str(_calibration(t))], "dir"),
+    "turntable_angle_not_a_number": ("turntable", lambda t: _turntable(
+        t, "".join(f"v{i},{15 * i}\n" for i in range(7)) + "v7,fifteen\n"), "dir"),
+    "turntable_angle_row_missing": ("turntable", lambda t: _turntable(
+        t, "".join(f"v{i},{15 * i}\n" for i in range(7))), "existing"),
+    "turntable_sigma_px_zero": ("turntable", lambda t: [*_turntable(t), "--sigma-px", "0"], "dir"),
+    "turntable_out_not_empty": ("turntable", lambda t: _turntable(t), "not_empty"),
+    # ---------------------------------------------------------------- literature
+    "literature_unknown_finding": ("literature", lambda t: ["literature", "--only", "f9"], "dir"),
+    "literature_one_trial": ("literature", lambda t: ["literature", "--trials", "1"], "dir"),
+    "literature_scenarios_missing": ("literature", lambda t: ["literature", "--scenarios", str(t)], "existing"),
+    "literature_out_not_empty": ("literature", lambda t: ["literature"], "not_empty"),
+    # ---------------------------------------------------------------- sweep
+    "sweep_unknown_axis": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SWEEP.replace("sigma_px", "sigma_pix"))), "--serial"], "dir"),
+    "sweep_empty_axes": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SCENARIO + "[sweep]\ntrials = 1\n")), "--serial"], "dir"),
+    "sweep_bad_axis_value": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SWEEP.replace("[0.3]", "[-0.3]"))), "--serial"], "not_empty"),
+    "sweep_missing_config": ("sweep", lambda t: ["sweep", str(t / "nope.toml"), "--serial"], "dir"),
+    "sweep_workers_zero": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SWEEP)), "--workers", "0"], "dir"),
+    "sweep_scheduler_dead": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SWEEP)), "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"], "dir"),
+    "sweep_out_not_a_sweep": ("sweep", lambda t: ["sweep", str(_write(t, "s.toml", SWEEP)), "--serial"], "not_empty"),
+    # ---------------------------------------------------------------- target, plan-calibration
+    "target_larger_than_page": ("target", lambda t: ["target", "--squares", "30x20", "--square", "25", "--page", "A4"], "svg"),
+    "target_marker_not_smaller": ("target", lambda t: ["target", "--pattern", "charuco", "--squares", "5x7", "--square", "20", "--marker", "20"], "svg"),
+    "target_unknown_dictionary": ("target", lambda t: ["target", "--pattern", "charuco", "--squares", "5x7", "--square", "20", "--marker", "15", "--dictionary", "DICT_9X9_7"], "svg"),
+    "target_not_svg_or_pdf": ("target", lambda t: ["target", "--squares", "10x7", "--square", "25"], "file"),
+    "plan_calibration_board_too_big": ("plan-calibration", lambda t: ["plan-calibration", "--camera", "640x480", "--focal-px", "600", "--target", "chessboard:9x6:0.2", "--distance", "0.4:0.8"], "existing"),
+    "plan_calibration_distance_reversed": ("plan-calibration", lambda t: ["plan-calibration", "--camera", "640x480", "--focal-px", "600", "--target", "chessboard:9x6:0.025", "--distance", "0.8:0.4"], "dir"),
+    "plan_calibration_bad_poses_csv": ("plan-calibration", lambda t: ["plan-calibration", "--camera", "640x480", "--focal-px", "600", "--target", "chessboard:9x6:0.025", "--distance", "0.4:0.8", "--poses", str(_write(t, "p.csv", "label,u_px\na,1\n"))], "dir"),
+    # ---------------------------------------------------------------- calibrate-rig
+    "calibrate_rig_one_camera": ("calibrate-rig", lambda t: ["calibrate-rig", "--camera", "left", _rig_dirs(t)[0], *RIG_BOARD], "dir"),
+    "calibrate_rig_empty_glob": ("calibrate-rig", lambda t: ["calibrate-rig", "--camera", "left", _rig_dirs(t)[0], "--camera", "right", str(t / "none" / "*.jpg"), *RIG_BOARD], "dir"),
+    "calibrate_rig_duplicate_names": ("calibrate-rig", lambda t: ["calibrate-rig", "--camera", "a", _rig_dirs(t)[0], "--camera", "a", _rig_dirs(t)[1], *RIG_BOARD], "dir"),
+    "calibrate_rig_frame_counts_differ": ("calibrate-rig", lambda t: ["calibrate-rig", "--camera", "left", _rig_dirs(t, 3, 2)[0], "--camera", "right", str(t / "r" / "*.jpg"), *RIG_BOARD], "existing"),
+    "calibrate_rig_out_not_empty": ("calibrate-rig", lambda t: ["calibrate-rig", "--camera", "left", _rig_dirs(t)[0], "--camera", "right", _rig_dirs(t)[1], *RIG_BOARD], "not_empty"),
 }
 
 
@@ -298,6 +388,8 @@ def _out(tmp: Path, kind) -> Path | None:
         out = run / "plain" / "out"
     elif kind == "file":
         out = run / "out.csv"
+    elif kind == "svg":
+        out = run / "board.svg"
     elif kind == "file_exists":
         out = _write(run, "out.csv", "u,v,valid\n1,2,1\n")
     elif kind == "file_in_missing":
