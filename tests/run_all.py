@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -30,7 +31,9 @@ def main(argv: list[str]) -> int:
     for g in groups():
         name = ", ".join(Path(p).name for p in g) if len(g) < 4 else "tests/*.py"
         print(f"== {name}", flush=True)
+        t0 = time.monotonic()
         rc = subprocess.call([sys.executable, "-m", "pytest", "-q", *argv, *g])
+        print(f"== {name}: exit {rc}, {time.monotonic() - t0:.0f} s", flush=True)
         if rc not in (0, 5):  # 5: nothing collected (e.g. -m slow in a folder without slow tests)
             failed.append((name, rc))
     for name, rc in failed:
