@@ -130,6 +130,16 @@ def _sigint_watchdog(name: str, grace_s: float = 1.0) -> None:
 
     threading.Thread(target=watch, name="jaxcal-sigint", daemon=True).start()
 
+    # A KeyboardInterrupt raised inside a callback Python cannot propagate (jax's gc callback,
+    # a __del__) is "ignored" with a traceback on stderr; the watchdog above answers for it.
+    default_hook = sys.unraisablehook
+
+    def hook(u) -> None:
+        if not issubclass(u.exc_type, KeyboardInterrupt):
+            default_hook(u)
+
+    sys.unraisablehook = hook
+
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
