@@ -135,3 +135,53 @@ def load_suite(path: str | os.PathLike) -> Suite:
     session = _build(CheckerboardSession, data.get("session", {}), f"{path}: [session]")
     return Suite(title=data.get("title", path.stem), scenarios=scenarios, dome_law=tuple(dome),
                  session=session, description=data.get("description", ""))
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if v != v or v in (float("inf"), float("-inf")):
+            raise ValueError(f"cannot write {v} to a scenario file.")
+        return repr(v)
+    if isinstance(v, str):
+        import json
+
+        return json.dumps(v)  # a TOML basic string for these names and descriptions
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} to a scenario file.")
+
+
+def _table_lines(obj) -> list[str]:
+    out = []
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v) or v is None:
+            continue
+        out.append(f"{f.name} = {_toml_value(v)}")
+    return out
+
+
+def scenario_toml(sc: Scenario, *, title: str, description: str = "", comment: str = "") -> str:
+    """A scenario file (one [[scenario]], every field written out) that `load_suite` reads back
+    into an equal `Scenario` (tests/sim/test_config_write.py)."""
+    lines = [f"# {ln}" if ln else "#" for ln in comment.splitlines()]
+    lines += [f"title = {_toml_value(title)}"]
+    if description:
+        lines.append(f"description = {_toml_value(description)}")
+    lines += ["", "[[scenario]]"]
+    lines += _table_lines(sc)  # refine = None (the model's default set) is left out
+    d = sc.design
+    lines += ["", "[scenario.block]"] + _table_lines(d)
+    lines += ["", "[scenario.block.terrain]"] + _table_lines(d.terrain)
+    lines += ["", "[scenario.block.camera]"] + _table_lines(d.camera)
+    lines += ["", "[scenario.noise]"] + _table_lines(sc.noise)
+    if sc.noise.position_sigma_m is None:
+        lines.append('position_sigma_m = "none"')
+    return "\n".join(lines) + "\n"
