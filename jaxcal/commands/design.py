@@ -30,7 +30,7 @@ def register(sub) -> None:
                         "0:55, second_height_m 40:300, tilt_deg 0:30, gcp_inset_m 0:60)")
     p.add_argument("--choices", action="append", default=[], metavar="NAME=V1,V2",
                    help="discrete choices to enumerate (repeatable): oblique_every, cross_strips, "
-                        "gcp_layout, double_grid")
+                        "gcp_layout, double_grid, forward_overlap, side_overlap")
     p.add_argument("--max-images", type=int, default=None, metavar="N", help="rule out choices with more images")
     p.add_argument("--grid", type=int, default=None, metavar="K",
                    help="grid-baseline points per variable (default: ~150 evaluations in all)")

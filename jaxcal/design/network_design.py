@@ -26,8 +26,10 @@ import numpy as np
 
 from . import network as N
 
-DISCRETE = {"oblique_every": int, "cross_strips": int, "gcp_layout": str, "double_grid": bool}
-"""Discrete plan choices that --choices may enumerate (BlockDesign fields) and their types."""
+DISCRETE = {"oblique_every": int, "cross_strips": int, "gcp_layout": str, "double_grid": bool,
+            "forward_overlap": float, "side_overlap": float}
+"""Discrete plan choices that --choices may enumerate (BlockDesign fields) and their types (the
+overlaps set the station count, so they are structure here, not continuous variables)."""
 
 
 def parse_choices(items) -> dict:
