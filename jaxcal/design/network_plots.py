@@ -53,6 +53,9 @@ def _plan_axes(ax, net, x, title):
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("X east (m)")
     ax.set_ylabel("Y north (m)")
+    r = 0.9 * max(d.width_m, d.length_m)  # the same window for both plans (oblique footprints reach far)
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="upper right")
 
