@@ -6,6 +6,7 @@ Subprocesses keep each example's JAX/XLA settings (x64, XLA_FLAGS) out of this t
 
 from __future__ import annotations
 
+import pytest
 import os
 import subprocess
 import sys
@@ -27,18 +28,21 @@ def test_example_01_round_trips_and_matches_opencv_and_colmap():
     assert "OPENCV" in out and "OPENCV_FISHEYE" in out
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_example_03_recovers_intrinsics_by_self_calibration():
     out = _run("03_self_calibrating_ba.py")
     assert "converged" in out
     assert "fx" in out and "k1" in out
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_example_04_shows_the_dome_law(tmp_path):
     out = _run("04_dome_effect.py", "--out", str(tmp_path))
     assert "dome law" in out
     assert (tmp_path / "dome_heatmap.png").is_file()
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_example_05_crosschecks_against_colmap(tmp_path):
     _run("05_colmap_crosscheck.py", "--out", str(tmp_path))
     assert (tmp_path / "crosscheck.json").is_file()

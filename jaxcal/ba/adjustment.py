@@ -186,7 +186,7 @@ def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
         t0 = time.perf_counter()
         _COMPILED[key] = _JITTED[what].lower(st, options, *args).compile()
         compile_s = time.perf_counter() - t0
-    trim_heap()  # the compiler's (and the plan's) freed heap, before the run's buffers
+        trim_heap()  # the compiler's freed heap, before the run's buffers (~15 ms: not on every run)
     t0 = time.perf_counter()
     out = jax.block_until_ready(_COMPILED[key](*args))
     return out, compile_s, time.perf_counter() - t0

@@ -15,13 +15,14 @@ frame the pose maps into (the sensor's for sensor_from_rig).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax.numpy as jnp
 import numpy as np
 
 from .._x64 import require_x64
 from ..camera import get_model
-from ..geometry import so3
+from ..geometry import so3_np
 from .term import BaselinePrior, RigReprojection
 
 OBS_BUCKET = 512  # rows are padded to a multiple of this (weight 0) to share compilations
@@ -86,7 +87,7 @@ class RigSolution:
 
 
 def _quat(R) -> np.ndarray:
-    return np.asarray(so3.quat_from_matrix(jnp.asarray(np.asarray(R, np.float64))))
+    return so3_np.quat_from_matrix(R)  # numpy: eager jnp dispatch cost ~40 ms per call here
 
 
 def adjust_rig(model: str, intrinsics, sensor_from_rig, rig_from_board, obs: RigObservations, *,
@@ -170,7 +171,8 @@ def adjust_rig(model: str, intrinsics, sensor_from_rig, rig_from_board, obs: Rig
     result = ba.solve(problem, refine=refine, gauge=ba.Gauge.controlled(), options=opts,
                       throw=False, terms=tuple(terms))
     out = result.problem
-    R = np.asarray(so3.matrix_from_quat(jnp.asarray(out.quat_wxyz)))
+    q = np.asarray(out.quat_wxyz, np.float64)
+    R = so3_np.matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
     t = np.asarray(out.translation, np.float64)
     Kout = np.asarray(out.intrinsics, np.float64)
     cam, frm, pts, pix, w = cam[:n_real], frm[:n_real], pts[:n_real], pix[:n_real], w[:n_real]
@@ -196,12 +198,18 @@ def _pinhole(m, p):
 
 def project_rig(model, intrinsics, Rs, ts, Rf, tf, camera, frame, points) -> np.ndarray:
     """Pixels (n, 2) of board `points` seen by `camera` in `frame` (numpy in, numpy out)."""
-    import jax
 
-    m = get_model(model)
     R = np.einsum("nij,njk->nik", Rs[camera], Rf[frame])
     t = np.einsum("nij,nj->ni", Rs[camera], tf[frame]) + ts[camera]
     pc = np.einsum("nij,nj->ni", R, points) + t
-    uv = jax.vmap(lambda th, p: m.project(th, p)[0])(jnp.asarray(intrinsics)[jnp.asarray(camera)],
-                                                      jnp.asarray(pc))
-    return np.asarray(uv)
+    params = np.asarray(intrinsics, np.float64)[np.asarray(camera)]
+    return np.asarray(_projector(get_model(model).name)(params, pc))
+
+
+@functools.cache
+def _projector(model: str):
+    """jit-compiled (params (n, P), points_cam (n, 3)) -> pixels (n, 2) (one compile per shape)."""
+    import jax
+
+    m = get_model(model)
+    return jax.jit(jax.vmap(lambda th, p: m.project(th, p)[0]))

@@ -29,6 +29,7 @@ def _trials(start, exact, core, n, seed):
     return batched, axes, px
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_vmapped_core_matches_one_solve_per_trial(setup):
     truth, start, exact, core = setup
     batched, axes, px = _trials(start, exact, core, 3, seed=11)

@@ -2,6 +2,7 @@
 and held parameters come back bitwise unchanged; a zero-information intrinsic prior is no
 prior."""
 
+import pytest
 import numpy as np
 
 import jaxcal.ba as ba
@@ -39,6 +40,7 @@ def test_one_compile_serves_every_fix_pattern():
     assert results[0].summary.final_cost <= min(r.summary.final_cost for r in results[1:]) + 1e-9
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_zero_information_intrinsic_prior_is_no_prior():
     _, start = make_block(seed=6, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)
     opts = ba.SolveOptions(covariance=True)

@@ -117,6 +117,7 @@ def test_sparse_cholesky_under_vmap(gcp_block):
         np.testing.assert_allclose(out["intrinsics"][i], single.problem.intrinsics, rtol=1e-7)
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_coo_triplets_sum_to_the_dense_reduced_camera_matrix():
     """coo() (each contribution once, either orientation) summed symmetrically equals
     as_matrix(), with shared intrinsics (pairs of images share columns) and camera-side

@@ -159,6 +159,7 @@ def test_mei_calibration_of_the_omnidir_sample_matches_cv2_omnidir(tmp_path, cap
     assert fs.getNode("camera_matrix").mat()[0, 0] == pytest.approx(p["fx"], rel=1e-12)
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_ocam_fit_of_a_simulated_session_recovers_the_truth_within_3_sigma(tmp_path, capsys):
     from jaxcal.calib import Board
     from jaxcal.calib.synthetic import simulate_session

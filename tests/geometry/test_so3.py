@@ -161,3 +161,20 @@ def test_numpy_twins_match_scipy_and_the_jax_versions():
     p = rng.normal(size=(40, 3))
     np.testing.assert_allclose(so3_np.quat_rotate(q, p), Rotation.from_rotvec(w).apply(p),
                                atol=1e-13)
+
+
+def test_numpy_quat_from_matrix_matches_scipy_and_so3():
+    """so3_np.quat_from_matrix (Shepperd) against scipy and the jnp version, incl. 0 and pi."""
+    from jaxcal.geometry import so3_np
+
+    rng = np.random.default_rng(4)
+    axes = rng.normal(size=(30, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    ang = np.concatenate([[0.0, 1e-9, np.pi - 1e-9, np.pi], rng.uniform(0, np.pi, 26)])
+    R = Rotation.from_rotvec(axes * ang[:, None]).as_matrix()
+    q = so3_np.quat_from_matrix(R)
+    q_ref = Rotation.from_matrix(R).as_quat(scalar_first=True)
+    sign = np.where(np.sum(q * q_ref, 1) < 0, -1.0, 1.0)[:, None]
+    np.testing.assert_allclose(q, sign * q_ref, atol=1e-14)
+    np.testing.assert_array_equal(q[:, 0] >= 0, True)
+    np.testing.assert_allclose(q, np.asarray(so3.quat_from_matrix(R)), atol=1e-15)

@@ -101,6 +101,7 @@ def test_cli_refuses_a_non_empty_out_and_reports_bad_models_in_one_line(tmp_path
 
 
 @pytest.mark.colmap
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_extras_model_change_and_gcps_write_a_new_colmap_model(tmp_path):
     from jaxcal.validate.colmap import extras
 

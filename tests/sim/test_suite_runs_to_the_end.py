@@ -7,6 +7,7 @@ blocks) used to deadlock XLA's thread pool; run_suite now runs scenarios one aft
 
 from __future__ import annotations
 
+import pytest
 import os
 import subprocess
 import sys
@@ -43,6 +44,7 @@ def _run(cache: Path, timeout: float) -> str:
     return proc.stdout
 
 
+@pytest.mark.slow  # CI time: > 13 s on 2 cores (run with -m slow)
 def test_a_two_block_monte_carlo_suite_finishes_cold_and_with_a_warm_cache(tmp_path):
     cache = tmp_path / "jax_cache"
     cold = _run(cache, timeout=120)  # subprocess.TimeoutExpired fails the test: a hang
