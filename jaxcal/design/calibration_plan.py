@@ -370,13 +370,13 @@ def bundle_problem(plan: CalibrationPlan, pixels=None):
     """The plan as a BundleProblem: board corners as points (held by the solve), one image per
     pose, observations at `pixels` (default: the noise-free projections) with sigma = noise."""
     from .. import ba
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     n_v, n_p = plan.num_views, plan.board.num_points
     pix = plan.pixels() if pixels is None else np.asarray(pixels, np.float64)
     return ba.BundleProblem(
         model=plan.model, intrinsics=np.asarray(plan.params, np.float64)[None],
-        image_camera=np.zeros(n_v, np.int64), quat_wxyz=np.asarray(so3.quat_from_matrix(jnp.asarray(plan.rotation))),
+        image_camera=np.zeros(n_v, np.int64), quat_wxyz=so3_np.quat_from_matrix(plan.rotation),
         translation=np.asarray(plan.translation, np.float64), points=plan.board.object_points(),
         obs_pixels=pix.reshape(-1, 2), obs_image=np.repeat(np.arange(n_v), n_p),
         obs_point=np.tile(np.arange(n_p), n_v), obs_sigma_px=np.full(n_v * n_p, plan.noise_px),

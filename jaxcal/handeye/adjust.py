@@ -32,7 +32,7 @@ import os
 
 import numpy as np
 
-from ..geometry import so3
+from ..geometry import so3, so3_np
 from .closed_form import ClosedForm, best_closed_form, predicted_views, y_from_x
 from .inputs import RobotPoses, as_robot_poses, check_rotation_axes, check_units, matrix_to_quat
 from .term import HandEyeLoopTerm
@@ -377,7 +377,7 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
             s.flagged = True
             s.reason = "loop rows left out (outlier)"
     out = result.problem
-    Rall = np.asarray(so3.matrix_from_quat(np.asarray(out.quat_wxyz)))
+    Rall = so3_np.matrix_from_quat(np.asarray(out.quat_wxyz, np.float64))
     tall = np.asarray(out.translation, np.float64)
     cov = intr_sigma = None
     try:
@@ -414,7 +414,7 @@ def _stations(result, views, names, rR, rt, sig_rot, sig_t, sigma_px, eye_to_han
 
     out = result.problem
     n = len(views)
-    R = np.asarray(so3.matrix_from_quat(np.asarray(out.quat_wxyz)))
+    R = so3_np.matrix_from_quat(np.asarray(out.quat_wxyz, np.float64))
     t = np.asarray(out.translation, np.float64)
     c, x, y = (R[:n], t[:n]), (R[n], t[n]), (R[n + 1], t[n + 1])
     if eye_to_hand:

@@ -56,11 +56,10 @@ def quat_to_matrix(q) -> np.ndarray:
 
 def matrix_to_quat(R) -> np.ndarray:
     """(n, 4) unit quaternions w >= 0 from rotation matrices (n, 3, 3) (numpy)."""
-    import jax.numpy as jnp
 
-    from ..geometry import so3
+    from ..geometry import so3_np
 
-    return np.asarray(so3.quat_from_matrix(jnp.asarray(np.asarray(R, np.float64))))
+    return so3_np.quat_from_matrix(R)
 
 
 def read_robot_poses(path: str | os.PathLike) -> RobotPoses:

@@ -491,9 +491,8 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
 def rig_dict(rc: RigCalibration) -> dict:
     """rig.json (the Contract): cameras, extrinsics with sigmas, rms_px, epipolar_rms_px,
     baseline_m, frames_used; plus correlations of the extrinsics, skipped frames, ranging."""
-    import jax.numpy as jnp
 
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     s = rc.solution
     m = get_model(rc.model)
@@ -505,7 +504,7 @@ def rig_dict(rc: RigCalibration) -> dict:
     ext = []
     for c, n in enumerate(rc.names):
         R, t = rc.sensor_from_rig(c)
-        q = np.asarray(so3.quat_from_matrix(jnp.asarray(R)))
+        q = so3_np.quat_from_matrix(R)
         sw, st = s.extrinsic_sigmas(c)
         ext.append({"camera": n, "sensor_from_rig": {"quat_wxyz": q.tolist(), "translation_m": t.tolist()},
                     "sigma_rotation_deg": float(np.degrees(np.sqrt(np.sum(np.square(sw))))),

@@ -378,7 +378,7 @@ def simulate_block(design: BlockDesign = BlockDesign()) -> SimBlock:
     Raises ValueError when a GCP or check point is seen in fewer than 2 images.
     """
     from .._x64 import require_x64
-    from ..geometry import so3
+    from ..geometry import so3_np
 
     require_x64()
     cam = design.camera
@@ -432,7 +432,7 @@ def simulate_block(design: BlockDesign = BlockDesign()) -> SimBlock:
     order = np.lexsort((ci, cp))
     ci, cp = ci[order], cp[order]
 
-    quat = np.asarray(so3.quat_from_matrix(R_cw))
+    quat = so3_np.quat_from_matrix(R_cw)
     return SimBlock(
         design=design, model=cam.model, intrinsics=params, quat_wxyz=quat, translation=t_cw,
         centers=centres, image_group=tuple(groups), points=points,

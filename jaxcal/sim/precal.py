@@ -82,9 +82,9 @@ def session_problem(camera: CameraSpec, session: CheckerboardSession = Checkerbo
     uv, valid, depth = _project(camera.model, params, R_cw, t_cw, board)
     inside = in_frame(camera, uv, valid, depth, _normalized(R_cw, t_cw, board), 5.0)
     ii, pp = np.nonzero(inside)
-    from ..geometry import so3
+    from ..geometry import so3_np
 
-    quat = np.asarray(so3.quat_from_matrix(R_cw))
+    quat = so3_np.quat_from_matrix(R_cw)
     init = params.copy()
     model = get_model(camera.model)
     for n in model.extra_names:

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..geometry import so3
+from ..geometry import so3, so3_np
 from .baseline import BaselineResult, circle_pca_axis
 from .simulate import frame_from_axis, rot_z
 from .term import AXIS, BOARD0, AxisReprojectionTerm, EncoderPrior, board_from_blocks
@@ -228,7 +228,7 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     pt_of = [inverse[sizes[k]:sizes[k + 1]] for k in range(K)]
     Rblocks = [base.rotation[0], Ra0] + [rot_z(a) for a in theta0[1:]]
     tblocks = [base.translation[0], ta0] + [np.zeros(3)] * (K - 1)
-    quat = np.asarray(so3.quat_from_matrix(jnp.asarray(np.asarray(Rblocks))))
+    quat = so3_np.quat_from_matrix(Rblocks)
     problem = ba.BundleProblem(
         model=model, intrinsics=params[None], image_camera=np.zeros(K + 1, np.int64),
         quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=uniq,
@@ -263,10 +263,10 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     if not s.success:
         raise ba.SolveError(f"turntable adjustment did not converge: {s.brief()}")
     out = result.problem
-    Rf = np.asarray(so3.matrix_from_quat(jnp.asarray(out.quat_wxyz)))
+    Rf = so3_np.matrix_from_quat(np.asarray(out.quat_wxyz, np.float64))
     tf = np.asarray(out.translation, np.float64)
     params_f = np.asarray(out.intrinsics[0], np.float64)
-    R0 = np.asarray(so3.matrix_from_quat(jnp.asarray(quat)))
+    R0 = so3_np.matrix_from_quat(np.asarray(quat, np.float64))
     # the axis and its posterior: propagate the A block's (omega, t) covariance (omega: the
     # solver's increment about the start rotation, R = exp(omega) R0) through
     # (direction, point) = (R_A^T e_z, closest point of -R_A^T t_A)
