@@ -41,6 +41,9 @@ def register(sub) -> None:
                    help="chessboard detector")
     p.add_argument("--engine", choices=("auto", "ba", "dense"), default="auto",
                    help="the mono calibrations' refinement engine")
+    p.add_argument("--holdout", type=int, default=0, metavar="N",
+                   help="leave N frames (seen by >= 2 cameras, evenly spaced) out of the joint adjustment "
+                        "and report the epipolar error and ranging on them")
     p.add_argument("--no-images", action="store_true", help="skip Rectified/")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
@@ -111,13 +114,17 @@ def run(args) -> int:
     try:
         rc = calibrate_rig(cameras, board, model=m.name, fix_intrinsics=args.fix_intrinsics, fix=fix,
                            pairs=args.pairs, engine=args.engine, detector=args.detector,
-                           log=lambda s: print(s, flush=True))
+                           holdout=args.holdout, log=lambda s: print(s, flush=True))
         with folder as tmp:
             write_rig_outputs(rc, tmp, None if args.no_images else cameras)
     except ValueError as e:
         raise CLIError(str(e)) from None
     for k in rc.skipped_frames:
         print(f"skipped for the extrinsics: frame {k['frame']} ({', '.join(k['images'].values())}): {k['reason']}")
+    if rc.holdout:
+        h = rc.holdout
+        print(f"hold-out frames {h['frames']}: epipolar RMS {h['epipolar_rms_px']:.4f} px (adjusted frames "
+              f"{h['epipolar_rms_px_adjusted_frames']:.4f} px)")
     print(f"RMS {rc.rms_px:.4f} px, epipolar RMS {rc.epipolar_rms_px:.4f} px, baseline "
           f"{rc.baseline_m:.6f} m over {len(rc.frames_used)} frames; wrote {folder.out}/")
     return 0

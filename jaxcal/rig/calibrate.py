@@ -49,6 +49,7 @@ class RigCalibration:
     camera_rms_px: list[float]
     epipolar: dict  # camera index -> distances (px) to the epipolar line in that camera
     ranging: dict
+    holdout: dict = dataclasses.field(default_factory=dict)  # validation on frames not adjusted
 
     @property
     def rms_px(self) -> float:
@@ -254,7 +255,7 @@ def triangulate_pair(rc: RigCalibration, a: int, b: int):
     return P, rc.obs.frame[ka], rc.point_ids[ka]
 
 
-def ranging_check(rc: RigCalibration, a: int = 0, b: int = 1) -> dict:
+def ranging_check(rc: RigCalibration, a: int = 0, b: int = 1, *, adjusted_frames: bool = True) -> dict:
     """The board's square size measured by triangulation: per frame, the corners seen by
     both cameras are triangulated and the board's known geometry fitted to them by a
     similarity (Umeyama); its scale times the true square is the measured square. Returns the
@@ -276,17 +277,35 @@ def ranging_check(rc: RigCalibration, a: int = 0, b: int = 1) -> dict:
         return {}
     scales = np.asarray(scales)
     sq = board.square_m
-    # multi-view consistency: triangulated corners vs the board at its adjusted pose
-    s = rc.solution
-    known = np.einsum("nij,nj->ni", s.rig_from_board_R[frames], obj[ids]) + s.rig_from_board_t[frames]
-    dist = np.linalg.norm(P - known, axis=1)
-    return {"cameras": [rc.names[a], rc.names[b]], "num_frames": int(len(scales)),
-            "square_true_m": float(sq), "square_mean_m": float(np.mean(scales) * sq),
-            "square_std_m": float(np.std(scales) * sq),
-            "per_frame_square_m": (scales * sq).tolist(),
-            "error_percent": float((np.mean(scales) - 1.0) * 100.0),
-            "triangulated_vs_board_rms_m": float(np.sqrt(np.mean(dist * dist))),
-            "triangulated_vs_board_max_m": float(dist.max())}
+    out = {"cameras": [rc.names[a], rc.names[b]], "num_frames": int(len(scales)),
+           "square_true_m": float(sq), "square_mean_m": float(np.mean(scales) * sq),
+           "square_std_m": float(np.std(scales) * sq),
+           "per_frame_square_m": (scales * sq).tolist(),
+           "error_percent": float((np.mean(scales) - 1.0) * 100.0)}
+    if adjusted_frames:  # multi-view consistency: triangulated corners vs the board at its adjusted pose
+        s = rc.solution
+        known = np.einsum("nij,nj->ni", s.rig_from_board_R[frames], obj[ids]) + s.rig_from_board_t[frames]
+        dist = np.linalg.norm(P - known, axis=1)
+        out.update(triangulated_vs_board_rms_m=float(np.sqrt(np.mean(dist * dist))),
+                   triangulated_vs_board_max_m=float(dist.max()))
+    return out
+
+
+def holdout_check(rc: RigCalibration, obs: RigObservations, point_ids, frames: list[int]) -> dict:
+    """Validation on frames left out of the joint adjustment: the epipolar error of their
+    corners under the calibrated rig (no board pose needed) beside the adjusted frames', and the
+    ranging check (board square by triangulation) on them."""
+    v = dataclasses.replace(rc, obs=obs, point_ids=np.asarray(point_ids))
+    epi = {c: epipolar_distances(v, 0, c) for c in range(1, len(rc.names))}
+    d = np.concatenate([x for x in epi.values() if x.size] or [np.zeros(0)])
+    rms = float(np.sqrt(np.mean(d * d))) if d.size else float("nan")
+    train = rc.epipolar_rms_px
+    return {"frames": [int(f) for f in frames], "num_corners": int(len(obs)),
+            "epipolar_rms_px": rms, "epipolar_rms_px_adjusted_frames": train,
+            "epipolar_ratio": rms / train if train > 0 else float("nan"),
+            "epipolar_rms_px_per_camera": {rc.names[c]: float(np.sqrt(np.mean(x * x)))
+                                           for c, x in epi.items() if x.size},
+            "ranging": ranging_check(v, 0, 1, adjusted_frames=False) if epi.get(1, np.zeros(0)).size else {}}
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -369,7 +388,8 @@ def _align_grid_order(board, names, poses, view_of, Rs, ts, num_frames) -> list[
 
 def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics=False,
                   fix=(), pairs=None, sizes: dict | None = None, engine: str = "auto",
-                  detector: str = "classic", baseline_priors=(), log=None) -> RigCalibration:
+                  detector: str = "classic", baseline_priors=(), holdout: int = 0,
+                  log=None) -> RigCalibration:
     """Calibrate a rig of cameras that observe one planar board.
 
     Args:
@@ -385,6 +405,10 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
         sizes: {name: (width, height)} for detections without a size.
         engine: the mono calibrations' refinement engine ("auto", "ba", "dense").
         baseline_priors: ((name_a, name_b, distance_m, sigma_m), ...).
+        holdout: frames (seen by >= 2 cameras, evenly spaced) left out of the joint adjustment
+            and used to validate it (`holdout_check`). The joint adjustment's intrinsics come
+            from the other frames only; with `fix_intrinsics` the mono calibrations that saw
+            every view are held, so only the extrinsics are validated independently.
     Raises:
         ValueError: mismatched frame counts or names, a camera with fewer than 3 views or no
         frame shared with another camera, images of different sizes within one camera.
@@ -443,6 +467,14 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
             reason = ("board seen by one camera only: used for its intrinsics, not for the "
                       "extrinsics") if seen[f] else "board not found (or view rejected) in any camera"
             skipped.append({"frame": f, "images": dict(row), "reason": reason})
+    common = [f for f in used_frames if len(seen[f]) >= 2]
+    held_frames = []
+    if holdout:
+        if holdout < 0 or len(common) - holdout < 3:
+            raise ValueError(f"--holdout {holdout}: {len(common)} frames are seen by >= 2 cameras; "
+                             f"at least 3 must stay in the adjustment (use --holdout <= {max(len(common) - 3, 0)}).")
+        held_frames = sorted({common[int(round(x))] for x in np.linspace(0, len(common) - 1, holdout + 2)[1:-1]})
+        used_frames = [f for f in used_frames if f not in held_frames]
     frame_index = {f: j for j, f in enumerate(used_frames)}
     Rf = np.zeros((len(used_frames), 3, 3))
     tf = np.zeros((len(used_frames), 3))
@@ -462,13 +494,23 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
             ids.append(v.point_ids)
     obs = RigObservations(np.concatenate(cam), np.concatenate(frm), np.concatenate(pts),
                           np.concatenate(pix))
+    h_cam, h_frm, h_pts, h_pix, h_ids = [], [], [], [], []
+    for j, f in enumerate(held_frames):
+        for c in seen[f]:
+            v = view_of[(c, f)]
+            h_cam.append(np.full(len(v.pixels), c))
+            h_frm.append(np.full(len(v.pixels), j))
+            h_pts.append(v.object_points)
+            h_pix.append(v.pixels)
+            h_ids.append(v.point_ids)
     K0 = np.stack([r.params for r in mono])
     priors = tuple((names.index(a), names.index(b), float(d), float(s))
                    for a, b, d, s in baseline_priors)
     held = True if fix_intrinsics is True else tuple(fix)
     n_common = sum(1 for f in used_frames if len(seen[f]) >= 2)
     log(f"joint adjustment: {len(names)} cameras, {len(used_frames)} frames ({n_common} seen by "
-        f">= 2 cameras), {len(obs)} corners" + (", intrinsics held" if held is True else ""))
+        f">= 2 cameras), {len(obs)} corners" + (", intrinsics held" if held is True else "")
+        + (f"; frames {', '.join(str(f) for f in held_frames)} held out for validation" if held_frames else ""))
     sol, result = adjust_rig(m.name, K0, (Rs, ts), (Rf, tf), obs, fix_intrinsics=held,
                              baseline_priors=priors)
     if not sol.summary.success:
@@ -485,6 +527,10 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
         if d.size:
             rc.epipolar[c] = d
     rc.ranging = ranging_check(rc, 0, 1) if 1 in rc.epipolar else {}
+    if held_frames:
+        rc.holdout = holdout_check(rc, RigObservations(np.concatenate(h_cam), np.concatenate(h_frm),
+                                                       np.concatenate(h_pts), np.concatenate(h_pix)),
+                                   np.concatenate(h_ids), held_frames)
     return rc
 
 
@@ -529,7 +575,7 @@ def rig_dict(rc: RigCalibration) -> dict:
                           "covariance, per axis in the *_xyz lists; pixels in "
                           "OpenCV's convention (top-left pixel centre at 0, 0)",
             "fix_intrinsics": rc.fix_intrinsics is True, "correlation": corr,
-            "skipped_frames": rc.skipped_frames, "ranging": rc.ranging,
+            "skipped_frames": rc.skipped_frames, "ranging": rc.ranging, "holdout": rc.holdout or None,
             "sigma0": s.sigma0, "termination": s.summary.termination,
             "iterations": int(s.summary.iterations)}
 
@@ -545,4 +591,4 @@ def _label(label: str, names) -> str:
 
 __all__ = ["RigCalibration", "calibrate_rig", "rig_dict", "pair_frames", "read_pairs",
            "initial_extrinsics", "median_relative_pose", "essential", "fundamental",
-           "epipolar_distances", "triangulate_pair", "ranging_check"]
+           "epipolar_distances", "triangulate_pair", "ranging_check", "holdout_check"]

@@ -236,6 +236,18 @@ def report_markdown(rc: RigCalibration) -> str:
                      f"{r['triangulated_vs_board_max_m'] * 1e3:.3f} mm")
     else:
         lines.append("- no corners seen by both of the first two cameras")
+    h = rc.holdout
+    if h:
+        lines += ["", "## Hold-out validation", "",
+                  f"- frames {', '.join(str(f) for f in h['frames'])} ({h['num_corners']} corners) were left out of "
+                  f"the joint adjustment: epipolar RMS {h['epipolar_rms_px']:.4f} px on them vs "
+                  f"{h['epipolar_rms_px_adjusted_frames']:.4f} px on the adjusted frames (ratio "
+                  f"{h['epipolar_ratio']:.2f})"]
+        r = h.get("ranging") or {}
+        if r:
+            lines.append(f"- board square by triangulation on the held-out frames ({r['num_frames']} frames): "
+                         f"{r['square_mean_m'] * 1e3:.4f} mm vs {r['square_true_m'] * 1e3:.4f} mm: error "
+                         f"{r['error_percent']:+.3f} %")
     lines += ["", "## Skipped frames", ""]
     lines += [f"- frame {k['frame']} ({', '.join(k['images'].values()) or 'no images'}): {k['reason']}"
               for k in rc.skipped_frames] or ["- none"]

@@ -178,3 +178,24 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys):
     assert "--overwrite" in msg
     msg = err(base + ["--camera", "a", str(tmp_path / "l0.png"), "--camera", "a", str(tmp_path / "r0.png")])
     assert "'a' is given twice" in msg
+
+
+def test_holdout_frames_validate_the_rig_on_views_not_adjusted(sim, tmp_path):
+    """--holdout 2: frames 4 and 7 (of 0-11) leave the adjustment; their corners' epipolar error under
+    the calibrated rig is of the adjusted frames' size (both: two images' 0.3 px noise), and the
+    board square triangulated from them is right; the truth is still within 3 sigma."""
+    from jaxcal.rig.calibrate import rig_dict
+
+    dets = rig_detections(sim, ["left", "right"])
+    rc = calibrate_rig(dets, Board(), engine="dense", holdout=2)
+    h = rc.holdout
+    assert h["frames"] == [4, 7] and 4 not in rc.frames_used and 7 not in rc.frames_used
+    assert len(rc.frames_used) == 10 and h["num_corners"] == 4 * 54
+    assert 0.3 < h["epipolar_rms_px"] < 0.6 and 0.6 < h["epipolar_ratio"] < 1.6
+    assert abs(h["ranging"]["error_percent"]) < 0.5 and h["ranging"]["num_frames"] == 2
+    R, t = rc.sensor_from_rig(1)
+    sw, st = rc.solution.extrinsic_sigmas(1)
+    assert np.all(np.abs(_rot_err(R, sim.sensor_from_rig_R[1]) / sw) < 3)
+    assert json.loads(json.dumps(rig_dict(rc)))["holdout"]["frames"] == [4, 7]
+    with pytest.raises(ValueError, match="at least 3 must stay in the adjustment"):
+        calibrate_rig(dets, Board(), engine="dense", holdout=10)
