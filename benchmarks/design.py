@@ -7,8 +7,9 @@ every 4th station (57 images; --max-images 57 rules out obliques at 80 %).
 Measured: the gradient search (value + gradient evaluations) against the brute-force grid of the
 same objective (16 x 16 per choice); the Monte Carlo check of the designed plan (32 simulated
 flights); the predicted Z sigma of the best nadir plan over the best oblique plan at about the
-same image count (target >= 4x). Targets: gradient within 2 % of the grid's best with >= 10x
-fewer evaluations; realised Z RMSE within 20 % of the predicted sigma.
+same image count (target >= 4x), without and with a GSD limit (height <= 120 m: 3.3 cm GSD; the
+nadir-only optimum otherwise sits at the 250 m bound). Targets: gradient within 2 % of the grid's
+best with >= 10x fewer evaluations; realised Z RMSE within 20 % of the predicted sigma.
 
 `python -m benchmarks.design [--trials 32] [--quick]` (or `python -m benchmarks --only design`);
 writes benchmarks/results/design-<date>.json (and the design folder beside it with --keep).
@@ -44,9 +45,29 @@ def main(argv=None) -> int:
     trials = 8 if args.quick else args.trials
     grid = 8 if args.quick else None
     keep = Path(args.keep) if args.keep else Path(tempfile.mkdtemp()) / "design"
-    r = design_network(CONFIG, objective="z_sigma_rms", vary=("oblique_tilt_deg", "height_m"),
-                       choices=["oblique_every=0,4", "forward_overlap=0.75,0.8"], max_images=57,
-                       grid_points=grid, trials=trials, progress=print, out=keep, overwrite=True)
+    runs = {}
+    for label, bounds in (("unconstrained", None), ("gsd_limit_120m", "height_m=40:120")):
+        print(f"== {label}")
+        r = design_network(CONFIG, objective="z_sigma_rms", vary=("oblique_tilt_deg", "height_m"),
+                           choices=["oblique_every=0,4", "forward_overlap=0.75,0.8"], max_images=57,
+                           bounds=bounds, grid_points=grid, trials=trials, progress=print,
+                           out=keep / label, overwrite=True)
+        runs[label] = (bounds, _summary(r), r)
+    res = {"benchmark": "design", "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+           "machine": platform.platform(), "device": str(jax.devices()[0]), "jax": jax.__version__,
+           "dtype": "float64", "config": str(CONFIG.name), "trials": trials,
+           "runs": {k: {"bounds": b, "summary": sm, "design": {kk: vv for kk, vv in r.items() if kk != "choices"}}
+                    for k, (b, sm, r) in runs.items()},
+           "metrics": {"gradient_vs_grid": {"unit": "1", "better": "lower", "tolerance": 0.02}}}
+    out = Path(args.out) if args.out else RESULTS / f"design-{datetime.date.today().isoformat()}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2) + "\n")
+    print(json.dumps({k: v[1] for k, v in runs.items()}, indent=2))
+    print(f"-> {out} (design folders: {keep})")
+    return 0
+
+
+def _summary(r: dict) -> dict:
     by = {c["label"]: c for c in r["choices"]}
     nadir55 = by.get("oblique_every=0, forward_overlap=0.8")
     obl = by.get("oblique_every=4, forward_overlap=0.75")
@@ -70,17 +91,7 @@ def main(argv=None) -> int:
             "ratio_at_optima": nadir55["optimised"]["value"] / obl["optimised"]["value"],
             "ratio_at_initial_height_and_tilt": nadir55["initial"]["value"] / obl["initial"]["value"],
             "target_4x": nadir55["optimised"]["value"] / obl["optimised"]["value"] >= 4}
-    res = {"benchmark": "design", "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-           "machine": platform.platform(), "device": str(jax.devices()[0]), "jax": jax.__version__,
-           "dtype": "float64", "config": str(CONFIG.name), "trials": trials, "summary": summary,
-           "design": {k: v for k, v in r.items() if k != "choices"},
-           "metrics": {"gradient_vs_grid": {"unit": "1", "better": "lower", "tolerance": 0.02}}}
-    out = Path(args.out) if args.out else RESULTS / f"design-{datetime.date.today().isoformat()}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2) + "\n")
-    print(json.dumps(summary, indent=2))
-    print(f"-> {out} (design folder: {keep})")
-    return 0
+    return summary
 
 
 if __name__ == "__main__":
