@@ -33,6 +33,11 @@ def register(sub) -> None:
                    help="adjust the intrinsics that have a sigma in the calibration too")
     p.add_argument("--min-span-deg", type=float, default=30.0,
                    help="refuse positions spanning less of the circle (deg)")
+    p.add_argument("--bridge", nargs=3, default=None, metavar=("WATCHER_LARGE", "MOUNTED_LARGE", "MOUNTED_CALIB"),
+                   help="Niu et al.'s set-up: the axis relative to a camera that turns with the stage; "
+                        "corners files (one view each) of a large static board seen at position 0 by "
+                        "the watching camera and by the mounted one, and the mounted camera's "
+                        "calibration.json (same model)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.set_defaults(func=run)
@@ -52,7 +57,7 @@ def run(args) -> int:
             r = write_turntable(tmp, args.corners, args.calibration, args.angles,
                                 angle_sigma_deg=args.angle_sigma_deg, sigma_px=args.sigma_px,
                                 refine_intrinsics=args.refine_intrinsics,
-                                min_span_deg=args.min_span_deg)
+                                min_span_deg=args.min_span_deg, bridge=args.bridge)
     except (ValueError, SolveError) as e:  # one line naming the file / position and how to fix
         raise CLIError(str(e).splitlines()[0]) from None
     d = r.direction
@@ -60,6 +65,10 @@ def run(args) -> int:
           f"point {r.point_m[0]:.5f} {r.point_m[1]:.5f} {r.point_m[2]:.5f} m; "
           f"{r.angle_to_optical_axis_deg:.4f} deg to the optical axis; rms {r.rms_px:.3f} px")
     print(f"circle fit + PCA baseline: {r.baseline_angle_to_adjusted_deg:.4f} deg from the adjusted axis")
+    if r.mounted:
+        m = r.mounted
+        print(f"mounted camera: {m['angle_to_optical_axis_deg']:.4f} +- {m['sigma_angle_to_optical_axis_deg']:.4f} deg "
+              f"between the axis and its optical axis (sigma of the direction {m['sigma_direction_deg']:.4f} deg)")
     for w in r.warnings:
         print(f"warning: {w}")
     print(f"wrote {out / 'axis.json'}, {out / 'report.md'}, {out / 'turntable.png'}")

@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..geometry import so3, so3_np
-from .baseline import BaselineResult, circle_pca_axis
+from ..rig.term import RigReprojection
+from .baseline import BaselineResult, board_poses, circle_pca_axis
 from .simulate import frame_from_axis, rot_z
 from .term import AXIS, BOARD0, AxisReprojectionTerm, EncoderPrior, board_from_blocks
 
@@ -61,6 +62,7 @@ class AxisResult:
     warnings: list[str]
     intrinsics: dict  # name -> value (OpenCV pixel origin): the calibration's, or refined
     intrinsics_sigma: dict  # name -> posterior sigma of the refined ones ({} when held)
+    mounted: dict | None = None  # the axis in a mounted camera's frame (`bridge`), see _mounted_axis
 
     @property
     def angle_to_optical_axis_deg(self) -> float:
@@ -118,6 +120,7 @@ class AxisResult:
                        "initial_cost": self.summary.initial_cost,
                        "final_cost": self.summary.final_cost},
             "warnings": list(self.warnings),
+            "mounted_camera": self.mounted,
         }
 
 
@@ -171,7 +174,7 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
                    angle_sigma_deg: float = DEFAULT_ANGLE_SIGMA_DEG,
                    sigma_px: float = DEFAULT_SIGMA_PX, refine_intrinsics: bool = False,
                    min_span_deg: float = 30.0, image_size=None, names=None,
-                   max_steps: int = 100) -> AxisResult:
+                   max_steps: int = 100, bridge=None) -> AxisResult:
     """The rotation axis relative to the camera by one constrained bundle adjustment.
 
     Args:
@@ -188,6 +191,13 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
         min_span_deg: refuse positions spanning less of the circle (ValueError).
         image_size: (w, h) of the corners, checked against the calibration's.
         names: position names (default view.image).
+        bridge: Niu et al.'s set-up, the axis relative to a second camera that turns with the
+            stage: (watcher_large, mounted_large, mounted_calibration), the corners of one
+            large static board seen at position 0 by this (watching) camera and by the mounted
+            one (`CornerView`s) and the mounted camera's calibration.json content (same model,
+            held like this camera's). The adjustment then also holds L = watcher_from_large and
+            T = mounted_from_watcher (a rig term: mounted_from_large = T L), and the result's
+            `mounted` gives the axis in the mounted camera's frame with the joint covariance.
     Returns:
         AxisResult.
     Raises:
@@ -228,13 +238,43 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     pt_of = [inverse[sizes[k]:sizes[k + 1]] for k in range(K)]
     Rblocks = [base.rotation[0], Ra0] + [rot_z(a) for a in theta0[1:]]
     tblocks = [base.translation[0], ta0] + [np.zeros(3)] * (K - 1)
+    intrinsics = params[None]
+    image_camera = np.zeros(K + 1, np.int64)
+    points = uniq
+    obs_px = np.asarray(views[0].pixels, np.float64)
+    obs_img = np.zeros(len(views[0].pixels), np.int64)
+    obs_pt = pt_of[0].astype(np.int64)
+    extra_terms = []
+    if bridge is not None:
+        wl, ml, mcal = bridge
+        mmodel, mparams, _, _ = _calibration(mcal)
+        if mmodel != model:
+            raise ValueError(f"the mounted camera's model {mmodel} differs from the watching camera's "
+                             f"{model}; calibrate both with one model.")
+        (RL,), (tL,) = board_poses(model, params, [wl])
+        (RM,), (tM,) = board_poses(model, mparams, [ml])
+        RT, tT = RM @ RL.T, tM - RM @ RL.T @ tL  # mounted_from_watcher = M inv(L)
+        Rblocks += [RL, RT]
+        tblocks += [tL, tT]
+        intrinsics = np.stack([params, mparams])
+        image_camera = np.concatenate([image_camera, [0, 1]])
+        lobj = np.asarray(wl.object_points, np.float64)
+        points = np.concatenate([uniq, lobj])
+        obs_px = np.concatenate([obs_px, np.asarray(wl.pixels, np.float64)])
+        obs_img = np.concatenate([obs_img, np.full(len(lobj), K + 1)])
+        obs_pt = np.concatenate([obs_pt, len(uniq) + np.arange(len(lobj))])
+        nm = len(ml.pixels)
+        extra_terms.append(RigReprojection(
+            pixels=jnp.asarray(np.asarray(ml.pixels, np.float64)),
+            points=jnp.asarray(np.asarray(ml.object_points, np.float64)),
+            weight=jnp.full(nm, 1.0 / sigma_px), sensor=jnp.full(nm, K + 2, jnp.int32),
+            group=jnp.ones(nm, jnp.int32), frame=jnp.full(nm, K + 1, jnp.int32)))
     quat = so3_np.quat_from_matrix(Rblocks)
     problem = ba.BundleProblem(
-        model=model, intrinsics=params[None], image_camera=np.zeros(K + 1, np.int64),
-        quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=uniq,
-        obs_pixels=np.asarray(views[0].pixels, np.float64),
-        obs_image=np.zeros(len(views[0].pixels), np.int64), obs_point=pt_of[0].astype(np.int64),
-        obs_sigma_px=np.full(len(views[0].pixels), float(sigma_px)))
+        model=model, intrinsics=intrinsics, image_camera=image_camera,
+        quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=points,
+        obs_pixels=obs_px, obs_image=obs_img, obs_point=obs_pt,
+        obs_sigma_px=np.full(len(obs_px), float(sigma_px)))
     term = AxisReprojectionTerm(
         pixels=jnp.asarray(np.concatenate([np.asarray(v.pixels, np.float64) for v in views[1:]])),
         weight=jnp.full(int(sizes[-1] - sizes[1]), 1.0 / sigma_px),
@@ -246,7 +286,7 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     prior = EncoderPrior(image=jnp.arange(2, K + 1, dtype=jnp.int32),
                          angle=jnp.asarray(np.radians(enc[1:]) if enc is not None else np.zeros(K - 1)),
                          weight=jnp.full(K - 1, 1.0 / np.radians(angle_sigma_deg) if enc is not None else 0.0))
-    terms = [term, prior]
+    terms = [term, prior, *extra_terms]
     held = [(AXIS, 2), (AXIS, 5)] + [(1 + k, d) for k in range(1, K) for d in (0, 1, 3, 4, 5)]
     intr = ()
     if refine_intrinsics:
@@ -287,6 +327,14 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     ia = [lab[f"image{AXIS}.{n}"] for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
     Cdp = J @ C[np.ix_(ia, ia)] @ J.T
     cov_d, cov_p = Cdp[:3, :3], Cdp[3:, 3:]
+    mounted = None
+    if bridge is not None:
+        mounted = _mounted_axis(result, Rf, tf, R0, K, lab, C)
+        # the paper's chain: the circle + PCA axis carried over by the two PnP poses of the large board
+        db = R0[K + 2] @ base.direction
+        mounted["baseline_circle_pca"] = {
+            "direction": db.tolist(), "angle_to_optical_axis_deg": line_angle_deg(db, [0.0, 0.0, 1.0]),
+            "angle_to_adjusted_deg": line_angle_deg(db, mounted["direction"])}
     theta = np.array([0.0] + [float(np.arctan2(Rf[1 + k][1, 0], Rf[1 + k][0, 0])) for k in range(1, K)])
     theta = theta0 + (theta - theta0 + np.pi) % (2 * np.pi) - np.pi  # the start's winding
     sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"image{1 + k}.wz"], lab[f"image{1 + k}.wz"]], 0.0)))
@@ -310,7 +358,42 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
                       encoder_deg=enc, board0_R=Rf[BOARD0], board0_t=tf[BOARD0], baseline=base,
                       names=names, summary=s, sigma0=float(s.sigma0 or np.nan), warnings=warnings,
                       intrinsics={n: float(v) for n, v in zip(pnames, params_f)},
-                      intrinsics_sigma=isig)
+                      intrinsics_sigma=isig, mounted=mounted)
+
+
+def _mounted_axis(result, Rf, tf, R0, K, lab, C) -> dict:
+    """The axis in the mounted camera's frame: direction R_T R_A^T e_z and the point closest to
+    the mounted camera's centre, from blocks A (axis_from_watcher) and T (mounted_from_watcher)
+    with their joint posterior covariance; the angle to its optical axis with its sigma."""
+    iT = K + 2
+    zs = []
+    for i in (AXIS, iT):
+        zs.append(np.concatenate([np.asarray(so3.log(jnp.asarray(Rf[i] @ R0[i].T))), tf[i]]))
+    z = jnp.asarray(np.concatenate(zs))
+
+    def f(z):
+        Ra = so3.exp(z[:3]) @ jnp.asarray(R0[AXIS])
+        RT = so3.exp(z[6:9]) @ jnp.asarray(R0[iT])
+        d = RT @ Ra[2]
+        c = RT @ (-Ra.T @ z[3:6]) + z[9:12]  # a point of the axis, mounted frame
+        p = c - jnp.dot(c, d) * d
+        ang = jnp.arctan2(jnp.linalg.norm(jnp.cross(d, jnp.array([0.0, 0.0, 1.0]))), jnp.abs(d[2]))
+        return jnp.concatenate([d, p, ang[None]])
+
+    v = np.asarray(f(z))
+    J = np.asarray(jax.jacfwd(f)(z))
+    idx = [lab[f"image{i}.{n}"] for i in (AXIS, iT) for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+    Cv = J @ C[np.ix_(idx, idx)] @ J.T
+    RT = Rf[iT]
+    return {"direction": v[:3].tolist(), "point_m": v[3:6].tolist(),
+            "sigma_direction_deg": float(np.degrees(np.sqrt(max(np.trace(Cv[:3, :3]), 0.0)))),
+            "sigma_point_m": np.sqrt(np.maximum(np.diag(Cv[3:6, 3:6]), 0.0)).tolist(),
+            "angle_to_optical_axis_deg": float(np.degrees(v[6])),
+            "sigma_angle_to_optical_axis_deg": float(np.degrees(np.sqrt(max(Cv[6, 6], 0.0)))),
+            "mounted_from_watcher": {"quat_wxyz": so3_np.quat_from_matrix(RT).tolist(),
+                                     "translation_m": tf[iT].tolist()},
+            "cov_direction_rad2": Cv[:3, :3].tolist(),
+            "frame": "mounted camera (x right, y down, z along its optical axis), m, at position 0"}
 
 
 def heldout_rms_px(model, params, direction, point_m, board0_R, board0_t, views, angle_deg) -> float:

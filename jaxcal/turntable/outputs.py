@@ -124,13 +124,44 @@ def report_markdown(result: AxisResult, inputs: dict) -> str:
         e = "-" if enc is None else f"{enc[j]:+.5f}"
         lines.append(f"| {n} | {result.angle_deg[j]:.5f} | {result.sigma_angle_deg[j]:.5f} | {e} | "
                      f"{result.rms_px_per_position[j]:.4f} |")
+    m = result.mounted
+    if m:
+        b2 = m["baseline_circle_pca"]
+        lines += ["", "## The axis in the mounted camera's frame (Niu et al.'s set-up)", "",
+                  "The large board seen by both cameras at position 0 ties the mounted camera to the "
+                  "watching one (mounted_from_watcher adjusted jointly with the axis).", "",
+                  f"- direction {', '.join(f'{x:.6f}' for x in m['direction'])} (sigma "
+                  f"{m['sigma_direction_deg']:.5f} deg), point {', '.join(f'{x:.6f}' for x in m['point_m'])} m",
+                  f"- angle to the mounted camera's optical axis: {m['angle_to_optical_axis_deg']:.5f} deg "
+                  f"+- {m['sigma_angle_to_optical_axis_deg']:.5f} deg",
+                  f"- circle fit + PCA carried over by the two PnP poses: {b2['angle_to_optical_axis_deg']:.5f} deg "
+                  f"to the optical axis, {b2['angle_to_adjusted_deg']:.5f} deg from the adjusted axis"]
     if result.warnings:
         lines += ["", "Warnings:", ""] + [f"- {w}" for w in result.warnings]
     return "\n".join(lines) + "\n"
 
 
+def read_bridge(bridge) -> tuple | None:
+    """(watcher_large, mounted_large, mounted calibration dict) from (corners file of the
+    watching camera, corners file of the mounted camera, mounted calibration.json), each
+    corners file holding one view of the large board."""
+    if bridge is None:
+        return None
+    from ..calib.corners_io import read_corners
+    from ..io.calibration import load_calibration
+
+    wpath, mpath, cpath = bridge
+    views = []
+    for path in (wpath, mpath):
+        cs = read_corners(path)
+        if len(cs.views) != 1:
+            raise ValueError(f"{path}: the large board at position 0 must be one view, found {len(cs.views)}.")
+        views.append(cs.views[0])
+    return views[0], views[1], load_calibration(cpath)
+
+
 def write_turntable(out_dir, corners, calibration, angles=None, *, angle_sigma_deg=0.01,
-                    sigma_px=0.2, refine_intrinsics=False, min_span_deg=30.0) -> AxisResult:
+                    sigma_px=0.2, refine_intrinsics=False, min_span_deg=30.0, bridge=None) -> AxisResult:
     """Read the inputs, calibrate the axis and write axis.json, report.md, turntable.png into
     `out_dir` (an existing folder). Raises ValueError (FormatError) naming the bad input."""
     from .._fileio import atomic_write_json, atomic_write_text
@@ -145,13 +176,14 @@ def write_turntable(out_dir, corners, calibration, angles=None, *, angle_sigma_d
     result = calibrate_axis(cs.views, calib, enc, angle_sigma_deg=angle_sigma_deg,
                             sigma_px=sigma_px, refine_intrinsics=refine_intrinsics,
                             min_span_deg=min_span_deg, image_size=(cs.width, cs.height),
-                            names=names)
+                            names=names, bridge=read_bridge(bridge))
     out = Path(out_dir)
     d = result.to_json()
     d["inputs"] = {"corners": str(corners), "calibration": str(calibration),
                    "angles": None if angles is None else str(angles),
                    "angle_sigma_deg": angle_sigma_deg if angles is not None else None,
-                   "sigma_px": sigma_px, "refine_intrinsics": refine_intrinsics}
+                   "sigma_px": sigma_px, "refine_intrinsics": refine_intrinsics,
+                   "bridge": None if bridge is None else [str(x) for x in bridge]}
     atomic_write_json(out / "axis.json", d)
     atomic_write_text(out / "report.md", report_markdown(result, d["inputs"]))
     plot_turntable(result, out / "turntable.png")

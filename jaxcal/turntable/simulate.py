@@ -153,3 +153,94 @@ def simulate_session(seed: int = 0, *, noise_px: float = 0.15, num_positions: in
                             object_points=obj, pixels=noisy, pixels_true=px, angle_deg=angles,
                             direction=direction, point_m=point, cam_from_board_R=np.asarray(Rs),
                             cam_from_board_t=np.asarray(ts), noise_px=float(noise_px))
+
+
+@dataclasses.dataclass
+class BridgedSession:
+    """Niu et al.'s set-up: camera 1 ("mounted") turns with the stage, camera 2 ("watcher",
+    `watcher`, a `TurntableSession`) watches the small board on the stage at every position,
+    and a large static board seen by both cameras at position 0 ties them.
+
+    mounted_from_watcher (R, t): x_mounted = R x_watcher + t at position 0. The truth
+    `direction`, `point_m` is the axis in the mounted camera's frame (point: the axis point
+    closest to its centre). Occlusion (the small board in front of the large one) is not
+    modelled."""
+
+    watcher: TurntableSession
+    mounted_params: np.ndarray
+    mounted_width: int
+    mounted_height: int
+    mounted_from_watcher_R: np.ndarray
+    mounted_from_watcher_t: np.ndarray
+    large_object_points: np.ndarray  # (n, 3) large board frame, m
+    watcher_large_pixels: np.ndarray  # (n, 2) noisy
+    mounted_large_pixels: np.ndarray  # (n, 2) noisy
+    direction: np.ndarray
+    point_m: np.ndarray
+
+    def large_views(self):
+        """(watcher's, mounted camera's) CornerView of the large board."""
+        from ..calib.corners_io import CornerView
+
+        n = len(self.large_object_points)
+        return (CornerView("watcher_large", self.watcher_large_pixels.copy(), self.large_object_points.copy(),
+                           np.arange(n)),
+                CornerView("mounted_large", self.mounted_large_pixels.copy(), self.large_object_points.copy(),
+                           np.arange(n)))
+
+    def mounted_calibration(self) -> dict:
+        from ..io.calibration import calibration_dict_from_params
+
+        return calibration_dict_from_params(self.watcher.model, self.mounted_width, self.mounted_height,
+                                            self.mounted_params, pixel_origin="opencv",
+                                            source="turntable simulation (mounted camera)")
+
+
+def simulate_bridged_session(seed: int = 0, *, noise_px: float = 0.15, mounted_tilt_deg: float = 3.0,
+                             mounted_focal_px: float = 2400.0, large_corners: tuple[int, int] = (9, 7),
+                             large_square_m: float = 0.04, **watcher_kw) -> BridgedSession:
+    """A `simulate_session` watcher plus a mounted camera on the axis (0.45 m along it from
+    the watcher, looking along it, its optical axis `mounted_tilt_deg` off the rotation axis)
+    and a large board ~1.5 m ahead of the mounted camera, tilted 20 deg, seen by both."""
+    w = simulate_session(seed, noise_px=noise_px, **watcher_kw)
+    rng = np.random.default_rng([seed, 7])
+    m = get_model(w.model)
+    d, p = w.direction, w.point_m
+    # mounted camera: centre on the axis, z tilted off it, at position 0 (watcher frame)
+    c1 = p + 0.45 * d
+    Rd, _ = frame_from_axis(d, c1)  # rows: ex, ey, d
+    az = rng.uniform(0, 2 * np.pi)
+    t = np.radians(mounted_tilt_deg)
+    z1 = np.cos(t) * d + np.sin(t) * (np.cos(az) * Rd[0] + np.sin(az) * Rd[1])
+    x1 = np.cross(Rd[1], z1)
+    x1 /= np.linalg.norm(x1)
+    R1 = np.stack([x1, np.cross(z1, x1), z1])  # mounted_from_watcher rotation
+    t1 = -R1 @ c1
+    params1 = np.asarray(m.initial_params(w.width, w.height, mounted_focal_px), np.float64)
+    params1[m.index("cx")] = (w.width - 1) / 2 + rng.uniform(-8, 8)
+    params1[m.index("cy")] = (w.height - 1) / 2 + rng.uniform(-8, 8)
+    if w.model == "OPENCV":
+        params1[m.index("k1")], params1[m.index("k2")] = -0.08, 0.03
+    nx, ny = large_corners
+    gx, gy = np.meshgrid(np.arange(nx) - (nx - 1) / 2, np.arange(ny) - (ny - 1) / 2)
+    obj = np.stack([gx.ravel(), gy.ravel(), np.zeros(nx * ny)], 1) * large_square_m
+    # the large board in the mounted camera's frame: 1.5 m ahead, tilted 20 deg
+    R_mb = rot_x(np.radians(20.0)) @ rot_z(rng.uniform(-0.3, 0.3))
+    t_mb = np.array([0.0, 0.0, 1.5])
+    R_wb, t_wb = R1.T @ R_mb, R1.T @ (t_mb - t1)  # watcher_from_large
+    px = []
+    for R, tt, params in ((R_wb, t_wb, w.params), (R_mb, t_mb, params1)):
+        uv, ok = img_from_cam(w.model, params, obj @ R.T + tt)
+        uv = np.asarray(uv)
+        if not np.all(np.asarray(ok)) or np.any(uv < 0) or np.any(uv[:, 0] > w.width - 1) or \
+                np.any(uv[:, 1] > w.height - 1):
+            raise ValueError("simulate_bridged_session: a large-board corner leaves an image; "
+                             "choose a smaller large board.")
+        px.append(uv + rng.normal(scale=noise_px, size=uv.shape))
+    d1 = R1 @ d
+    p1 = R1 @ p + t1
+    p1 = p1 - (p1 @ d1) * d1  # closest to the mounted camera's centre (its origin)
+    return BridgedSession(watcher=w, mounted_params=params1, mounted_width=w.width,
+                          mounted_height=w.height, mounted_from_watcher_R=R1, mounted_from_watcher_t=t1,
+                          large_object_points=obj, watcher_large_pixels=px[0], mounted_large_pixels=px[1],
+                          direction=d1, point_m=p1)
