@@ -10,7 +10,12 @@ configuration (corner noise 0.1 / 0.2 px with encoder angles, 0.15 px without) a
 RMS over trials of the axis-to-optical-axis angle error against the truth (the paper's
 figure: 0.027 deg mean squared error on its held-out positions), the direction and point
 errors, and the held-out positions predicted from the axis (board rotation error, corner
-RMS). Writes benchmarks/results/turntable-<date>.json and .md.
+RMS). The paper's own set-up (`--bridge` / `calibrate_axis(bridge=...)`: the axis relative to a
+camera turning with the stage, tied to the watching camera by a large board at position 0,
+noise 0.15 px, 8 positions, angles unknown): the angle between the axis and the mounted
+camera's optical axis, adjusted jointly vs the paper's chain (circle fit + PCA in the watching
+camera, carried over by the two PnP poses of the large board). Writes
+benchmarks/results/turntable-<date>.json and .md.
 """
 
 from __future__ import annotations
@@ -65,8 +70,11 @@ def main(argv=None) -> int:
         print(f"{label}: axis-optical axis angle error RMS adjusted "
               f"{s['adjusted']['optical_axis_angle_error_deg']['rms']:.5f} deg, baseline "
               f"{s['baseline']['optical_axis_angle_error_deg']['rms']:.5f} deg (paper {PAPER_MSE_DEG})")
+    bridged = _bridged(trials)
+    print(f"bridged (mounted camera): angle error RMS adjusted {bridged['adjusted_rms_deg']:.5f} deg, "
+          f"chain {bridged['baseline_rms_deg']:.5f} deg, mean sigma {bridged['mean_sigma_deg']:.5f} deg")
     date = datetime.date.today().isoformat()
-    out = {"benchmark": "turntable", "date": date, "machine": platform.machine(),
+    out = {"benchmark": "turntable", "bridged": bridged, "date": date, "machine": platform.machine(),
            "python": platform.python_version(), "jax": jax.__version__, "dtype": "float64",
            "num_positions": 24, "num_used": 8, "num_heldout": 16, "num_corners": 63,
            "paper_mse_deg": PAPER_MSE_DEG, "warmup_compile_and_run_s": compile_s,
@@ -82,11 +90,49 @@ def main(argv=None) -> int:
                          f"{c['baseline'][key]['rms']:.3g} |")
         lines.append(f"| {c['label']} | posterior sigma of the direction (deg, mean) | "
                      f"{c['mean_sigma_direction_deg']:.3g} | - |")
-    lines += ["", f"Paper (Niu et al.): {PAPER_MSE_DEG} deg mean squared error of the "
+    b = bridged
+    lines += ["", f"Paper's set-up (mounted camera, {b['trials']} sessions, 0.15 px, angles unknown): "
+              f"RMS error of the axis-optical axis angle {b['adjusted_rms_deg']:.4f} deg adjusted jointly vs "
+              f"{b['baseline_rms_deg']:.4f} deg for circle fit + PCA carried over by PnP; mean posterior sigma "
+              f"of that angle {b['mean_sigma_deg']:.4f} deg (spread / sigma {b['spread_over_sigma']:.2f}).",
+              "", f"Paper (Niu et al.): {PAPER_MSE_DEG} deg mean squared error of the "
               "axis-optical axis angle on held-out positions."]
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return 0
+
+
+def _bridged(trials: int) -> dict:
+    """Monte Carlo of the two-camera set-up (sessions whose large board leaves an image are
+    redrawn with the next seed)."""
+    import numpy as np
+
+    from jaxcal.turntable.adjust import calibrate_axis, line_angle_deg
+    from jaxcal.turntable.experiment import CALIB_IDX
+    from jaxcal.turntable.simulate import simulate_bridged_session
+
+    adj, base, sig, seed = [], [], [], 2000
+    t0 = time.perf_counter()
+    while len(adj) < trials:
+        seed += 1
+        try:
+            b = simulate_bridged_session(seed, noise_px=0.15)
+        except ValueError:
+            continue
+        w = b.watcher
+        wl, ml = b.large_views()
+        m = calibrate_axis([w.corner_views()[k] for k in CALIB_IDX], w.calibration(), sigma_px=0.15,
+                           bridge=(wl, ml, b.mounted_calibration())).mounted
+        true = line_angle_deg(b.direction, [0.0, 0.0, 1.0])
+        adj.append(m["angle_to_optical_axis_deg"] - true)
+        base.append(m["baseline_circle_pca"]["angle_to_optical_axis_deg"] - true)
+        sig.append(m["sigma_angle_to_optical_axis_deg"])
+    adj, base, sig = np.array(adj), np.array(base), np.array(sig)
+    return {"trials": trials, "noise_px": 0.15, "adjusted_rms_deg": float(np.sqrt(np.mean(adj**2))),
+            "baseline_rms_deg": float(np.sqrt(np.mean(base**2))), "mean_sigma_deg": float(sig.mean()),
+            "spread_over_sigma": float(np.std(adj, ddof=1) / sig.mean()),
+            "adjusted_better_fraction": float(np.mean(np.abs(adj) < np.abs(base))),
+            "time_per_trial_s": (time.perf_counter() - t0) / trials}
 
 
 if __name__ == "__main__":
