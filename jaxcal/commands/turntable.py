@@ -35,8 +35,9 @@ def register(sub) -> None:
                    help="refuse positions spanning less of the circle (deg)")
     p.add_argument("--bridge", nargs=3, default=None, metavar=("WATCHER_LARGE", "MOUNTED_LARGE", "MOUNTED_CALIB"),
                    help="Niu et al.'s set-up: the axis relative to a camera that turns with the stage; "
-                        "corners files (one view each) of a large static board seen at position 0 by "
-                        "the watching camera and by the mounted one, and the mounted camera's "
+                        "corners files of a large static board: one view by the watching camera at "
+                        "position 0, and the mounted camera's view at position 0 or its views at several "
+                        "positions (image_names = the positions' names); the mounted camera's "
                         "calibration.json (same model)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty, or --overwrite)")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)

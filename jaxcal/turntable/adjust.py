@@ -29,10 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..geometry import so3, so3_np
-from ..rig.term import RigReprojection
 from .baseline import BaselineResult, board_poses, circle_pca_axis
 from .simulate import frame_from_axis, rot_z
-from .term import AXIS, BOARD0, AxisReprojectionTerm, EncoderPrior, board_from_blocks
+from .term import AXIS, BOARD0, AxisReprojectionTerm, EncoderPrior, MountedReprojectionTerm, board_from_blocks
 
 DEFAULT_SIGMA_PX = 0.2
 DEFAULT_ANGLE_SIGMA_DEG = 0.01
@@ -192,12 +191,15 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
         image_size: (w, h) of the corners, checked against the calibration's.
         names: position names (default view.image).
         bridge: Niu et al.'s set-up, the axis relative to a second camera that turns with the
-            stage: (watcher_large, mounted_large, mounted_calibration), the corners of one
-            large static board seen at position 0 by this (watching) camera and by the mounted
-            one (`CornerView`s) and the mounted camera's calibration.json content (same model,
-            held like this camera's). The adjustment then also holds L = watcher_from_large and
-            T = mounted_from_watcher (a rig term: mounted_from_large = T L), and the result's
-            `mounted` gives the axis in the mounted camera's frame with the joint covariance.
+            stage: (watcher_large, mounted_large, mounted_calibration): the corners of one
+            large static board seen at position 0 by this (watching) camera (a `CornerView`),
+            the mounted camera's view of it at position 0 (a `CornerView`) or its views at
+            several positions (a list, each named as its position, position 0 included), and
+            the mounted camera's calibration.json content (same model, held like this
+            camera's). The adjustment then also holds L = watcher_from_large and T =
+            mounted_from_watcher (`MountedReprojectionTerm`: mounted_k_from_large = T inv(A)
+            Rz(theta_k)^T A L), and the result's `mounted` gives the axis in the mounted
+            camera's frame with the joint covariance.
     Returns:
         AxisResult.
     Raises:
@@ -252,7 +254,8 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
             raise ValueError(f"the mounted camera's model {mmodel} differs from the watching camera's "
                              f"{model}; calibrate both with one model.")
         (RL,), (tL,) = board_poses(model, params, [wl])
-        (RM,), (tM,) = board_poses(model, mparams, [ml])
+        ml0 = next((v for v in ml if v.image == names[0]), ml[0]) if isinstance(ml, (list, tuple)) else ml
+        (RM,), (tM,) = board_poses(model, mparams, [ml0])
         RT, tT = RM @ RL.T, tM - RM @ RL.T @ tL  # mounted_from_watcher = M inv(L)
         Rblocks += [RL, RT]
         tblocks += [tL, tT]
@@ -263,12 +266,28 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
         obs_px = np.concatenate([obs_px, np.asarray(wl.pixels, np.float64)])
         obs_img = np.concatenate([obs_img, np.full(len(lobj), K + 1)])
         obs_pt = np.concatenate([obs_pt, len(uniq) + np.arange(len(lobj))])
-        nm = len(ml.pixels)
-        extra_terms.append(RigReprojection(
-            pixels=jnp.asarray(np.asarray(ml.pixels, np.float64)),
-            points=jnp.asarray(np.asarray(ml.object_points, np.float64)),
-            weight=jnp.full(nm, 1.0 / sigma_px), sensor=jnp.full(nm, K + 2, jnp.int32),
-            group=jnp.ones(nm, jnp.int32), frame=jnp.full(nm, K + 1, jnp.int32)))
+        # the mounted camera's views of the large board: one (position 0) or one per position,
+        # named as the positions
+        mviews = list(ml) if isinstance(ml, (list, tuple)) else [ml]
+        pos = {n: k for k, n in enumerate(names)}
+        ks = [0] if len(mviews) == 1 and not isinstance(ml, (list, tuple)) else []
+        for v in mviews[len(ks):]:
+            if v.image not in pos:
+                raise ValueError(f"mounted camera's large-board view {v.image!r} names no position "
+                                 f"(positions: {', '.join(names[:4])}, ...).")
+            ks.append(pos[v.image])
+        if 0 not in ks:
+            raise ValueError("the mounted camera's large-board views must include position 0 "
+                             f"({names[0]}), where the watching camera saw the large board.")
+        mpx = np.concatenate([np.asarray(v.pixels, np.float64) for v in mviews])
+        mobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in mviews])
+        kk = np.concatenate([np.full(len(v.pixels), k) for v, k in zip(mviews, ks)])
+        nm = len(mpx)
+        extra_terms.append(MountedReprojectionTerm(
+            pixels=jnp.asarray(mpx), points=jnp.asarray(mobj), weight=jnp.full(nm, 1.0 / sigma_px),
+            theta_img=jnp.asarray(np.where(kk > 0, 1 + kk, AXIS), jnp.int32),
+            has_theta=jnp.asarray((kk > 0).astype(np.float64)),
+            t_img=jnp.full(nm, K + 2, jnp.int32), l_img=jnp.full(nm, K + 1, jnp.int32)))
     quat = so3_np.quat_from_matrix(Rblocks)
     problem = ba.BundleProblem(
         model=model, intrinsics=intrinsics, image_camera=image_camera,

@@ -4,6 +4,7 @@ run `calibrate_axis`, write DIR/axis.json, DIR/report.md and DIR/turntable.png."
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 from pathlib import Path
 
@@ -143,21 +144,25 @@ def report_markdown(result: AxisResult, inputs: dict) -> str:
 
 def read_bridge(bridge) -> tuple | None:
     """(watcher_large, mounted_large, mounted calibration dict) from (corners file of the
-    watching camera, corners file of the mounted camera, mounted calibration.json), each
-    corners file holding one view of the large board."""
+    watching camera: one view of the large board at position 0; corners file of the mounted
+    camera: one view (position 0) or one per position, named as the positions by its
+    image_names; the mounted camera's calibration.json)."""
     if bridge is None:
         return None
     from ..calib.corners_io import read_corners
     from ..io.calibration import load_calibration
 
     wpath, mpath, cpath = bridge
-    views = []
-    for path in (wpath, mpath):
-        cs = read_corners(path)
-        if len(cs.views) != 1:
-            raise ValueError(f"{path}: the large board at position 0 must be one view, found {len(cs.views)}.")
-        views.append(cs.views[0])
-    return views[0], views[1], load_calibration(cpath)
+    cw = read_corners(wpath)
+    if len(cw.views) != 1:
+        raise ValueError(f"{wpath}: the watching camera's large board at position 0 must be one view, "
+                         f"found {len(cw.views)}.")
+    cm = read_corners(mpath)
+    if len(cm.views) == 1:
+        mounted = cm.views[0]  # position 0
+    else:  # one view per position, named as the positions (image_names)
+        mounted = [dataclasses.replace(v, image=n) for v, n in zip(cm.views, cm.image_names)]
+    return cw.views[0], mounted, load_calibration(cpath)
 
 
 def write_turntable(out_dir, corners, calibration, angles=None, *, angle_sigma_deg=0.01,

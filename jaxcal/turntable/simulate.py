@@ -177,6 +177,19 @@ class BridgedSession:
     mounted_large_pixels: np.ndarray  # (n, 2) noisy
     direction: np.ndarray
     point_m: np.ndarray
+    mounted_large_pixels_all: np.ndarray | None = None  # (K, n, 2) noisy, every position
+    mounted_large_visible: np.ndarray | None = None  # (K,) bool: the whole board in frame
+
+    def mounted_large_views(self, idx=None):
+        """The mounted camera's CornerViews of the large board at positions `idx` (those in
+        frame), named as the watcher's positions."""
+        from ..calib.corners_io import CornerView
+
+        idx = range(self.watcher.num_positions) if idx is None else idx
+        n = len(self.large_object_points)
+        return [CornerView(self.watcher.names([k])[0], self.mounted_large_pixels_all[k].copy(),
+                           self.large_object_points.copy(), np.arange(n))
+                for k in idx if self.mounted_large_visible[k]]
 
     def large_views(self):
         """(watcher's, mounted camera's) CornerView of the large board."""
@@ -237,10 +250,24 @@ def simulate_bridged_session(seed: int = 0, *, noise_px: float = 0.15, mounted_t
             raise ValueError("simulate_bridged_session: a large-board corner leaves an image; "
                              "choose a smaller large board.")
         px.append(uv + rng.normal(scale=noise_px, size=uv.shape))
+    # the mounted camera at position k: mounted_k_from_watcher = T inv(A) Rz(theta_k)^T A
+    Ra, ta = frame_from_axis(d, p)
+    allpx, vis = [], []
+    for k, a in enumerate(np.radians(w.angle_deg)):
+        Rk = R1 @ Ra.T @ rot_z(a).T @ Ra
+        tk = R1 @ (Ra.T @ (rot_z(a).T @ ta - ta)) + t1
+        Rb, tb = Rk @ R_wb, Rk @ t_wb + tk
+        uv, ok = img_from_cam(w.model, params1, obj @ Rb.T + tb)
+        uv = np.asarray(uv)
+        vis.append(bool(np.all(np.asarray(ok)) and np.all(uv >= 0) and np.all(uv[:, 0] <= w.width - 1)
+                        and np.all(uv[:, 1] <= w.height - 1)))
+        allpx.append(uv + rng.normal(scale=noise_px, size=uv.shape))
+    allpx = np.asarray(allpx)
+    allpx[0] = px[1]  # position 0's view is the one drawn above
     d1 = R1 @ d
     p1 = R1 @ p + t1
     p1 = p1 - (p1 @ d1) * d1  # closest to the mounted camera's centre (its origin)
-    return BridgedSession(watcher=w, mounted_params=params1, mounted_width=w.width,
+    return BridgedSession(mounted_large_pixels_all=allpx, mounted_large_visible=np.asarray(vis),watcher=w, mounted_params=params1, mounted_width=w.width,
                           mounted_height=w.height, mounted_from_watcher_R=R1, mounted_from_watcher_t=t1,
                           large_object_points=obj, watcher_large_pixels=px[0], mounted_large_pixels=px[1],
                           direction=d1, point_m=p1)

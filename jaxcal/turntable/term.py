@@ -169,3 +169,84 @@ class EncoderPrior(AbstractTerm):
         img = np.zeros(n_img, bool)
         img[np.asarray(self.image)] = True
         return img, np.zeros(n_cam, bool)
+
+
+class MountedReprojectionTerm(AbstractTerm):
+    """A camera turning with the stage ("mounted", intrinsic group 1) sees a static large board
+    at position k: mounted_k_from_large = T inv(A) Rz(theta_k)^T A L, with T = mounted_from_watcher
+    (block t_img), A = axis_from_watcher (block AXIS), L = watcher_from_large (block l_img) and
+    theta_k the position's block theta_img[n] (has_theta[n] = 0 at position 0: Rz = I, and the
+    row's theta columns, set to A's, carry zeros). Weight 1 / sigma_px (0 excluded)."""
+
+    pixels: jax.Array  # (n, 2)
+    points: jax.Array  # (n, 3) large board frame
+    weight: jax.Array  # (n,)
+    theta_img: jax.Array  # (n,) int32
+    has_theta: jax.Array  # (n,) float 0/1
+    t_img: jax.Array  # (n,) int32
+    l_img: jax.Array  # (n,) int32
+
+    @staticmethod
+    def _pm(zT, rT, zA, rA, zK, rK, zL, rL, has, X):
+        RT, RA, RL = so3.exp(zT[:3]) @ rT, so3.exp(zA[:3]) @ rA, so3.exp(zL[:3]) @ rL
+        Rk = jnp.where(has > 0, so3.exp(zK[:3]) @ rK, jnp.eye(3, dtype=X.dtype))
+        pw = RL @ X + zL[3:]
+        pa = Rk.T @ (RA @ pw + zA[3:])
+        return RT @ (RA.T @ (pa - zA[3:])) + zT[3:]
+
+    def _args(self, frame):
+        def z(i):
+            return jnp.concatenate([frame.rot[i], frame.t[i]], axis=1)
+
+        n = self.t_img.shape[0]
+        A = jnp.full((n,), AXIS, jnp.int32)
+        return (z(self.t_img), frame.R0[self.t_img], z(A), frame.R0[A], z(self.theta_img),
+                frame.R0[self.theta_img], z(self.l_img), frame.R0[self.l_img], self.has_theta, self.points)
+
+    def residual(self, st, frame):
+        model = get_model(st.model)
+
+        def one(intr, *a):
+            *g, px, w = a
+            uv, valid = model.project(intr, self._pm(*g))
+            return (uv - px) * jnp.where(valid, w, 0.0)
+
+        n = self.t_img.shape[0]
+        intr = jnp.broadcast_to(frame.intrinsics[1], (n, frame.intrinsics.shape[1]))
+        return jax.vmap(one)(intr, *self._args(frame), self.pixels, self.weight)
+
+    def linearize(self, st, frame):
+        model = get_model(st.model)
+        icols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+
+        def one(intr, zT, rT, zA, rA, zK, rK, zL, rL, has, X, px, w):
+            def r(q, zT, zA, zK, zL):
+                p = self._pm(zT, rT, zA, rA, zK, rK, zL, rL, has, X)
+                return model.project(intr.at[icols].set(q), p)[0]
+
+            Jq, JT, JA, JK, JL = jax.jacfwd(r, argnums=(0, 1, 2, 3, 4))(intr[icols], zT, zA, zK, zL)
+            uv, valid = model.project(intr, self._pm(zT, rT, zA, rA, zK, rK, zL, rL, has, X))
+            ww = jnp.where(valid, w, 0.0)
+            J = jnp.concatenate([JT, JA, JK * has, JL, Jq], axis=1)
+            return (uv - px) * ww, J * ww
+
+        n = self.t_img.shape[0]
+        intr = jnp.broadcast_to(frame.intrinsics[1], (n, frame.intrinsics.shape[1]))
+        e, J = jax.vmap(one)(intr, *self._args(frame), self.pixels, self.weight)
+        A = jnp.full((n,), AXIS, jnp.int32)
+        cols = jnp.concatenate([pose_cols(st, self.t_img), pose_cols(st, A), pose_cols(st, self.theta_img),
+                                pose_cols(st, self.l_img), intrinsic_cols(st, jnp.ones((n,), jnp.int32))], axis=1)
+        return TermBlocks(residual=e, cam_jac=J, cam_cols=cols)
+
+    def num_conditions(self):
+        return 2.0 * jnp.sum(self.weight > 0)
+
+    def support(self, n_img, n_cam):
+        img = np.zeros(n_img, bool)
+        img[AXIS] = True
+        img[np.asarray(self.t_img)] = True
+        img[np.asarray(self.l_img)] = True
+        img[np.asarray(self.theta_img)[np.asarray(self.has_theta) > 0]] = True
+        grp = np.zeros(n_cam, bool)
+        grp[1] = True
+        return img, grp

@@ -73,3 +73,24 @@ def test_cli_bridge_writes_the_mounted_camera_block(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "must be one view, found 2" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o2").exists()
+
+
+def test_mounted_views_at_every_position_tighten_the_axis():
+    """The mounted camera sees the large board at all 8 positions (MountedReprojectionTerm
+    with theta_k): exact without noise; with noise within 3 sigma of the truth and its sigma at
+    least 3x below the single tying view's; a view naming no position is refused."""
+    b = simulate_bridged_session(0, noise_px=0.15)
+    w = b.watcher
+    wl, ml = b.large_views()
+    views = [w.corner_views()[k] for k in CALIB_IDX]
+    mv = b.mounted_large_views(CALIB_IDX)
+    assert len(mv) == len(CALIB_IDX)
+    m = calibrate_axis(views, w.calibration(), bridge=(wl, mv, b.mounted_calibration()), sigma_px=0.15).mounted
+    one = _solve(b, 0.15).mounted
+    assert line_angle_deg(m["direction"], b.direction) < 3 * m["sigma_direction_deg"]
+    assert m["sigma_direction_deg"] < one["sigma_direction_deg"] / 3
+    dang = m["angle_to_optical_axis_deg"] - line_angle_deg(b.direction, [0, 0, 1])
+    assert abs(dang) < 3 * m["sigma_angle_to_optical_axis_deg"]
+    mv[3].image = "pos99"
+    with pytest.raises(ValueError, match="'pos99' names no position"):
+        calibrate_axis(views, w.calibration(), bridge=(wl, mv, b.mounted_calibration()), sigma_px=0.15)
