@@ -71,10 +71,13 @@ def main(argv=None) -> int:
               f"{s['adjusted']['optical_axis_angle_error_deg']['rms']:.5f} deg, baseline "
               f"{s['baseline']['optical_axis_angle_error_deg']['rms']:.5f} deg (paper {PAPER_MSE_DEG})")
     bridged = _bridged(trials)
-    print(f"bridged (mounted camera): angle error RMS adjusted {bridged['adjusted_rms_deg']:.5f} deg, "
-          f"chain {bridged['baseline_rms_deg']:.5f} deg, mean sigma {bridged['mean_sigma_deg']:.5f} deg")
+    bridged_all = _bridged(trials, every_position=True)
+    for b in (bridged, bridged_all):
+        print(f"bridged (mounted camera, views at {'every position' if b['every_position'] else 'position 0'}): "
+              f"angle error RMS adjusted {b['adjusted_rms_deg']:.5f} deg, chain {b['baseline_rms_deg']:.5f} deg, "
+              f"mean sigma {b['mean_sigma_deg']:.5f} deg")
     date = datetime.date.today().isoformat()
-    out = {"benchmark": "turntable", "bridged": bridged, "date": date, "machine": platform.machine(),
+    out = {"benchmark": "turntable", "bridged": bridged, "bridged_every_position": bridged_all, "date": date, "machine": platform.machine(),
            "python": platform.python_version(), "jax": jax.__version__, "dtype": "float64",
            "num_positions": 24, "num_used": 8, "num_heldout": 16, "num_corners": 63,
            "paper_mse_deg": PAPER_MSE_DEG, "warmup_compile_and_run_s": compile_s,
@@ -90,21 +93,24 @@ def main(argv=None) -> int:
                          f"{c['baseline'][key]['rms']:.3g} |")
         lines.append(f"| {c['label']} | posterior sigma of the direction (deg, mean) | "
                      f"{c['mean_sigma_direction_deg']:.3g} | - |")
-    b = bridged
-    lines += ["", f"Paper's set-up (mounted camera, {b['trials']} sessions, 0.15 px, angles unknown): "
-              f"RMS error of the axis-optical axis angle {b['adjusted_rms_deg']:.4f} deg adjusted jointly vs "
-              f"{b['baseline_rms_deg']:.4f} deg for circle fit + PCA carried over by PnP; mean posterior sigma "
-              f"of that angle {b['mean_sigma_deg']:.4f} deg (spread / sigma {b['spread_over_sigma']:.2f}).",
-              "", f"Paper (Niu et al.): {PAPER_MSE_DEG} deg mean squared error of the "
+    for b in (bridged, bridged_all):
+        lines += ["", f"Paper's set-up (mounted camera, large board seen by it at "
+                  f"{'every position' if b['every_position'] else 'position 0'}, {b['trials']} sessions, 0.15 px, "
+                  f"angles unknown): RMS error of the axis-optical axis angle {b['adjusted_rms_deg']:.4f} deg "
+                  f"adjusted jointly vs {b['baseline_rms_deg']:.4f} deg for circle fit + PCA carried over by "
+                  f"PnP at position 0; mean posterior sigma of that angle {b['mean_sigma_deg']:.4f} deg "
+                  f"(spread / sigma {b['spread_over_sigma']:.2f})."]
+    lines += ["", f"Paper (Niu et al.): {PAPER_MSE_DEG} deg mean squared error of the "
               "axis-optical axis angle on held-out positions."]
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return 0
 
 
-def _bridged(trials: int) -> dict:
+def _bridged(trials: int, every_position: bool = False) -> dict:
     """Monte Carlo of the two-camera set-up (sessions whose large board leaves an image are
-    redrawn with the next seed)."""
+    redrawn with the next seed); every_position: the mounted camera's large-board views at all
+    8 positions instead of position 0 only."""
     import numpy as np
 
     from jaxcal.turntable.adjust import calibrate_axis, line_angle_deg
@@ -121,6 +127,10 @@ def _bridged(trials: int) -> dict:
             continue
         w = b.watcher
         wl, ml = b.large_views()
+        if every_position:
+            ml = b.mounted_large_views(CALIB_IDX)
+            if len(ml) < len(CALIB_IDX):
+                continue
         m = calibrate_axis([w.corner_views()[k] for k in CALIB_IDX], w.calibration(), sigma_px=0.15,
                            bridge=(wl, ml, b.mounted_calibration())).mounted
         true = line_angle_deg(b.direction, [0.0, 0.0, 1.0])
@@ -128,7 +138,7 @@ def _bridged(trials: int) -> dict:
         base.append(m["baseline_circle_pca"]["angle_to_optical_axis_deg"] - true)
         sig.append(m["sigma_angle_to_optical_axis_deg"])
     adj, base, sig = np.array(adj), np.array(base), np.array(sig)
-    return {"trials": trials, "noise_px": 0.15, "adjusted_rms_deg": float(np.sqrt(np.mean(adj**2))),
+    return {"trials": trials, "noise_px": 0.15, "every_position": every_position, "adjusted_rms_deg": float(np.sqrt(np.mean(adj**2))),
             "baseline_rms_deg": float(np.sqrt(np.mean(base**2))), "mean_sigma_deg": float(sig.mean()),
             "spread_over_sigma": float(np.std(adj, ddof=1) / sig.mean()),
             "adjusted_better_fraction": float(np.mean(np.abs(adj) < np.abs(base))),
