@@ -64,7 +64,9 @@ def similarity_rank(constrained_points, fixed_image_centres) -> tuple[int, np.nd
     A = np.concatenate(rows)
     scale = np.linalg.norm(A, axis=0)  # normalised columns: the rank test is unit-free
     A = A / np.where(scale > 0, scale, 1.0)
-    _, s, vt = np.linalg.svd(A, full_matrices=False)  # U of a 3n x 7 matrix is not needed
+    if A.shape[0] < 7:  # at least 7 rows, so that vt spans all 7 generators (the null space too)
+        A = np.vstack([A, np.zeros((7 - A.shape[0], 7))])
+    _, s, vt = np.linalg.svd(A, full_matrices=False)  # no U: it is 3n x 3n for n points
     tol = max(A.shape) * np.finfo(float).eps * (s[0] if s.size else 0.0) * 1e6
     rank = int(np.sum(s > tol))
     return rank, (vt[rank:].T if rank < 7 else np.zeros((7, 0)))

@@ -86,3 +86,15 @@ def test_known_points_and_an_intrinsic_prior_calibrate_the_camera(free_block):
     d = p.intrinsics[0] - truth.intrinsics[0]
     want = 0.5 * np.sum(e * e) + 0.5 * d @ np.linalg.solve(cov, d)
     assert np.isclose(res.summary.final_cost, want, rtol=1e-10)
+
+
+def test_similarity_rank_keeps_the_null_space_with_few_constraints():
+    """Two points (6 rows < 7 generators): rank 6, the free DOF is the rotation about their
+    line; 2000 points: rank 7 (the SVD computes no 6000 x 6000 U)."""
+    from jaxcal.ba.gauge import describe_null, similarity_rank
+
+    rank, null = similarity_rank([np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])], np.zeros((0, 3)))
+    assert rank == 6 and null.shape == (7, 1)
+    assert "rot" in describe_null(null)
+    rank, null = similarity_rank([np.random.default_rng(0).normal(size=(2000, 3))], np.zeros((0, 3)))
+    assert rank == 7 and null.shape == (7, 0)
