@@ -64,7 +64,8 @@ def test_cup_model_crosscheck_passes_all_tolerances(tmp_path):
 @pytest.mark.colmap
 @pytest.mark.parametrize("model,params", [
     ("SIMPLE_RADIAL", [900.0, 512.0, 384.0, 0.05]),
-    ("OPENCV", [900.0, 910.0, 515.0, 380.0, 0.05, -0.02, 1e-3, -5e-4]),
+    pytest.param("OPENCV", [900.0, 910.0, 515.0, 380.0, 0.05, -0.02, 1e-3, -5e-4],
+                 marks=pytest.mark.slow),  # CI time: SIMPLE_RADIAL covers the path fast
 ])
 def test_noisy_synthetic_crosscheck_passes_all_tolerances(model, params, tmp_path):
     src = _noisy_synthetic(tmp_path / "src", model, params)
