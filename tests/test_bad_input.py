@@ -343,7 +343,7 @@ CASES = {
     "plan_calibration_distance_reversed": ("plan-calibration", lambda t: ["plan-calibration", "--camera", "640x480", "--focal-px", "600", "--target", "chessboard:9x6:0.025", "--distance", "0.8:0.4"], "dir"),
     "plan_calibration_bad_poses_csv": ("plan-calibration", lambda t: ["plan-calibration", "--camera", "640x480", "--focal-px", "600", "--target", "chessboard:9x6:0.025", "--distance", "0.4:0.8", "--poses", str(_write(t, "p.csv", "label,u_px\na,1\n"))], "dir"),
     # ---------------------------------------------------------------- design
-    "design_no_obliques_to_tilt": ("design", lambda t: ["design", "--config", str(_write(t, "s.toml", SCENARIO)), "--vary", "oblique_tilt_deg", "--trials", "0"], "dir"),
+    "design_no_second_grid": ("design", lambda t: ["design", "--config", str(_write(t, "s.toml", SCENARIO)), "--vary", "second_height_m", "--trials", "0"], "dir"),
     "design_unknown_objective": ("design", lambda t: ["design", "--config", str(_write(t, "s.toml", SCENARIO)), "--vary", "height_m", "--objective", "z_rmse", "--trials", "0"], "dir"),
     "design_no_datum": ("design", lambda t: ["design", "--config", str(_write(t, "s.toml", SCENARIO + 'use_gcp = false\n')), "--vary", "height_m", "--trials", "0"], "dir"),
     "design_bounds_reversed": ("design", lambda t: ["design", "--config", str(_write(t, "s.toml", SCENARIO)), "--vary", "height_m", "--bounds", "height_m=90:60"], "existing"),

@@ -55,6 +55,8 @@ def run(args) -> int:
                            progress=progress_printer(), out=folder.out, overwrite=args.overwrite)
     except ValueError as e:
         raise CLIError(str(e)) from None
+    for n in r.get("notes", []):
+        print(f"note: {n}")
     mm = 1000.0 if r["objective_unit"] == "m" else 1.0
     u = " mm" if mm == 1000.0 else ""
     ini, opt = r["initial"], r["optimised"]

@@ -310,7 +310,14 @@ def design_network(config, *, scenario: str | None = None, objective: str = "z_s
         raise ValueError(f"--trials must be 0 (no Monte Carlo) or >= 2, got {trials}.")
     if grid_points is not None and grid_points < 2:
         raise ValueError(f"--grid must be >= 2 points per variable, got {grid_points}.")
-    choices = parse_choices(choices) if not isinstance(choices, dict) else choices
+    choices = dict(parse_choices(choices) if not isinstance(choices, dict) else choices)
+    auto_notes = []
+    if "oblique_tilt_deg" in vary and not sc.design.oblique_every and "oblique_every" not in choices:
+        # a nadir plan asked to vary the oblique tilt: put obliques on the table as a choice
+        choices["oblique_every"] = (0, 4)
+        auto_notes.append("the plan has no oblique images, so oblique_every = 4 (an oblique at every "
+                          "4th station) was added as a choice beside the nadir plan, for "
+                          "oblique_tilt_deg to vary")
     user_bounds = parse_bounds(bounds) if not isinstance(bounds, dict) else bounds
     bad = sorted(set(user_bounds) - set(vary))
     if bad:
@@ -349,6 +356,7 @@ def design_network(config, *, scenario: str | None = None, objective: str = "z_s
         say(f"Monte Carlo of the designed plan ({best.label}): {trials} trials")
         mc = monte_carlo(best, best.x_opt, trials, progress=say)
     result = _result(objective, sc, initial_net, f_init, cands, best, skipped, mc, time.perf_counter() - t_start)
+    result["notes"] = auto_notes
     if out is not None:
         from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
         from ..sim.config import scenario_toml
@@ -465,6 +473,8 @@ def report_markdown(r: dict) -> str:
                       f"evaluations; the gradient search {verdict} it within 2 % ({100 * gap:+.2f} %) with "
                       f"{r['evaluations']} evaluations (value and gradient), "
                       f"{r['evaluation_ratio']:.1f}x fewer."]
+    for n in r.get("notes", []):
+        lines.append(f"- {n}.")
     for c in r["choices"]:
         for n in c["notes"]:
             lines.append(f"- {c['label']}: {n}.")

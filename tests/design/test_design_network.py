@@ -193,3 +193,19 @@ def test_no_datum_and_no_obliques_are_refused(tmp_path):
         N.check_datum(N.build_network(load_suite(p).scenarios[0], ("height_m",)))
     with pytest.raises(ValueError, match="does not depend on oblique_tilt_deg: the plan has no oblique"):
         N.build_network(load_suite(p2).scenarios[0], ("oblique_tilt_deg",))
+
+
+def test_a_nadir_plan_with_the_contracts_vary_adds_obliques_as_a_choice(tmp_path):
+    """The contract's --vary oblique_tilt_deg,height_m on a nadir-only plan: obliques (every
+    4th station) join as a choice beside the nadir plan, and the report says so."""
+    p = tmp_path / "nadir.toml"
+    p.write_text(CONFIG.replace("oblique_every = 4\n", ""))
+    out = tmp_path / "out"
+    assert main(["design", "--config", str(p), "--vary", "oblique_tilt_deg,height_m", "--grid", "3",
+                 "--trials", "0", "--bounds", "height_m=60:110", "--out", str(out)]) == 0
+    r = json.loads((out / "design.json").read_text())
+    assert [c["label"] for c in r["choices"]] == ["oblique_every=0", "oblique_every=4"]
+    nadir = load_suite(p).scenarios[0].design
+    assert r["choices"][0]["varied"] == ["height_m"]
+    assert r["initial"]["num_images"] == simulate_block(nadir).num_images
+    assert r["notes"] and "oblique_every = 4" in (out / "report.md").read_text()
