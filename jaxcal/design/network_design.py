@@ -226,6 +226,7 @@ def search(c: Candidate, objective: str, *, max_iter: int = 30, n_refine: int = 
     levels = (1 / 6, 0.5, 5 / 6) if len(z0) <= 2 else (0.25, 0.75)
     starts = [z0] + [np.array(o, float) for o in itertools.product(levels, repeat=len(z0))][:16]
     scored = sorted(starts, key=lambda z: cached(z)[0])
+    c.num_starts = len(c.history)  # history[:num_starts]: the start points, one evaluation each
     c.lbfgs = []
     for z in scored[:n_refine]:
         res = minimize(cached, z, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * len(z0),
@@ -418,7 +419,7 @@ def _result(objective, sc, initial_net, f_init, cands, best, skipped, mc, elapse
                      "initial": {"params": _params(c.net, c.x0), "value": c.f0},
                      "optimised": {"params": _params(c.net, c.x_opt), "value": c.f_opt},
                      "evaluations": c.evaluations, "search_s": c.search_s,
-                     "lbfgs": getattr(c, "lbfgs", []),
+                     "lbfgs": getattr(c, "lbfgs", []), "num_starts": getattr(c, "num_starts", 1),
                      "grid": {k: v for k, v in c.grid.items()}, "grid_s": c.grid_s, "notes": c.notes,
                      "history": [{"params": dict(zip(c.net.names, h[0])), "value": h[1]} for h in c.history]}
                     for c in cands],

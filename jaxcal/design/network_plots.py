@@ -95,7 +95,7 @@ def write_plots(folder: Path, result: dict, initial_net: N.Network, best) -> Non
     if gb["evaluations"]:
         ax0.axhline(mm * gb["best_value"], color="k", ls="--",
                     label=f"grid best ({gb['evaluations']} evaluations)")
-    ax0.set_xlabel("evaluation (value + gradient)")
+    ax0.set_xlabel("evaluation (value + gradient; the first ones: start points)")
     ax0.set_ylabel(f"{obj} ({unit})" if unit else obj)
     ax0.set_title("objective per evaluation")
     ax0.legend(fontsize=8)
@@ -104,10 +104,17 @@ def write_plots(folder: Path, result: dict, initial_net: N.Network, best) -> Non
         g = ch["grid"]
         a0, a1 = (np.asarray(a) for a in g["axes"])
         vals = mm * np.asarray(g["values"]).reshape(len(a0), len(a1))
-        cs = axes[1].contourf(a0, a1, vals.T, levels=20, cmap="viridis")
+        lo = float(np.nanmin(vals))
+        # the valley, not the far corners: colours from the best value to 2x it
+        cs = axes[1].contourf(a0, a1, vals.T, levels=np.linspace(lo, 2 * lo, 21), cmap="viridis",
+                              extend="max")
         fig.colorbar(cs, ax=axes[1], label=f"{obj} ({unit})" if unit else obj)
         path = np.array([[h["params"][n] for n in best.net.names] for h in ch["history"]])
-        axes[1].plot(path[:, 0], path[:, 1], "w.-", lw=1, label="gradient search")
+        k = int(ch.get("num_starts", 1))
+        axes[1].plot(path[:k, 0], path[:k, 1], "wo", ms=4, mfc="none", label="start points")
+        b = int(np.argmin([h["value"] for h in ch["history"][:k]]))
+        run = np.vstack([path[b:b + 1], path[k:]])
+        axes[1].plot(run[:, 0], run[:, 1], "w.-", lw=1, label="L-BFGS-B from the best start")
         axes[1].plot(*best.x_opt, "r*", ms=14, label="optimum")
         gbp = g["best_params"]
         axes[1].plot(gbp[best.net.names[0]], gbp[best.net.names[1]], "ks", mfc="none", ms=10, label="grid best")
