@@ -170,7 +170,8 @@ def _table_lines(obj) -> list[str]:
 
 def scenario_toml(sc: Scenario, *, title: str, description: str = "", comment: str = "") -> str:
     """A scenario file (one [[scenario]], every field written out) that `load_suite` reads back
-    into an equal `Scenario` (tests/sim/test_config_write.py)."""
+    into an equal `Scenario` (tests/sim/test_config_write.py; dk1_fixed scenarios come back as
+    [[scenario]] entries, not [[dome_law]])."""
     lines = [f"# {ln}" if ln else "#" for ln in comment.splitlines()]
     lines += [f"title = {_toml_value(title)}"]
     if description:
