@@ -195,6 +195,7 @@ def test_no_datum_and_no_obliques_are_refused(tmp_path):
         N.build_network(load_suite(p2).scenarios[0], ("oblique_tilt_deg",))
 
 
+@pytest.mark.slow  # CI time: 49 s on 2 cores (two structures compile)
 def test_a_nadir_plan_with_the_contracts_vary_adds_obliques_as_a_choice(tmp_path):
     """The contract's --vary oblique_tilt_deg,height_m on a nadir-only plan: obliques (every
     4th station) join as a choice beside the nadir plan, and the report says so."""
