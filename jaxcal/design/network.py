@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..camera import get_model
-from ..sim.block import BlockDesign, flight_plan, tilt_in_camera, nadir_world_from_cam
+from ..sim.block import BlockDesign, flight_plan
 from ..sim.control import check_grid, gcp_layout, position_prior_sigma
 from ..sim.dome import Scenario
 
@@ -144,8 +144,6 @@ def build_network(sc: Scenario, names: tuple[str, ...]) -> Network:
     if "gcp_inset_m" in names and (d.gcp_layout in ("none", "centre") or not sc.use_gcp):
         raise ValueError(f"the objective does not depend on gcp_inset_m: gcp_layout {d.gcp_layout!r}"
                          f"{'' if sc.use_gcp else ' with use_gcp = false'} has no outer GCPs.")
-    if "tilt_deg" in names and d.double_grid:
-        pass  # the forward pitch applies to every grid image: fine
     centres, _, groups = flight_plan(d.replace(jitter_position_m=0.0, jitter_attitude_deg=0.0))
     heading = _headings(d, len(centres), groups)
     jit_c = np.zeros_like(centres)
@@ -473,5 +471,4 @@ def height_bounds(net: Network) -> tuple[float, float]:
 
 
 __all__ = ["Network", "build_network", "geometry", "predict", "objective_value", "design_for",
-           "check_objective", "check_datum", "height_bounds", "VARIABLES", "OBJECTIVES",
-           "tilt_in_camera", "nadir_world_from_cam"]
+           "check_objective", "check_datum", "height_bounds", "VARIABLES", "OBJECTIVES"]
