@@ -24,7 +24,7 @@ from ..report import metrics as M
 from .terrain import Terrain
 from .block import BlockDesign, NoiseSpec, SimBlock, draw_noise, make_problem, simulate_block
 from .checkpoints import checkpoint_triangulator, evaluate
-from .montecarlo import run_trials
+from .montecarlo import METHODS as MC_METHODS, run_trials
 from .precal import CheckerboardSession, PreCalibration, simulate_precalibration
 
 MODES = ("self", "precal_fixed", "precal_prior", "dk1_fixed", "truth_fixed")
@@ -61,8 +61,9 @@ class Scenario:
     dk1: k1 error for "dk1_fixed". precal_focal_error: relative focal error of the
     pre-calibration (0.004 = +0.4 %). prior_scale: inflation of the pre-calibration sigma.
     use_gcp: GCP priors on (False: GCPs are plain tie points). trials: Monte Carlo trials
-    (independent noise; trial 0 is also solved with full covariance). mc_method: "vmap" (one
-    batched solve) or "loop" (reuses the single compiled solve). loss: robust loss of the
+    (independent noise; trial 0 is also solved with full covariance). mc_method: "batched"
+    (all trials on one shared linearisation, `ba.batched`), "vmap" (one vmapped LM solve) or
+    "loop" (reuses the single compiled solve). loss: robust loss of the
     solve ("cauchy" etc., for noise with outliers).
     """
 
@@ -79,14 +80,15 @@ class Scenario:
     trials: int = 1
     seed: int = 0
     shared_structure: bool = True
-    mc_method: str = "vmap"
+    mc_method: str = "batched"
     loss: str = "trivial"
 
     def __post_init__(self):
         if self.calibration not in MODES:
             raise ValueError(f"Scenario {self.name!r}: calibration={self.calibration!r} must be one of {MODES}.")
-        if self.mc_method not in ("vmap", "loop"):
-            raise ValueError(f"Scenario {self.name!r}: mc_method must be 'vmap' or 'loop', got {self.mc_method!r}.")
+        if self.mc_method not in MC_METHODS:
+            raise ValueError(f"Scenario {self.name!r}: mc_method must be one of {', '.join(MC_METHODS)}, "
+                             f"got {self.mc_method!r}.")
         if self.trials < 1:
             raise ValueError(f"Scenario {self.name!r}: trials must be >= 1, got {self.trials}.")
         if self.refine is not None:

@@ -1,7 +1,10 @@
-"""Monte Carlo over measurement/control noise: N trials of one scenario in one compiled solve.
+"""Monte Carlo over measurement/control noise: N trials of one scenario.
 
 The block structure (observations, GCPs, priors) is fixed, only the noise changes, so every
-trial has the same shapes and `jax.vmap(ba.make_core(...))` runs them together.
+trial has the same shapes. Three ways to solve them (`solve_trials`): "batched" (the default:
+`ba.batched.solve_batch`, every trial on one shared linearisation and factorisation, 6x faster
+than the loop on the 210-image benchmark block), "vmap" (`jax.vmap(ba.make_core(...))`: 32
+lock-step LM solves, slower than a loop on a CPU) and "loop" (one `ba.solve` per trial).
 """
 
 from __future__ import annotations
@@ -51,33 +54,48 @@ def vmapped(core, in_axes):
     return jax.jit(jax.vmap(core, in_axes=(in_axes,)))
 
 
-def solve_trials(problems, names, method: str = "vmap", loss: str = "trivial"):
-    """Final states (dict of (n, ...) arrays) of all problems. method "vmap": one compiled,
-    vmapped `ba.make_core` solve of all trials; "loop": a Python loop over `ba.solve` (reuses
-    the compiled solve of a single problem, so it needs no extra compile). Returns (states, info)."""
+METHODS = ("batched", "vmap", "loop")
+
+
+def solve_trials(problems, names, method: str = "batched", loss: str = "trivial"):
+    """Final states (dict of (n, ...) arrays) of all problems. method "batched": one shared
+    linearisation for all trials (`ba.batched.solve_batch`; a trial it cannot converge is
+    solved by the core); "vmap": one compiled, vmapped `ba.make_core` solve of all trials;
+    "loop": a Python loop over `ba.solve` (reuses the compiled solve of a single problem).
+    Returns (states, info); info["fallback"]: trials the batched method left to the core."""
     import jax
 
-    if method not in ("vmap", "loop"):
-        raise ValueError(f"Monte Carlo method must be 'vmap' or 'loop', got {method!r}.")
+    if method not in METHODS:
+        raise ValueError(f"Monte Carlo method must be one of {', '.join(METHODS)}, got {method!r}.")
     t0 = time.perf_counter()
-    if method == "vmap":
+    info = {}
+    if method == "batched" and len(problems) > 1:
+        from ..ba.batched import solve_batch
+
+        core = make_core(problems[0], names, loss=loss)
+        vals, in_axes = batch_values(core, problems)
+        out = solve_batch(core, vals, in_axes)
+        states = final_state(out)
+        states["intrinsics"] = states["intrinsics"][:, 0]
+        info["fallback"] = int(out["num_fallback"])
+    elif method == "vmap":
         core = make_core(problems[0], names, loss=loss)
         vals, in_axes = batch_values(core, problems)
         out = jax.block_until_ready(vmapped(core, in_axes)(vals))
         states = final_state(out)
         states["intrinsics"] = states["intrinsics"].reshape(len(problems), -1, states["intrinsics"].shape[-1])[:, 0]
         method = "vmap"
-    else:
+    else:  # "loop" (and "batched" with one trial: nothing to share)
         from ._solve import solve_problem
 
         outs = [solve_problem(p, names, loss=loss) for p in problems]
         states = {k: np.stack([getattr(o, k) for o in outs]) for k in ("intrinsics", "quat_wxyz", "translation", "points")}
         method = "loop"
-    return states, {"method": method, "time_s": time.perf_counter() - t0}
+    return states, {"method": method, "time_s": time.perf_counter() - t0, **info}
 
 
 def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=None,
-               method: str = "vmap") -> dict:
+               method: str = "batched") -> dict:
     """Per-trial metrics and their summary (mean, std, pooled RMS) plus the empirical scatter
     of check-point height errors (std over trials, RMS over check points)."""
     import jax
@@ -112,4 +130,6 @@ def run_trials(block, sc, intr0, prior, names, n_trials: int, *, triangulate=Non
     summary["trials"] = n_trials
     summary["method"] = info["method"]
     summary["solve_time_s"] = info["time_s"]
+    if "fallback" in info:
+        summary["fallback_trials"] = info["fallback"]
     return {"trials": trials, "summary": summary, "check_errors": errs}

@@ -111,24 +111,29 @@ def _solve_loop(problems, names, loss):
     return states, info
 
 
-def _solve_vmap(problems, names, loss, design):
+def _solve_together(problems, names, loss, design, method):
+    """The task's trials in one call: "batched" (one shared linearisation) or "vmap"."""
     import jax
 
+    from ..ba.batched import solve_batch
     from ..ba.result import termination_of
     from ..sim import montecarlo
 
     core = _cached(("core", design, names, loss), lambda: montecarlo.make_core(problems[0], names, loss=loss))
     vals, in_axes = montecarlo.batch_values(core, problems)
-    axes_key = tuple(jax.tree_util.tree_leaves(in_axes, is_leaf=lambda x: x is None))
-    fn = _cached(("vmapped", design, names, loss, axes_key, len(problems)),
-                 lambda: montecarlo.vmapped(core, in_axes))
-    out = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fn(vals)))
+    if method == "batched":
+        out = solve_batch(core, vals, in_axes)
+    else:
+        axes_key = tuple(jax.tree_util.tree_leaves(in_axes, is_leaf=lambda x: x is None))
+        fn = _cached(("vmapped", design, names, loss, axes_key, len(problems)),
+                     lambda: montecarlo.vmapped(core, in_axes))
+        out = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fn(vals)))
     n = len(problems)
     states = {"intrinsics": out["intrinsics"].reshape(n, -1, out["intrinsics"].shape[-1])[:, 0],
               "quat_wxyz": out["quat_wxyz"], "translation": out["translation"]}
     info = []
     for k in range(n):
-        term, _ = termination_of(core.plan, {key: v[k] for key, v in out.items()})
+        term, _ = termination_of(core.plan, {key: v[k] for key, v in out.items() if np.ndim(v)})
         info.append((term, float("nan"), int(out["num_steps"][k])))
     return states, info
 
@@ -157,8 +162,8 @@ def run_task(task: Task) -> list[dict]:
     problems = [make_problem(block, sc.noise, draws=draw_noise(block, sc.noise, [sc.seed, k]),
                              intrinsics=intr0, intrinsic_prior=prior, gcp=sc.use_gcp)
                 for k in range(task.trial_start, task.trial_stop)]
-    if sc.mc_method == "vmap" and len(problems) > 1:
-        states, info = _solve_vmap(problems, tuple(names), sc.loss, sc.design)
+    if sc.mc_method in ("batched", "vmap") and len(problems) > 1:
+        states, info = _solve_together(problems, tuple(names), sc.loss, sc.design, sc.mc_method)
     else:
         states, info = _solve_loop(problems, tuple(names), sc.loss)
     tri = _cached(("tri", sc.design), lambda: checkpoint_triangulator(block))

@@ -99,16 +99,16 @@ def test_good_precal_beats_nadir_selfcal_and_drifted_precal_loses_to_obliques(co
 
 @pytest.mark.slow
 def test_monte_carlo_scatter_of_checkpoint_heights_matches_the_posterior_sigma():
-    """vmapped Monte Carlo (one compiled solve of 32 trials): the std of each check point's
+    """Batched Monte Carlo (32 trials on one shared linearisation): the std of each check point's
     height error over trials, RMS over points, is within 20 % of the solver's posterior sigma."""
     d = BlockDesign(width_m=160.0, length_m=160.0, height_m=80.0, num_tie_points=400, oblique_every=4)
-    sc = Scenario("mc", design=d, noise=RTK, calibration="self", trials=32, mc_method="vmap")
+    sc = Scenario("mc", design=d, noise=RTK, calibration="self", trials=32, mc_method="batched")
     r = run_scenario(sc, progress=print)
     mc = r.metrics["monte_carlo"]
     ratio = mc["z_scatter_m"] / r.metrics["z_sigma_posterior_m"]
     print(f"Z scatter {mc['z_scatter_m']:.4f} m vs posterior sigma {r.metrics['z_sigma_posterior_m']:.4f} m: "
           f"ratio {ratio:.3f}; sigma0 {r.metrics['sigma0']:.3f}; method {mc['method']}")
-    assert mc["method"] == "vmap"
+    assert mc["method"] == "batched" and mc["fallback_trials"] == 0
     assert abs(ratio - 1) < 0.2
 
 
