@@ -12,8 +12,9 @@ recorded as skipped, never silently left out):
   block (benchmarks/synthetic_bal.py); jaxcal on JAX's default device (GPU when present), Ceres
   (pycolmap, if installed) on the CPU with bal.py's thread count. `--quick`: Ladybug-49 and
   synthetic-50.
-* montecarlo: `benchmarks/sim_montecarlo.py` (vmap vs loop; `--quick`: its quick block).
-* sharding: no sharding benchmark exists yet (issue 14 part 4): recorded as not available.
+* montecarlo: `benchmarks/sim_montecarlo.py` (loop vs batched vs vmap; `--quick`: its quick block).
+* sharding: `benchmarks/sharding.py` (the block solved on 1 and on all devices JAX sees; with one
+  device, a correctness run on 4 simulated CPU devices, which measures no scaling).
 
 `--sweep`: a 24-task sweep (one block structure, 12 cells x 2 batches) run by `jaxcal sweep`
 with 2 LocalCluster workers vs `--serial` (the same tasks one after another in one process),
@@ -41,7 +42,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 BAL_FULL = ("ladybug-49", "synthetic-250", "uav-grid-1000", "synthetic-1000", "synthetic-3000")
 BAL_QUICK = ("ladybug-49", "synthetic-50")
 PART_CAP_S = {"ladybug-49": 60, "synthetic-50": 60, "synthetic-250": 90, "uav-grid-1000": 150,
-              "synthetic-1000": 150, "synthetic-3000": 180, "montecarlo": 240}
+              "synthetic-1000": 150, "synthetic-3000": 180, "montecarlo": 240, "sharding": 120}
 """Per-run wall-clock caps (s): a run is killed there and recorded as a timeout."""
 MIN_RUN_S = 20.0  # a run is not started with less budget than this left
 SWEEP_TARGET = 0.7
@@ -136,7 +137,7 @@ def run_montecarlo(quick: bool, budget: Budget, tmp: Path, say) -> dict:
         return {"status": "skipped", "why": "time budget spent"}
     out = tmp / "mc.json"
     cmd = [sys.executable, "-m", "benchmarks.sim_montecarlo", "--out", str(out)]
-    cmd += ["--quick"] if quick else ["--repeats", "1"]
+    cmd += ["--quick"] if quick else ["--repeats", "1", "--no-vmap"]
     say(f"[device] montecarlo (cap {cap:.0f} s)")
     t0 = time.perf_counter()
     try:
@@ -147,6 +148,27 @@ def run_montecarlo(quick: bool, budget: Budget, tmp: Path, say) -> dict:
         return {"status": "error", "returncode": p.returncode,
                 "stderr_tail": (p.stderr or p.stdout).strip().splitlines()[-8:]}
     return {"status": "ok", "wall_s": time.perf_counter() - t0, **json.loads(out.read_text())}
+
+
+def run_sharding(quick: bool, budget: Budget, tmp: Path, say) -> dict:
+    cap = budget.cap("sharding")
+    if cap is None:
+        return {"status": "skipped", "why": "time budget spent"}
+    out = tmp / "sharding.json"
+    import jax
+
+    cmd = [sys.executable, "-m", "benchmarks.sharding", "--out", str(out)]
+    cmd += ["--quick"] if quick else []
+    if len(jax.devices()) < 2:
+        cmd += ["--simulate", "4"]
+    say(f"[device] sharding (cap {cap:.0f} s)")
+    try:
+        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=cap)
+    except subprocess.TimeoutExpired:
+        return {"status": "timeout", "why": f"> {cap:.0f} s"}
+    if p.returncode != 0 or not out.exists():
+        return {"status": "error", "why": " / ".join((p.stderr or p.stdout).strip().splitlines()[-3:])}
+    return json.loads(out.read_text())
 
 
 # ------------------------------------------------------------------------------ sweep
@@ -254,13 +276,24 @@ def markdown(rec: dict) -> str:
     if mc is not None:
         if mc.get("status") == "ok":
             m = mc["metrics"]
-            lines.append(f"Monte Carlo ({mc['trials']} trials, {mc['n_img']} images, {mc['device']}): vmap "
-                         f"{m['vmap_s']['value']:.2f} s, loop {m['loop_s']['value']:.2f} s, loop/vmap "
-                         f"{m['loop_over_vmap']['value']:.2f}")
+            vm = (f", vmap {m['vmap_s']['value']:.2f} s (loop/vmap {m['loop_over_vmap']['value']:.2f})"
+                  if "vmap_s" in m else "")
+            lines.append(f"Monte Carlo ({mc['trials']} trials, {mc['n_img']} images, {mc['device']}): loop "
+                         f"{m['loop_s']['value']:.2f} s, batched {m['batched_s']['value']:.2f} s, loop/batched "
+                         f"{m['loop_over_batched']['value']:.2f}{vm}")
         else:
             lines.append(f"Monte Carlo: {mc.get('status')} {mc.get('why', '')}")
-    if rec.get("sharding") is not None:
-        lines.append(f"Sharding: {rec['sharding']['status']} ({rec['sharding']['why']})")
+    sh = rec.get("sharding")
+    if sh is not None:
+        if sh.get("status") == "measured":
+            n = str(sh["devices"])
+            lines.append(f"Sharding ({sh['devices']} {'simulated CPU ' if sh['simulated'] else ''}devices, "
+                         f"{sh['n_obs']} observations): solve {sh['solve_s']['1']:.3f} s on 1, "
+                         f"{sh['solve_s'][n]:.3f} s on {n} (t_1 / t_{n} {sh['strong_scaling']:.2f}"
+                         f"{': simulated devices share the cores, not a scaling figure' if sh['simulated'] else ''}); "
+                         f"max rel difference {sh['max_rel_dev']:.1e}")
+        else:
+            lines.append(f"Sharding: {sh.get('status')} ({sh.get('why', '')})")
     sw = rec.get("sweep")
     if sw is not None:
         s, d = sw["serial"], sw["dask_2_workers"]
@@ -306,8 +339,7 @@ def main(argv=None) -> int:
             if "montecarlo" in args.parts:
                 rec["montecarlo"] = run_montecarlo(args.quick, budget, tmp, say)
             if "sharding" in args.parts:
-                rec["sharding"] = {"status": "not available",
-                                   "why": "no sharded solve or sharding benchmark in jaxcal yet (issue 14 part 4)"}
+                rec["sharding"] = run_sharding(args.quick, budget, tmp, say)
     rec["wall_s"] = time.perf_counter() - t0
     rec["loadavg_end"] = os.getloadavg()
     table = markdown(rec)

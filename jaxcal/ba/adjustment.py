@@ -180,7 +180,8 @@ def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
     """Run the solve or the covariance, compiling once per (structure, options, input
     shapes); returns (out, compile_s, run_s)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    key = (what, st, options, treedef, tuple((a.shape, str(a.dtype)) for a in leaves))
+    key = (what, st, options, treedef,
+           tuple((a.shape, str(a.dtype), str(getattr(a, "sharding", ""))) for a in leaves))
     compile_s = 0.0
     if key not in _COMPILED:
         t0 = time.perf_counter()
@@ -296,13 +297,18 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     initial_cost = None
     rounds = max(0, int(options.outlier_rounds)) if options.outlier_sigma > 0 else 0
     from .result import apply_solution, normalized_residuals, sigma0_plain, similarity_to_initial
+    st_run = st
     for rnd in range(rounds + 1):
         data = problem_data(plan, cur, inlier, terms)
-        out, c_s, s_s = _run_compiled("solve", st, core_opts, data)
+        if options.devices > 1:
+            from .sharding import shard
+
+            st_run, data = shard(st, data, options.devices)
+        out, c_s, s_s = _run_compiled("solve", st_run, core_opts, data)
         compile_s += c_s
         solve_s += s_s
         if core_opts.covariance and st.n_c:  # (each round: its sigma0 sets the next threshold)
-            cov, c_s, v_s = _run_compiled("covariance", st, core_opts, out["y"], data,
+            cov, c_s, v_s = _run_compiled("covariance", st_run, core_opts, out["y"], data,
                                           out["final_cost"])
             compile_s += c_s
             cov_s += v_s

@@ -107,6 +107,8 @@ class SolveOptions:
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.
     verbose: print one line per iteration (cost, step norm, lambda).
+    devices: shard the observations (and points) over the first `devices` devices JAX sees
+        (jaxcal.ba.sharding); 1 = one device.
     """
 
     method: Literal["lm", "gn"] = "lm"
@@ -128,6 +130,7 @@ class SolveOptions:
     """PCG forcing: stop when |r| <= pcg_eta |b| (Ceres ITERATIVE_SCHUR eta)."""
     initial_radius: float = 1e4
     """Initial trust-region radius (Ceres initial_trust_region_radius); lambda = 1/radius."""
+    devices: int = 1
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -136,6 +139,8 @@ class SolveOptions:
             raise ValueError(f"SolveOptions(loss={self.loss!r}) must be one of {LOSSES}.")
         if self.linear_solver not in LINEAR_SOLVERS:
             raise ValueError(f"SolveOptions(linear_solver={self.linear_solver!r}) must be one of {LINEAR_SOLVERS}.")
+        if not (isinstance(self.devices, int) and self.devices >= 1):
+            raise ValueError(f"SolveOptions(devices=...) must be an integer >= 1, got {self.devices!r}.")
         if not self.max_steps > 0:
             raise ValueError(f"SolveOptions(max_steps=...) must be positive, got {self.max_steps}.")
         if not self.loss_scale_px > 0:
