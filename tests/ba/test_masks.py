@@ -54,6 +54,7 @@ def test_zero_information_intrinsic_prior_is_no_prior():
     assert np.isclose(withp.summary.sigma0, plain.summary.sigma0, rtol=1e-12)
 
 
+@pytest.mark.slow  # 16 s on 2 cores: CI time
 def test_infinite_sigma_observations_are_left_out_exactly():
     """A held-out view (sigma inf, pose held) gives the solution of the problem without its
     observations, and its pose comes back bitwise."""

@@ -60,6 +60,7 @@ def _with_block(start):
                          image_camera=np.concatenate([start.image_camera, [0]]))
 
 
+@pytest.mark.slow  # 14 s on 2 cores: CI time
 def test_a_pose_block_seen_only_by_a_term():
     _, start = make_block(seed=3, n_img=6, n_pt=40, noise_px=0.3, n_gcp=5)
     prob = _with_block(start)
