@@ -97,6 +97,7 @@ def test_solve_sparse_cholesky_equals_dense_cholesky(gcp_block):
         np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-7 * float(np.abs(b).max()))
 
 
+@pytest.mark.slow  # 8 s: CI time
 def test_sparse_cholesky_under_vmap(gcp_block):
     truth, start = gcp_block
     exact, _ = make_block(seed=1, n_img=8, n_pt=100, noise_px=0.0, n_gcp=6, n_check=4,

@@ -75,6 +75,7 @@ def test_cli_bridge_writes_the_mounted_camera_block(tmp_path, capsys):
     assert not (tmp_path / "o2").exists()
 
 
+@pytest.mark.slow  # 19 s on 2 cores: CI time (the one-view bridge test stays)
 def test_mounted_views_at_every_position_tighten_the_axis():
     """The mounted camera sees the large board at all 8 positions (MountedReprojectionTerm
     with theta_k): exact without noise; with noise within 3 sigma of the truth and its sigma at
