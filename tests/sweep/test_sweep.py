@@ -373,3 +373,22 @@ def test_trials_that_did_not_converge_enter_no_mean(serial_run, tmp_path):
     kept = [r["z_rmse_m"] for r in rows if r["noise.sigma_px"] == v0 and r["converged"]]
     (value, mean, _, n), = [p for p in axis_stats(rows, "noise.sigma_px", "z_rmse_m")["selfcal"] if p[0] == v0]
     assert n == len(kept) == CELLS // 2 * TRIALS - TRIALS and mean == pytest.approx(np.mean(kept), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_batched_tasks_give_the_loops_rows(serial_run, tmp_path):
+    """mc_method = "batched" with 2 trials per task (one shared linearisation per task): every
+    row converged, and the metrics equal the loop's to the loop's own tolerance (the LM stops
+    ~1e-4 relative from the minimum in intrinsics; the batched solve ~1e-10)."""
+    cfg, out = serial_run
+    text = TINY.format(batch=2, seed=0).replace('mc_method = "loop"', 'mc_method = "batched"')
+    p = _config(tmp_path, text=text)
+    assert main(["sweep", str(p), "--out", str(tmp_path / "b"), "--serial"]) == 0
+    ref = {(r["cell"], r["trial"]): r for r in _rows(out)}
+    rows = _rows(tmp_path / "b")
+    assert len(rows) == len(ref) == CELLS * TRIALS
+    for r in rows:
+        m = ref[(r["cell"], r["trial"])]
+        assert r["converged"] and r["termination"] == "converged"
+        for k in ("z_rmse_m", "xy_rmse_m"):
+            assert r[k] == pytest.approx(m[k], rel=1e-3, abs=1e-6)
