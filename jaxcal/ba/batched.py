@@ -12,17 +12,24 @@ loop). `solve_batch` shares that work instead:
    couplings W and the reduced camera system S, factored once (the plan's lineax solver);
 3. each trial then iterates chord (simplified) Gauss-Newton steps
    d = -H_ref^-1 g(y), g = J(y)^T r(y) the trial's own exact gradient (one residual
-   vector-Jacobian product), H_ref the shared Schur-factored Gauss-Newton matrix. All trials
-   advance together (vmapped gradient, one multi-right-hand-side back substitution).
+   vector-Jacobian product), H_ref the shared Schur-factored Gauss-Newton matrix, accelerated
+   by Anderson mixing of the last `anderson` steps (4: 7 instead of 8 steps on the benchmark
+   block, and ~30x closer to the minimum at the stop). Trials run one after another
+   (`lax.map`), each to its own convergence.
 
 The iteration's fixed point is g(y) = 0: each trial's own stationary point, whatever the shared
 matrix (it only sets the speed). Trial minima differ from the reference's by noise, so H_ref
-is within O(noise) of each trial's own Gauss-Newton matrix and the error contracts by about
-that factor per step (1e-3..1e-5 on simulated blocks: 3-6 steps to roundoff). A trial counts
-as converged when its step falls below `xtol` (max over unknowns of |d| / (1 + |y|)); one that
-does not within `max_iterations` (a step `divergence` times the smallest so far, a non-finite
-step, or a singular shared matrix) is solved again by the ordinary core from its own start values, so a
-failed shared solve never passes for a result (`out["shared"]` says which path each trial took).
+is within O(noise) of each trial's own Gauss-Newton matrix; the error contracts by about that
+factor per step and by the Gauss-Newton rate of the noisy residuals (4-9 steps to 1e-10 on the
+benchmark block). A trial counts as converged when its step falls below `xtol` (max over
+unknowns of |d| / (1 + |y|)). One that does not within `max_iterations` (a step `divergence`
+times the smallest so far, no smaller step for STALL_ITERATIONS steps, a non-finite step, or
+a singular shared matrix) is solved again by the ordinary core from its own start values, so
+a failed shared solve never passes for a result (`out["shared"]` says which path each trial
+took). Where trials differ too much for one matrix (a weakly controlled nadir block: focal
+lengths 20 px apart under 3 m GNSS; robust losses with outliers at other places in every
+trial), the iteration does not contract and those trials fall back: then the batch costs
+about the loop's time plus ~12 wasted cheap steps a trial.
 
 Assumed (checked): the free/fixed masks are the same in every trial (only values vary).
 """
@@ -34,6 +41,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from . import _kernels as K
 from .data import ProblemData, initial_unknowns, intr_cols_array
@@ -45,6 +53,7 @@ from .plan import Structure
 __all__ = ["solve_batch", "take_trial", "gauss_newton_distance"]
 
 _MASKS = ("pose_mask", "cov_pose_mask", "intr_mask", "point_mask")
+STALL_ITERATIONS = 6  # no smaller step for this many iterations: not converging, hand over
 
 
 def take_trial(data: ProblemData, in_axes: ProblemData, i: int) -> ProblemData:
@@ -86,8 +95,8 @@ def _shared_linearisation(st: Structure, options, data: ProblemData):
 
 
 def _chord_solve(st: Structure, options, shared, data: ProblemData, *, xtol: float,
-                 max_iterations: int, divergence: float):
-    """Chord Gauss-Newton of one trial (vmapped over trials by the caller)."""
+                 max_iterations: int, divergence: float, anderson: int = 0):
+    """Chord Gauss-Newton (+ Anderson mixing of depth `anderson`, 0 = off) of one trial."""
     blocks, Vinv, lstate = shared
     solver = make_linear_solver(st, options)
     idx = data.index
@@ -115,31 +124,60 @@ def _chord_solve(st: Structure, options, shared, data: ProblemData, *, xtol: flo
         return jnp.max(jnp.stack(jax.tree_util.tree_leaves(r)))
 
     y0 = initial_unknowns(st, data)
-    big = jnp.asarray(jnp.inf, data.translation.dtype)
+    x0, unravel = ravel_pytree(y0)
+    scale = 1.0 / (1.0 + jnp.abs(x0))  # the step norm's weights, fixed at the start
+    big = jnp.asarray(jnp.inf, x0.dtype)
+    m = max(int(anderson), 1)
+    n_x = x0.shape[0]
 
     def cond(c):
-        _, it, done, *_ = c
-        return (~done) & (it < max_iterations)
+        return (~c["done"]) & (c["it"] < max_iterations)
 
     def body(c):
-        y, it, done, best, conv, _, _ = c
-        d, cost, gmax = step(y)
-        n = rel_norm(d, y)
-        y = jax.tree_util.tree_map(lambda a, b: a + b, y, d)
-        # the error contracts in H's norm, not monotonically in the max-norm: a step may
-        # exceed the previous one; only growth far past the smallest step so far diverges
+        x, it = c["x"], c["it"]
+        d, cost, gmax = step(unravel(x))
+        f, _ = ravel_pytree(d)
+        n = rel_norm(d, unravel(x))
         conv = jnp.isfinite(n) & (n <= xtol)
-        diverged = ~jnp.isfinite(n) | (n > divergence * best)
-        return (y, it + 1, conv | diverged, jnp.minimum(best, n), conv, cost, gmax)
+        # a step may exceed the previous one (the error contracts in H's norm, not in the
+        # max-norm); only growth far past the smallest step so far counts as divergence
+        improved = n < c["best"]
+        best_it = jnp.where(improved, it, c["best_it"])
+        diverged = (~jnp.isfinite(n) | (n > divergence * c["best"])
+                    | (it - best_it >= STALL_ITERATIONS))
+        if anderson:
+            # Anderson acceleration (type II, depth m) of the fixed-point map x -> x + f(x):
+            # the last m differences of x and f; gamma minimises |f - dF gamma| (weighted)
+            slot = (it - 1) % m
+            push = it > 0
+            dX = jnp.where(push, c["dX"].at[slot].set(x - c["x_prev"]), c["dX"])
+            dF = jnp.where(push, c["dF"].at[slot].set(f - c["f_prev"]), c["dF"])
+            A = dF * scale
+            G = A @ A.T
+            reg = 1e-12 * jnp.trace(G) + jnp.finfo(x.dtype).tiny
+            gamma = jnp.linalg.solve(G + reg * jnp.eye(m, dtype=x.dtype), A @ (f * scale))
+            gamma = jnp.where(jnp.all(jnp.isfinite(gamma)), gamma, 0.0)
+            x_new = x + f - gamma @ (dX + dF)
+        else:
+            dX, dF, x_new = c["dX"], c["dF"], x + f
+        return dict(x=x_new, it=it + 1, done=conv | diverged, best=jnp.minimum(c["best"], n),
+                    best_it=best_it,
+                    conv=conv, x_prev=x, f_prev=f, dX=dX, dF=dF,
+                    # converged: x plus its (negligible) plain step, not the extrapolated x_new
+                    x_out=jnp.where(conv, x + f, x_new))
 
-    init = (y0, jnp.array(0), jnp.array(False), big, jnp.array(False), big, big)
-    y, it, _, n, conv, _, _ = jax.lax.while_loop(cond, body, init)
+    zeros = jnp.zeros((m, n_x), x0.dtype)
+    init = dict(x=x0, it=jnp.array(0), done=jnp.array(False), best=big, best_it=jnp.array(0),
+                conv=jnp.array(False),
+                x_prev=x0, f_prev=jnp.zeros_like(x0), dX=zeros, dF=zeros, x_out=x0)
+    c = jax.lax.while_loop(cond, body, init)
+    y, it, n, conv = unravel(c["x_out"]), c["it"], c["best"], c["conv"]
     _, cost, gmax = step(y)  # the final point's cost and gradient (and no further update)
     return y, dict(num_steps=it, converged=conv, smallest_step=n, final_cost=cost, gmax=gmax)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 4, 5))
-def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, divergence):
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 5, 9))
+def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, divergence, anderson):
     from .adjustment import _finalize
 
     in_axes = jax.tree_util.tree_unflatten(in_axes[0], in_axes[1])
@@ -149,7 +187,7 @@ def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, d
         d = _restart(st, d, ref)
         cost0 = cost_of(residual_fn(st, initial_unknowns(st, d), d))
         y, info = _chord_solve(st, options, shared, d, xtol=xtol, max_iterations=max_iterations,
-                               divergence=divergence)
+                               divergence=divergence, anderson=anderson)
         out = _finalize(st, y, d)
         out.update(info, initial_cost=cost0)
         return out
@@ -194,7 +232,7 @@ def gauss_newton_distance(core, data: ProblemData, state: dict) -> float:
 
 def solve_batch(core, data: ProblemData, in_axes: ProblemData, *, reference: int = 0,
                 xtol: float = 1e-10, max_iterations: int = 20, divergence: float = 1e3,
-                fallback: bool = True) -> dict:
+                anderson: int = 4, fallback: bool = True) -> dict:
     """Solve every trial of `core.batch(problems)`'s (data, in_axes) on one shared
     linearisation (module docstring). Returns numpy arrays with a leading trial axis:
     intrinsics, quat_wxyz, translation, points, initial_cost, final_cost, num_steps,
@@ -228,7 +266,7 @@ def solve_batch(core, data: ProblemData, in_axes: ProblemData, *, reference: int
     dtype = np.asarray(data.translation).dtype
     out = _batched(st, core.options, ref, data, (flat_axes[1], tuple(flat_axes[0])), int(reference),
                    np.asarray(xtol, dtype), np.asarray(max_iterations, np.int32),
-                   np.asarray(divergence, dtype))
+                   np.asarray(divergence, dtype), int(anderson))
     out = {k: np.array(v) for k, v in out.items()}
     conv = out.pop("converged").astype(bool)
     finite = np.isfinite(out["final_cost"]) & np.isfinite(out.pop("smallest_step"))
