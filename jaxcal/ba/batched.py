@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -66,8 +67,6 @@ def _restart(st: Structure, data: ProblemData, ref: dict) -> ProblemData:
     """data with its start values moved to the reference solution `ref` where free (held
     poses, points and intrinsics keep their own values). Rotations move only where all three
     rotation degrees of freedom are free."""
-    import equinox as eqx
-
     free_t = data.pose_mask[:, 3:] > 0
     free_r = jnp.all(data.pose_mask[:, :3] > 0, axis=1, keepdims=True)
     intr = data.intrinsics
