@@ -33,7 +33,14 @@ def _close(got, want, what):
     assert err <= RTOL, f"{what}: max relative difference {err:.2e} > {RTOL:.0e}"
 
 
-@pytest.mark.parametrize("name", sorted(GOLDEN["cases"]))
+# CI time: four cases whose features other CI tests cover (BAL free gauge: test_ladybug; first
+# pose gauge: test_gauge; fixed subsets: test_masks; Huber + PCG: test_robust, gcp_lm_pcg) run
+# with -m slow
+SLOW_CASES = ("bal_free", "first_pose", "fixed_subset", "huber_pcg")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n
+                                  for n in sorted(GOLDEN["cases"])])
 def test_core_reproduces_the_pre_refactor_golden_result(name):
     problem, refine, gauge, options = CASES[name]
     res = ba.solve(problem, refine=refine, gauge=gauge, options=options, throw=False)
