@@ -97,7 +97,10 @@ def _scipy_cost(plain_residual, loss, a):
     return 0.5 * np.sum(_rho_np(loss, s, a)[0]), sol
 
 
-@pytest.mark.parametrize("loss", ["cauchy", "huber", "soft_l1"])
+# CI time: huber and soft_l1 (6-7 s each; a compile per loss) run with -m slow, cauchy in CI;
+# every loss's gradient is checked in CI below
+@pytest.mark.parametrize("loss", ["cauchy", pytest.param("huber", marks=pytest.mark.slow),
+                                  pytest.param("soft_l1", marks=pytest.mark.slow)])
 def test_robust_solution_is_no_worse_than_scipy_least_squares(outlier_block, plain_residual,
                                                                loss):
     want, sol = _scipy_cost(plain_residual, loss, SCALE_PX)
