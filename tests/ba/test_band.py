@@ -27,8 +27,7 @@ def sequence():
     return problem_from_bal_arrays(*(arrays[k] for k in ARRAY_KEYS))
 
 
-# the free gauge (13 s: its own compile) runs with -m slow; first_pose_and_scale stays in CI
-@pytest.mark.parametrize("gauge", [pytest.param("free", marks=pytest.mark.slow), "first_pose_and_scale"])
+@pytest.mark.parametrize("gauge", ["free", "first_pose_and_scale"])
 def test_banded_cholesky_step_equals_dense_cholesky_step(sequence, gauge):
     g = getattr(ba.Gauge, gauge)()
     opts = ba.SolveOptions(linear_solver="banded_cholesky", covariance=False)
