@@ -11,7 +11,8 @@ jaxcal: a warm-up call times compilation alone; then the minimum of `--repeats` 
 (`Summary.solve_time_s`, which ends in block_until_ready). Ceres: minimum wall time of
 `--repeats` runs on fresh copies. Problems: the real colmap_cup model (77 images; --quick: the
 16-image test subset) and a synthetic single-camera SIMPLE_RADIAL block of about 300 images
-(--quick: 40) from pycolmap.synthesize_dataset with 0.5 px noise.
+(--quick: 40) from pycolmap.synthesize_dataset with 0.5 px noise, and a COLMAP 4 rig block (two
+3-camera rigs, 50 frames each; --quick: 8) with sensor_from_rig refined by both.
 Results: benchmarks/results/colmap-<date>.json and a Markdown table on stdout.
 """
 
@@ -50,6 +51,25 @@ def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3) 
     return out
 
 
+def synthetic_rig_model(out: Path, num_frames: int, num_points: int, seed: int = 4) -> Path:
+    """Two 3-camera rigs (COLMAP 4 rigs/frames), num_frames frames each, 0.5 px noise:
+    sensor_from_rig refined by both adjusters (the rig path, m = 12 + k per observation)."""
+    import pycolmap
+
+    opts = pycolmap.SyntheticDatasetOptions(
+        num_rigs=2, num_cameras_per_rig=3, num_frames_per_rig=num_frames, num_points3D=num_points,
+        track_length=8, camera_model_id=pycolmap.CameraModelId.SIMPLE_RADIAL,
+        camera_params=[1200.0, 960.0, 540.0, 0.03], camera_width=1920, camera_height=1080)
+    pycolmap.set_random_seed(seed)
+    rec = pycolmap.synthesize_dataset(opts)
+    pycolmap.synthesize_noise(pycolmap.SyntheticNoiseOptions(
+        point2D_stddev=0.5, point3D_stddev=0.01, rig_from_world_rotation_stddev=0.1,
+        rig_from_world_translation_stddev=0.01), rec)
+    out.mkdir(parents=True, exist_ok=True)
+    rec.write_binary(str(out))
+    return out
+
+
 def run_ceres(model_dir: Path, repeats: int) -> dict:
     import pycolmap
 
@@ -60,6 +80,7 @@ def run_ceres(model_dir: Path, repeats: int) -> dict:
         rec = pycolmap.Reconstruction(str(model_dir))
         o = pycolmap.BundleAdjustmentOptions()
         o.refine_focal_length, o.refine_principal_point, o.refine_extra_params = True, False, True
+        o.refine_rig_from_world = o.refine_sensor_from_rig = True
         o.print_summary = False
         so = o.ceres.solver_options
         so.function_tolerance, so.gradient_tolerance, so.parameter_tolerance = FTOL, 1e-10, 1e-8
@@ -129,6 +150,8 @@ def main(argv=None) -> int:
             CUP_SUBSET if args.quick or not CUP_FULL.is_dir() else CUP_FULL,
         f"synthetic{n_syn}": synthetic_model(tmp / "syn", n_syn, 25 * n_syn),
     }
+    n_fr = 8 if args.quick else 50
+    problems[f"rig2x3x{n_fr}"] = synthetic_rig_model(tmp / "rig", n_fr, 25 * 6 * n_fr // 2)
     rows = []
     for name, path in problems.items():
         print(f"[bench colmap] {name}: ceres ...", file=sys.stderr, flush=True)

@@ -146,9 +146,40 @@ def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, optio
                      "linear_solver_requested": options.linear_solver,
                      "calibration": None if calib is None else {"path": calib["_path"], "mode": mode}},
         "weak_points": weak,
+        "rig": _rig_report(result),
         "solver": result.report(),
     }
     return to_json(rep)
+
+
+def _rig_report(result) -> dict | None:
+    """A rig problem's adjusted sensor_from_rig per sensor (quat w, x, y, z; translation in
+    the problem's units) and, with a covariance, the posterior sigmas of the refined ones
+    (rotation: of the left increment, deg; translation per axis)."""
+    import numpy as np
+
+    problem = result.problem
+    rig = problem.rig
+    if rig is None:
+        return None
+    sensors = problem.meta.get("colmap", {}).get("rig_sensors") or [
+        (None, None)] * rig.num_sensors
+    sig = {}
+    if result._cov is not None:
+        cc = result.camera_covariance()
+        d = np.sqrt(np.maximum(np.diag(cc["cov"]), 0.0))
+        sig = {lab: float(v) for lab, v in zip(cc["labels"], d)}
+    out = []
+    for s, (r, c) in enumerate(sensors):
+        e = {"rig_id": r, "camera_id": c, "reference": bool(rig.sensor_is_ref[s]),
+             "refined": bool(rig.sensor_free[s]),
+             "sensor_from_rig": {"quat_wxyz": rig.sensor_quat_wxyz[s].tolist(),
+                                 "translation_m": rig.sensor_translation[s].tolist()}}
+        if f"sensor{s}.wx" in sig:
+            e["sigma_rotation_deg"] = [float(np.degrees(sig[f"sensor{s}.w{a}"])) for a in "xyz"]
+            e["sigma_translation_m"] = [sig[f"sensor{s}.t{a}"] for a in "xyz"]
+        out.append(e)
+    return {"num_frames": rig.num_frames, "num_sensors": rig.num_sensors, "sensors": out}
 
 
 @dataclasses.dataclass(frozen=True)

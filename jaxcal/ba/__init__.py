@@ -5,7 +5,7 @@
                       options=ba.SolveOptions(...), throw=True)
     core = ba.make_core(problem, refine, gauge, options); out = jax.vmap(core, ...)(data)
 
-Modules: problem (BundleProblem), config (Refine, Gauge, SolveOptions), plan (analyze,
+Modules: problem (BundleProblem), rig_layout (RigLayout: sensor and frame poses of a rig), config (Refine, Gauge, SolveOptions), plan (analyze,
 Structure, Plan), gauge (datum analysis), data (ProblemData, Unknowns), terms (AbstractTerm
 and the reprojection / GCP / camera-position / intrinsic terms), normal (block normal
 equations), linear (the reduced camera system as a lineax operator and its solvers), lm (the
@@ -18,6 +18,7 @@ light.
 
 from .config import Gauge as Gauge, Refine as Refine, SolveOptions as SolveOptions
 from .problem import BundleProblem as BundleProblem
+from .rig_layout import RigLayout as RigLayout
 
 _LAZY = {
     "solve": "adjustment", "make_core": "adjustment", "Core": "adjustment",
@@ -27,7 +28,7 @@ _LAZY = {
     "Termination": "lm", "SchurLevenbergMarquardt": "lm",
     "analyze": "plan", "Plan": "plan", "Structure": "plan",
     "AbstractTerm": "terms", "TermBlocks": "terms", "ReprojectionTerm": "terms",
-    "PointPrior": "terms", "CameraPositionPrior": "terms", "IntrinsicPrior": "terms",
+    "RigViewReprojection": "terms", "PointPrior": "terms", "CameraPositionPrior": "terms", "IntrinsicPrior": "terms",
     "ReducedCameraSystem": "linear", "BandedCholesky": "linear", "SchurJacobiPCG": "linear",
 }
 

@@ -13,6 +13,7 @@ import dataclasses
 import time
 import warnings
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,7 +29,8 @@ from .normal import normal_blocks
 from .plan import Plan, Structure, analyze
 from .problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
-from .terms import CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm
+from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,
+                    RigViewReprojection)
 
 COV_DENSE_MAX = 6000  # camera-side unknowns up to which the posterior covariance is dense
 
@@ -76,7 +78,9 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     # instead of copying it, and the plan keeps its index arrays anyway (1000-image UAV grid:
     # ~190 MB of index and observation arrays no longer held twice during the solve)
     f = lambda a: jax.device_put(np.asarray(a, dtype=np.float64))  # noqa: E731
-    q = np.asarray(problem.quat_wxyz, np.float64)
+    q, t = np.asarray(problem.quat_wxyz, np.float64), problem.translation
+    if problem.rig is not None:  # the pose blocks: sensors, then frames (ba.rig_layout)
+        q, t = problem.rig.block_poses()
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     n_obs = problem.num_observations
     sigma = (np.asarray(problem.obs_sigma_px, np.float64) if problem.obs_sigma_px is not None
@@ -86,9 +90,15 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
         w = np.where(obs_inlier, w, 0.0)
     index = PlanIndex(**{k: jax.device_put(a) for k, a in plan.index.items()})
     opts = plan.options
-    rep = ReprojectionTerm(pixels=f(problem.obs_pixels), weight=f(w), obs_img=index.obs_img,
-                           obs_pt=index.obs_pt, obs_grp=index.obs_grp, obs_cols=index.obs_cols,
-                           loss=opts.loss, loss_scale=float(opts.loss_scale_px))
+    obs = dict(pixels=f(problem.obs_pixels), weight=f(w), obs_img=index.obs_img,
+               obs_pt=index.obs_pt, obs_grp=index.obs_grp, obs_cols=index.obs_cols,
+               loss=opts.loss, loss_scale=float(opts.loss_scale_px))
+    if problem.rig is not None:
+        vb = plan.index["img_cols"][:, [0, 6]] // 6
+        rep = RigViewReprojection(**obs, view_frame=jnp.asarray(vb[:, 0]),
+                                  view_sensor=jnp.asarray(vb[:, 1]))
+    else:
+        rep = ReprojectionTerm(**obs)
     priors = []
     if "gcp" in plan.terms:
         gs = np.asarray(problem.gcp_sigma, np.float64)
@@ -104,7 +114,7 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     if "intrinsic" in plan.terms:
         priors.append(_intrinsic_prior(plan, problem))
     return ProblemData(intrinsics=f(problem.intrinsics), quat_wxyz=jnp.asarray(q),
-                       translation=f(problem.translation), points=f(problem.points),
+                       translation=f(t), points=f(problem.points),
                        pose_mask=f(plan.pose_mask), cov_pose_mask=f(plan.cov_pose_mask),
                        intr_mask=f(plan.intr_mask), point_mask=f(plan.point_mask),
                        reprojection=rep, priors=tuple(priors) + _check_terms(terms),
@@ -136,7 +146,17 @@ def _finalize(st: Structure, y, data: ProblemData):
 
 def _covariance(st: Structure, y, data: ProblemData, cost):
     """Posterior covariance sigma0^2 S^-1 of the camera-side unknowns (undamped, through the
-    Schur complement) under the covariance's gauge mask; sigma0 from the redundancy."""
+    Schur complement) under the covariance's gauge mask; sigma0 from the redundancy.
+    Rotations are re-based at the solution first (R0 = R, omega = 0), so a pose's omega is
+    the left perturbation of its adjusted rotation, R = exp(omega) R_hat (the tangent Ceres
+    and COLMAP report), not the increment from the start (they differ by J_l(omega))."""
+    from ..geometry import so3
+
+    if y.rot is not None and st.n_img:
+        qn = so3.quat_multiply(so3.quat_from_axis_angle(y.rot), data.quat_wxyz)
+        data = eqx.tree_at(lambda d: d.quat_wxyz, data,
+                           qn / jnp.linalg.norm(qn, axis=-1, keepdims=True))
+        y = eqx.tree_at(lambda u: u.rot, y, jnp.zeros_like(y.rot))
     b = normal_blocks(st, y, data, data.cov_pose_mask)
     Vinv = K.inv3(b.V)
     S = ReducedCameraSystem(blocks=b, Vinv=Vinv, lam=jnp.zeros((), cost.dtype), data=data,

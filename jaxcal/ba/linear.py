@@ -79,7 +79,7 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
 
         # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
         D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
-                                             st.n_img)
+                                             st.views)
         ic = idx.img_cols
         out = [(D_img, ic, ic)]
         if st.n_ip:

@@ -35,7 +35,7 @@ class NormalBlocks(eqx.Module):
     """Undamped block normal equations at one linearisation point (see module docstring)."""
 
     W: Float[Array, "n_obs m 3"]
-    U_img: Float[Array, "n_img m m"]
+    U_img: Float[Array, "n_view m m"]  # per image (rig problems: per view)
     V: Float[Array, "n_pt 3 3"]  # identity on held / inestimable points
     gc: Float[Array, " n_c"]
     gp: Float[Array, "n_pt 3"]
@@ -71,7 +71,7 @@ def camera_mask(st: Structure, data: ProblemData, pose_mask) -> Float[Array, " n
 def to_flat(st: Structure, data: ProblemData, per_obs):
     """Sum per-observation camera-side rows (N, m) into the flat camera vector (n_c,):
     first per image (row segment sum, fast), then a small scatter through img_cols."""
-    per_img = jax.ops.segment_sum(per_obs, data.index.obs_img, num_segments=st.n_img)
+    per_img = jax.ops.segment_sum(per_obs, data.index.obs_img, num_segments=st.views)
     return K.segsum(per_img.reshape(-1), data.index.img_cols.reshape(-1), st.n_c)
 
 
@@ -94,7 +94,7 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
     m + 1), V (n_pt, 3, 3), gp (n_pt, 3), cnt (n_pt,). The last chunk is shifted back to
     end at n_obs; its observations already counted go to the dump segments."""
     term = data.reprojection
-    n_obs, n_img, n_pt, m = st.n_obs, st.n_img, st.n_pt, st.m
+    n_obs, n_img, n_pt, m = st.n_obs, st.views, st.n_pt, st.m
     dtype = data.translation.dtype
     chunk = max(1, min(OBS_CHUNK, n_obs))
     n_chunks = -(-n_obs // chunk)
@@ -175,7 +175,7 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> N
             J = Jc[i]
             return J[:, 0, :, None] * J[:, 0, None, :] + J[:, 1, :, None] * J[:, 1, None, :]
 
-        U_img = K.scan_segment_sum(gram, (jnp.arange(st.n_obs),), idx.obs_img, st.n_img)
+        U_img = K.scan_segment_sum(gram, (jnp.arange(st.n_obs),), idx.obs_img, st.views)
         W = K.btb(Jc, Jp)
 
     camera_terms = []

@@ -48,15 +48,24 @@ class Structure:
     merged_blocks: bool  # every intrinsic group has exactly one image (BAL)
     linear_solver: str  # one of RESOLVED_SOLVERS
     band: int = 0  # block size of the block-tridiagonal Cholesky (banded_cholesky)
+    # rig problems (jaxcal.ba.rig_layout): n_img counts pose blocks (sensors, frames) and the
+    # observations' images are n_view views, each with view_blocks (2) pose blocks
+    n_view: int = 0  # 0: every image is its own pose block (n_view = n_img)
+    view_blocks: int = 1
 
     @property
     def k(self) -> int:
         return len(self.intr_cols)
 
     @property
+    def views(self) -> int:
+        """Rows of the index's img_cols: the images observations refer to."""
+        return self.n_view or self.n_img
+
+    @property
     def m(self) -> int:
-        """Camera-side unknowns of one observation: its pose (6) and its group (k)."""
-        return 6 + self.k
+        """Camera-side unknowns of one observation: its pose blocks (6 each), its group (k)."""
+        return 6 * self.view_blocks + self.k
 
     @property
     def n_c(self) -> int:
@@ -140,6 +149,8 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     may couple any camera-side columns, which the band ordering (built from the tracks) does
     not know, so no band is used; poses and groups their `support` names count as observed
     (pose blocks of a rig, hand-eye or axis term that no image observation sees)."""
+    if getattr(problem, "rig", None) is not None:
+        return _analyze_rig(problem, refine, gauge, options, extra_terms)
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
     cols = solve_columns(problem.model)
@@ -235,6 +246,120 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
                           n_pt=n_pt, n_obs=n_obs, n_pairs=n_pairs, n_ip=len(ip_a),
                           merged_blocks=merged, linear_solver=linear_solver, band=band)
+    return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
+                cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
+                point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
+
+
+def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
+                 extra_terms) -> Plan:
+    """`analyze` for a rig problem (`jaxcal.ba.rig_layout`): pose blocks are the sensors
+    (0..S-1) and the frames (S..S+F-1); image i is a view with columns (its frame's pose,
+    its sensor's pose, its group's intrinsics). Reference sensors and sensors with
+    sensor_free False are held. Gauges: controlled (GCPs, fixed points),
+    first_pose_and_scale(image, scale_image), which holds image's frame and one translation
+    component of scale_image's frame (COLMAP's TWO_CAMS_FROM_WORLD on frames), or free (the
+    covariance's datum on those frames; scale_image in image's frame: the next frame)."""
+    import types
+
+    rig = problem.rig
+    n_cam, n_img, n_pt = problem.num_cameras, problem.num_images, problem.num_points
+    S, F = rig.num_sensors, rig.num_frames
+    n_blk = S + F
+    if refine.fixed_images or refine.fixed_pose_dofs:
+        raise ValueError("Refine(fixed_images=..., fixed_pose_dofs=...) address images; a rig "
+                         "problem's poses are its sensors and frames: hold a sensor with "
+                         "RigLayout.sensor_free, or all poses with Refine(poses=False).")
+    if problem.position_prior_xyz is not None:
+        raise ValueError("BundleProblem.position_prior_* are per image; a rig problem's poses "
+                         "are frames and sensors (position priors on rigs are not supported).")
+    if options.linear_solver in ("pcg", "banded_cholesky"):
+        raise ValueError(f"SolveOptions(linear_solver={options.linear_solver!r}) does not take "
+                         "rig problems; use 'auto', 'cholesky' or 'sparse_cholesky'.")
+    if options.devices > 1:
+        raise ValueError("SolveOptions(devices > 1) does not take rig problems yet.")
+    if gauge.kind not in ("controlled", "first_pose_and_scale", "free"):
+        raise ValueError(f"Gauge.{gauge.kind}() does not take rig problems; use "
+                         "Gauge.first_pose_and_scale(image, scale_image), Gauge.free() or "
+                         "Gauge.controlled().")
+    cols = solve_columns(problem.model)
+    k = len(cols)
+    group_free, intr_mask, _, point_free = refine_masks(problem, refine)
+    image_camera = np.asarray(problem.image_camera, dtype=np.int64)
+    obs_img = np.asarray(problem.obs_image, dtype=np.int64)
+    obs_pt = np.asarray(problem.obs_point, dtype=np.int64)
+    sensor_free = np.asarray(rig.sensor_free, bool) & ~np.asarray(rig.sensor_is_ref, bool)
+    block_free = np.concatenate([sensor_free, np.ones(F, bool)]) & bool(refine.poses)
+    vb = rig.view_blocks()
+    seen_view = np.bincount(obs_img, minlength=n_img) > 0
+    seen_blk = np.zeros(n_blk, bool)
+    seen_blk[vb[seen_view].reshape(-1)] = True
+    for term in extra_terms if isinstance(extra_terms, tuple) else ():
+        seen_blk |= np.asarray(term.support(n_blk, n_cam)[0], bool)
+    bad = np.flatnonzero(block_free & ~seen_blk)
+    if bad.size:
+        b = int(bad[0])
+        what = f"sensor {b}" if b < S else f"frame {b - S}"
+        raise ValueError(f"rig {what} has no observations, so its pose is undetermined; hold "
+                         "it (RigLayout.sensor_free) or remove the frame's images.")
+    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
+    bad = np.flatnonzero(group_free & ~seen_grp)
+    if bad.size:
+        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
+                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+    terms, gcp_ok = [], None
+    if problem.gcp_point is not None and len(problem.gcp_point):
+        terms.append("gcp")
+        gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
+        gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+    if problem.intrinsic_prior_mean is not None:
+        terms.append("intrinsic")
+    qb, tb = rig.block_poses()
+    proxy = types.SimpleNamespace(num_images=n_blk, quat_wxyz=qb, translation=tb,
+                                  points=problem.points, gcp_xyz=problem.gcp_xyz,
+                                  position_prior_xyz=None)
+    g = gauge
+    if gauge.kind in ("first_pose_and_scale", "free"):
+        for name, i in (("image", gauge.image), ("scale_image", gauge.scale_image)):
+            if not 0 <= int(i) < n_img:
+                raise ValueError(f"Gauge({name}={i}) must be an image in 0..{n_img - 1}.")
+        b0, b1 = (S + int(rig.image_frame[int(i)]) for i in (gauge.image, gauge.scale_image))
+        if b0 == b1 and gauge.kind == "free" and F > 1:
+            # the free gauge's images only name the covariance's datum: the next frame
+            b1 = S + (int(rig.image_frame[int(gauge.image)]) + 1) % F
+        if b0 == b1:
+            raise ValueError(f"Gauge: images {gauge.image} and {gauge.scale_image} are in the same "
+                             "rig frame; pick a scale_image in another frame.")
+        g = dataclasses.replace(gauge, image=b0, scale_image=b1)
+    # sensors are never datum (their poses are rig-relative): only held frames count
+    gauge_free = block_free | (np.arange(n_blk) < S)
+    gm = gauge_masks(proxy, g, options.method, gauge_free, point_free, gcp_ok, None)
+    pose_mask = gm.solve * block_free[:, None]
+    cov_pose_mask = gm.covariance * block_free[:, None]
+
+    img_cols = np.concatenate([6 * vb[:, :1] + np.arange(6), 6 * vb[:, 1:] + np.arange(6),
+                               6 * n_blk + k * image_camera[:, None] + np.arange(k)], axis=1)
+    n_c = 6 * n_blk + k * n_cam
+    pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
+    n_pairs = len(pair_a)
+    if n_pairs:
+        pad = (-n_pairs) % PAIR_CHUNK
+        pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
+        pair_ip = np.concatenate([pair_ip, np.full(pad, len(ip_a), pair_ip.dtype)])
+    linear_solver = options.linear_solver
+    if linear_solver == "auto":
+        linear_solver = "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky"
+    elif linear_solver == "cholesky":
+        linear_solver = "dense_cholesky"
+    i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
+    index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
+                 obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
+                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip), ip_a=i32(ip_a),
+                 ip_b=i32(ip_b), band_perm=np.zeros(0, np.int32))
+    structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_blk,
+                          n_pt=n_pt, n_obs=problem.num_observations, n_pairs=n_pairs,
+                          n_ip=len(ip_a), merged_blocks=False, linear_solver=linear_solver,
+                          n_view=n_img, view_blocks=2)
     return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
                 cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
                 point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))

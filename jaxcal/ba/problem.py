@@ -35,6 +35,7 @@ from jaxtyping import Array, Float, Int
 
 from ..camera import get_model
 from ..geometry.rigid import Rigid3
+from .rig_layout import RigLayout
 
 
 class Cameras(eqx.Module):
@@ -138,6 +139,8 @@ class BundleProblem:
     image_names: tuple[str, ...] | None = None
     camera_sizes: np.ndarray | None = None  # (n_cam, 2) width, height px
     origin: np.ndarray | None = None  # (3,) local origin added back on export
+    # camera rig: per-image poses composed of sensor and frame poses (jaxcal.ba.rig_layout)
+    rig: RigLayout | None = None
     meta: dict = dataclasses.field(default_factory=dict)
 
     @property
@@ -286,3 +289,13 @@ class BundleProblem:
         if self.intrinsic_prior_mean is not None:
             shape("intrinsic_prior_mean", (n_cam, model.num_params))
             shape("intrinsic_prior_cov", (n_cam, model.num_params, model.num_params))
+        if self.rig is not None:
+            self.rig.validate(n_img)
+            q, t = self.rig.compose()
+            dq = np.minimum(np.abs(q - self.quat_wxyz).max(1), np.abs(q + self.quat_wxyz).max(1))
+            dt = np.abs(t - self.translation).max(1) / np.maximum(1.0, np.abs(t).max(1))
+            bad = np.flatnonzero((dq > 1e-9) | (dt > 1e-9))
+            if bad.size:
+                raise ValueError(f"BundleProblem: image {int(bad[0])}'s pose is not its rig's "
+                                 f"sensor_from_rig @ rig_from_world ({bad.size} such images); "
+                                 "set quat_wxyz, translation = problem.rig.compose().")

@@ -86,9 +86,12 @@ class BundleResult:
         st = plan.structure
         model = get_model(self.problem.model)
         cols, labels = [], []
+        S = self.problem.rig.num_sensors if self.problem.rig is not None else 0
         for i in np.flatnonzero(plan.image_free):
             cols += list(range(6 * i, 6 * i + 6))
-            labels += [f"image{i}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+            name = (f"image{i}" if self.problem.rig is None else
+                    f"sensor{i}" if i < S else f"frame{i - S}")
+            labels += [f"{name}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
         for g in range(st.n_cam):
             for j, c in enumerate(st.intr_cols):
                 if plan.intr_mask[g, j] > 0:
@@ -99,7 +102,8 @@ class BundleResult:
     def camera_covariance(self) -> dict:
         """Posterior covariance of the free camera-side unknowns: dict(cov (n, n), labels).
         Order: per free image (omega_x, omega_y, omega_z, t_x, t_y, t_z) -- omega is a left
-        rotation increment in rad -- then per intrinsic group its free intrinsics."""
+        rotation increment in rad -- then per intrinsic group its free intrinsics. A rig
+        problem's pose blocks are its free sensors (sensor_from_rig), then its frames."""
         if self._cov is None:
             raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
         cols, labels = self._free_camera_columns()
@@ -169,8 +173,12 @@ def apply_solution(plan: Plan, cur: BundleProblem, orig: BundleProblem, out) -> 
     if len(cols):
         sub = intr[:, cols]
         intr[:, cols] = np.where(plan.intr_mask > 0, out["intrinsics"][:, cols], sub)
-    q = np.array(orig.quat_wxyz, dtype=np.float64, copy=True)
-    t = np.array(orig.translation, dtype=np.float64, copy=True)
+    if orig.rig is not None:
+        qb, tb = orig.rig.block_poses()
+        q, t = qb.copy(), tb.copy()
+    else:
+        q = np.array(orig.quat_wxyz, dtype=np.float64, copy=True)
+        t = np.array(orig.translation, dtype=np.float64, copy=True)
     # a rotation increment of exactly zero (a held pose) keeps the input quaternion
     moved = ~np.all(np.asarray(out["y"].rot) == 0, axis=1)
     q[moved] = out["quat_wxyz"][moved]
@@ -179,6 +187,10 @@ def apply_solution(plan: Plan, cur: BundleProblem, orig: BundleProblem, out) -> 
     X = np.array(orig.points, dtype=np.float64, copy=True)
     pf = plan.point_mask > 0
     X[pf] = out["points"][pf]
+    if orig.rig is not None:  # blocks -> the rig, and each image's composed pose
+        rig = orig.rig.with_blocks(q, t)
+        q, t = rig.compose()
+        return cur.replace(intrinsics=intr, quat_wxyz=q, translation=t, points=X, rig=rig)
     return cur.replace(intrinsics=intr, quat_wxyz=q, translation=t, points=X)
 
 

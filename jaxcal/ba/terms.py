@@ -115,6 +115,53 @@ class ReprojectionTerm(AbstractTerm):
         return 2.0 * jnp.sum(self.weight > 0)
 
 
+class RigViewReprojection(ReprojectionTerm):
+    """The reprojection term of a rig problem (`jaxcal.ba.rig_layout`): observation k is in
+    view (image) obs_img[k], whose pose is composed of pose blocks view_sensor[v] and
+    view_frame[v]: R_v = R_s R_f, t_v = R_s t_f + t_s. Camera-side columns per observation:
+    the frame's (omega, t), the sensor's (omega, t), the group's intrinsics (m = 12 + k).
+    Same kernel as `ReprojectionTerm` at the composed pose, with the chain rule
+    d omega_v = R_s J_l(omega_f) d omega_f, dt_v = R_s dt_f (frame) and
+    d omega_v = J_l(omega_s) d omega_s, dt_v = -[R_s t_f]x J_l(omega_s) d omega_s + dt_s (sensor)."""
+
+    view_frame: Int[Array, " n_view"]
+    view_sensor: Int[Array, " n_view"]
+
+    def _view_poses(self, frame):
+        f, s = self.view_frame, self.view_sensor
+        Rs, Rf = frame.R[s], frame.R[f]
+        tf = frame.t[f]
+        return Rs @ Rf, jnp.einsum("nij,nj->ni", Rs, tf) + frame.t[s], Rs, tf
+
+    def residual(self, st, frame):
+        model = get_model(st.model)
+        oi, op = self.obs_img, self.obs_pt
+        Rv, tv, _, _ = self._view_poses(frame)
+        kern = partial(res.reprojection_residual, model, self.loss, self.loss_scale)
+        return jax.vmap(kern)(frame.intrinsics[self.obs_grp], Rv[oi], tv[oi], frame.X[op],
+                              self.pixels, self.weight)
+
+    def linearize(self, st, frame):
+        model = get_model(st.model)
+        oi, op = self.obs_img, self.obs_pt
+        Rv, tv, Rs, tf = self._view_poses(frame)
+        Jl = jax.vmap(res.left_jacobian)(frame.rot)
+        eye = jnp.broadcast_to(jnp.eye(3, dtype=tv.dtype), (oi.shape[0], 3, 3))
+        kern = partial(res.reprojection_jacobian, model, self.loss, self.loss_scale, st.intr_cols)
+        e, Jc, Jp = jax.vmap(kern)(frame.intrinsics[self.obs_grp], Rv[oi], eye, tv[oi],
+                                   frame.X[op], self.pixels, self.weight)
+        Jw, Jt, Jth = Jc[:, :, :3], Jc[:, :, 3:6], Jc[:, :, 6:]
+        Jl_s = Jl[self.view_sensor]
+        A_f = Rs @ Jl[self.view_frame]  # (n_view, 3, 3)
+        B_s = -so3.hat(jnp.einsum("nij,nj->ni", Rs, tf)) @ Jl_s
+        mm = lambda J, A: jnp.einsum("nrj,njk->nrk", J, A[oi])  # noqa: E731
+        cam = jnp.concatenate([mm(Jw, A_f), mm(Jt, Rs), mm(Jw, Jl_s) + mm(Jt, B_s), Jt, Jth],
+                              axis=2)
+        support = (self.weight > 0).astype(e.dtype)
+        return TermBlocks(residual=e, cam_jac=cam, cam_cols=self.obs_cols, pt_jac=Jp, pt_idx=op,
+                          pt_support=support)
+
+
 class PointPrior(AbstractTerm):
     """Ground control: point `point_idx[g]` ~ N(xyz[g], diag(1 / weight[g]^2)) (m); weight 0
     on an axis drops it. A point with all three axes weighted is estimable without rays."""

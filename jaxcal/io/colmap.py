@@ -13,10 +13,12 @@ Conventions
   `write_colmap` undoes whichever shift `problem.meta["pixel_origin"]` records.
 * Poses: COLMAP's cam_from_world (quaternion stored x, y, z, w by pycolmap, w, x, y, z in files)
   becomes ``quat_wxyz`` / ``translation``. Only registered images (with a pose) are read.
-* Rigs and frames (COLMAP 4): every image becomes an independent pose cam_from_world =
-  sensor_from_rig @ rig_from_world. Single-sensor rigs write back exactly; for multi-sensor rigs
-  the frame pose is taken from the reference sensor's image and sensor_from_rig is kept, so an
-  unadjusted round trip is lossless and an adjusted one keeps the reference sensors' poses.
+* Rigs and frames (COLMAP 4): a model with multi-sensor rigs is read as a rig problem
+  (``problem.rig``, `jaxcal.ba.RigLayout`: one sensor per (rig, camera), one frame per frame
+  id; each image's pose is sensor_from_rig @ rig_from_world) and written back as frames and
+  sensor_from_rig. With ``rigs=False`` (and for single-sensor rigs) every image is an
+  independent pose cam_from_world; a multi-sensor model read so writes the frame pose from the
+  reference sensor's image and keeps sensor_from_rig.
 * Everything without a BundleProblem field lives in ``problem.meta["colmap"]``: COLMAP ids of
   cameras, images and points, point colours (uint8 RGB) and mean reprojection errors (px),
   each observation's point2D index, every image's full keypoint list, the source directory and
@@ -404,7 +406,8 @@ def load_reconstruction(model_dir: str | os.PathLike):
 # ----------------------------------------------------------------------------- read
 
 
-def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = None):
+def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = None,
+                rigs: bool = True):
     """Read a COLMAP sparse model (binary or text, COLMAP 4 rigs/frames) into a BundleProblem.
 
     Args:
@@ -413,6 +416,9 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
         centre at (0.5, 0.5)) or "opencv" (shifted by -0.5 px, top-left pixel centre at (0, 0)).
       model: the jaxcal model for every camera; None requires all cameras to share one model,
         "auto" picks the most general model present, a name converts every camera exactly.
+      rigs: a model with multi-sensor rigs becomes a rig problem (``problem.rig``, a
+        `jaxcal.ba.RigLayout`: shared frame poses and sensor_from_rig, as COLMAP adjusts it);
+        False reads every image as an independent pose.
 
     Returns:
       BundleProblem: one intrinsic group per COLMAP camera, one pose per registered image
@@ -427,6 +433,7 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
     from ..ba import BundleProblem
     from ..camera import get_model
 
+    read_rigs = bool(rigs)
     if pixel_origin not in ("colmap", "opencv"):
         raise ValueError(f"read_colmap(pixel_origin={pixel_origin!r}) must be 'colmap' or 'opencv'.")
     if isinstance(model_dir, pycolmap.Reconstruction):
@@ -522,6 +529,7 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
         multi_sensor |= bool(non_ref)
         rigs.append({"rig_id": int(rig_id), "ref_camera": int(rig.ref_sensor_id.id),
                      "other_cameras": non_ref})
+    layout = _rig_layout(rec, image_ids) if multi_sensor and read_rigs else None
     meta = {
         "pixel_origin": pixel_origin,
         "colmap": {
@@ -533,6 +541,8 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
             "obs_point2D_idx": cat(obs_idx, (0,)).astype(np.int64),
             "keypoints": tuple(keypoints),
             "rigs": rigs, "multi_sensor": multi_sensor,
+            "rig_frame_ids": None if layout is None else np.asarray(layout[1], np.int64),
+            "rig_sensors": None if layout is None else tuple(layout[2]),
             "unregistered_images": tuple(unregistered),
         },
     }
@@ -546,8 +556,69 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
         translation=trans, points=points, obs_pixels=obs_pixels,
         obs_image=cat(obs_img, (0,)).astype(np.int64), obs_point=cat(obs_pt, (0,)).astype(np.int64),
         image_names=tuple(names), camera_sizes=np.asarray(sizes, np.int64).reshape(-1, 2),
-        meta=meta,
+        rig=layout[0] if layout else None, meta=meta,
     )
+
+
+def _rig_layout(rec, image_ids):
+    """(RigLayout, frame ids, sensors as (rig id, camera id)) of the registered images: one
+    sensor per (rig, camera), reference sensors held at the identity, one frame per frame id.
+    The images' poses are re-composed from it (they equal COLMAP's cam_from_world to rounding)."""
+    from ..ba.rig_layout import RigLayout
+
+    sensors, s_index, frames, f_index = [], {}, [], {}
+    img_s, img_f = [], []
+    for iid in image_ids:
+        im = rec.images[int(iid)]
+        fr = im.frame
+        key = (int(fr.rig_id), int(im.camera_id))
+        if key not in s_index:
+            s_index[key] = len(sensors)
+            sensors.append(key)
+        if int(im.frame_id) not in f_index:
+            f_index[int(im.frame_id)] = len(frames)
+            frames.append(int(im.frame_id))
+        img_s.append(s_index[key])
+        img_f.append(f_index[int(im.frame_id)])
+
+    def wxyz(T):
+        x, y, z, w = np.asarray(T.rotation.quat, np.float64)
+        return (w, x, y, z), np.asarray(T.translation, np.float64)
+
+    sq, st_, ref = [], [], []
+    for rig_id, cam_id in sensors:
+        rig = rec.rigs[rig_id]
+        is_ref = int(rig.ref_sensor_id.id) == cam_id
+        ref.append(is_ref)
+        if is_ref:
+            sq.append((1.0, 0.0, 0.0, 0.0))
+            st_.append(np.zeros(3))
+        else:
+            sid = pycolmap_sensor(rig, cam_id)
+            q, t = wxyz(rig.sensor_from_rig(sid))
+            sq.append(q)
+            st_.append(t)
+    fq, ft = [], []
+    for fid in frames:
+        q, t = wxyz(rec.frames[fid].rig_from_world)
+        fq.append(q)
+        ft.append(t)
+    ref = np.asarray(ref, bool)
+    layout = RigLayout(image_sensor=np.asarray(img_s, np.int64), image_frame=np.asarray(img_f, np.int64),
+                       sensor_quat_wxyz=np.asarray(sq, np.float64),
+                       sensor_translation=np.asarray(st_, np.float64).reshape(-1, 3),
+                       sensor_free=~ref, sensor_is_ref=ref,
+                       frame_quat_wxyz=np.asarray(fq, np.float64),
+                       frame_translation=np.asarray(ft, np.float64).reshape(-1, 3))
+    return layout, frames, sensors
+
+
+def pycolmap_sensor(rig, cam_id):
+    """The pycolmap sensor_t of camera `cam_id` among `rig`'s non-reference sensors."""
+    for sid in rig.non_ref_sensors:
+        if int(sid.id) == int(cam_id):
+            return sid
+    raise KeyError(cam_id)
 
 
 # ----------------------------------------------------------------------------- write
@@ -645,6 +716,9 @@ def _update_reference(pycolmap, problem, reference, intr, obs, quat, trans, pts)
         if old.shape != intr[c].shape or np.any(old != intr[c]):
             cam.params = intr[c]
             changed = True
+    if problem.rig is not None:
+        return _update_rig(pycolmap, rec, problem, meta, intr, obs, pts, changed, point_ids,
+                           image_ids)
     ref_sensor = {r["ref_camera"] for r in meta.get("rigs", [])} or None
     for k, iid in enumerate(image_ids):
         im = rec.images[int(iid)]
@@ -655,6 +729,45 @@ def _update_reference(pycolmap, problem, reference, intr, obs, quat, trans, pts)
         if np.any(np.array([w, x, y, z]) != quat[k]) or np.any(np.asarray(cur.translation) != trans[k]):
             im.frame.rig_from_world = _rigid(pycolmap, quat[k], trans[k])
             changed = True
+    return _update_points(pycolmap, rec, problem, obs, pts, changed, point_ids, image_ids)
+
+
+def _update_rig(pycolmap, rec, problem, meta, intr, obs, pts, changed, point_ids, image_ids):
+    """A rig problem's frames (rig_from_world) and non-reference sensors (sensor_from_rig)
+    into the reference reconstruction; origin added back on the frames."""
+    from ..geometry import so3_np
+
+    rig = problem.rig
+    frame_ids, sensors = meta.get("rig_frame_ids"), meta.get("rig_sensors")
+    if frame_ids is None or len(frame_ids) != rig.num_frames or len(sensors) != rig.num_sensors:
+        raise ValueError("write_colmap: the rig problem's frames/sensors do not match "
+                         "meta['colmap'] (rig_frame_ids, rig_sensors); read it with read_colmap.")
+    fq = np.asarray(rig.frame_quat_wxyz, np.float64)
+    ft = np.asarray(rig.frame_translation, np.float64)
+    if problem.origin is not None and np.any(np.asarray(problem.origin) != 0):
+        ft = ft - so3_np.matrix_from_quat(fq) @ np.asarray(problem.origin, np.float64)
+    for j, fid in enumerate(frame_ids):
+        fr = rec.frames[int(fid)]
+        cur = fr.rig_from_world
+        x, y, z, w = np.asarray(cur.rotation.quat)
+        if np.any(np.array([w, x, y, z]) != fq[j]) or np.any(np.asarray(cur.translation) != ft[j]):
+            fr.rig_from_world = _rigid(pycolmap, fq[j], ft[j])
+            changed = True
+    for s, (rig_id, cam_id) in enumerate(sensors):
+        if rig.sensor_is_ref[s]:
+            continue
+        r = rec.rigs[int(rig_id)]
+        sid = pycolmap_sensor(r, cam_id)
+        cur = r.sensor_from_rig(sid)
+        x, y, z, w = np.asarray(cur.rotation.quat)
+        q, t = rig.sensor_quat_wxyz[s], rig.sensor_translation[s]
+        if np.any(np.array([w, x, y, z]) != q) or np.any(np.asarray(cur.translation) != t):
+            r.set_sensor_from_rig(sid, _rigid(pycolmap, q, t))
+            changed = True
+    return _update_points(pycolmap, rec, problem, obs, pts, changed, point_ids, image_ids)
+
+
+def _update_points(pycolmap, rec, problem, obs, pts, changed, point_ids, image_ids):
     n_ref = len(point_ids) if point_ids is not None else 0
     for k in range(min(n_ref, problem.num_points)):
         p = rec.points3D[int(point_ids[k])]

@@ -16,6 +16,9 @@ def format_summary(report: dict, solver_full: str = "") -> str:
     rows = [
         ("input", f"{inp.get('path')} ({inp.get('format')}, model {inp.get('model')})"),
         ("images / cameras", f"{report.get('num_images')} images, {report.get('num_cameras')} intrinsic groups"),
+        *([("rig", f"{report['rig']['num_frames']} frames, {report['rig']['num_sensors']} sensors "
+                   f"({sum(x['refined'] for x in report['rig']['sensors'])} sensor_from_rig refined)")]
+          if report.get("rig") else []),
         ("points / observations", f"{report.get('num_points')} points, {report.get('num_observations')} observations"),
         ("initial cost", f"{_g(ic, '.10g')} px^2  (0.5 * sum of squared weighted residuals)"),
         ("final cost", f"{_g(fc, '.10g')} px^2  (decrease {decrease})"),

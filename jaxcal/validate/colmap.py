@@ -50,8 +50,12 @@ def colmap_gauge_images(rec) -> tuple[int, int, int]:
     """(image_id1, image_id2, fixed translation axis) that COLMAP's TWO_CAMS_FROM_WORLD picks
     for trivial frames (colmap/estimators/bundle_adjustment.cc, FixGaugeWithTwoCamsFromWorld):
     the first registered image by id, then the next one in another frame whose baseline
-    (frame1_from_world * frame2_from_world^-1).translation exceeds 1e-9; its largest axis."""
-    ids = sorted(i for i, im in rec.images.items() if im.has_pose)
+    (frame1_from_world * frame2_from_world^-1).translation exceeds 1e-9; its largest axis.
+    With refined sensor_from_rig only images of a rig's reference sensor qualify."""
+    def is_ref(im):
+        return int(rec.rigs[im.frame.rig_id].ref_sensor_id.id) == int(im.camera_id)
+
+    ids = sorted(i for i, im in rec.images.items() if im.has_pose and is_ref(im))
     im1 = rec.images[ids[0]]
     T1 = im1.frame.rig_from_world
     for i in ids[1:]:
@@ -86,6 +90,7 @@ def run_colmap(rec, *, loss: str, loss_scale: float, max_steps: int, covariance:
     o.refine_principal_point = False
     o.refine_extra_params = True
     o.refine_rig_from_world = True
+    o.refine_sensor_from_rig = True
     o.refine_points3D = True
     o.print_summary = False
     o.ceres.loss_function_type = getattr(pycolmap.LossFunctionType, loss.upper())
@@ -222,19 +227,18 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
                                                               "model_dir": str(Path(model_dir).resolve()),
                                                               "format": fmt}})
     jm = get_model(problem.model)
-    if problem.meta["colmap"]["multi_sensor"]:
-        raise ValueError(f"{model_dir}: the model has multi-sensor rigs; COLMAP adjusts them with shared "
-                         f"frame poses while jaxcal adjusts every image independently (until rig "
-                         f"support lands), so the two are not comparable. Use a single-sensor model.")
+    rig = problem.rig is not None  # multi-sensor rigs: shared frames and sensor_from_rig
     progress(f"{problem.model}: {problem.num_cameras} cameras, {problem.num_images} images, "
-             f"{problem.num_points} points, {problem.num_observations} observations")
+             f"{problem.num_points} points, {problem.num_observations} observations"
+             + (f"; rigs: {problem.rig.num_frames} frames, {problem.rig.num_sensors} sensors "
+                f"({int((~problem.rig.sensor_is_ref).sum())} sensor_from_rig refined)" if rig else ""))
 
     # --- COLMAP (Ceres)
     id1, id2, axis = colmap_gauge_images(rec0)
     rec_c = pycolmap.Reconstruction(rec0)
     progress("COLMAP bundle adjustment (Ceres) ...")
     summ_c, t_c, cov_c, t_cov_c = run_colmap(rec_c, loss=loss, loss_scale=loss_scale,
-                                             max_steps=max_steps, covariance=covariance)
+                                             max_steps=max_steps, covariance=covariance and not rig)
     cs = summ_c.ceres_summary
     progress(f"COLMAP: {cs.num_successful_steps + cs.num_unsuccessful_steps} iterations, cost "
              f"{cs.initial_cost:.6e} -> {cs.final_cost:.6e}, {t_c:.3f} s ({cs.message})")
@@ -245,7 +249,7 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     refine = ba.Refine(intrinsics=tuple(jm.focal_names) + tuple(jm.extra_names))
     gauge = ba.Gauge.first_pose_and_scale(i1, i2)
     opts = ba.SolveOptions(loss=loss, loss_scale_px=float(loss_scale), max_steps=int(max_steps),
-                           ftol=1e-14, xtol=1e-14, gtol=0.0, covariance=covariance)
+                           ftol=1e-14, xtol=1e-14, gtol=0.0, covariance=covariance and not rig)
     progress("jaxcal bundle adjustment (compile + solve) ...")
     t0 = time.perf_counter()
     result = ba.solve(problem, refine=refine, gauge=gauge, options=opts, throw=False)
@@ -300,6 +304,9 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     qs.append(_q("points max difference / spread", float(dpt.max()), 0.0, float(dpt.max()),
                  TOLERANCES["points"], note + f"; median {np.median(dpt):.2e}"))
 
+    if rig:
+        qs += _compare_sensors(problem, adj, rec_c, s)
+
     info = {"model": problem.model, "num_cameras": problem.num_cameras, "num_images": problem.num_images,
             "num_points": problem.num_points, "num_observations": problem.num_observations,
             "refined_intrinsics": list(refine.intrinsics), "loss": loss, "loss_scale_px": loss_scale,
@@ -309,7 +316,15 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
             "colmap_iterations": int(cs.num_successful_steps + cs.num_unsuccessful_steps),
             "colmap_termination": str(cs.termination_type), "colmap_message": cs.message,
             "colmap_covariance_time_s": t_cov_c, "sim3_scale": s, "pycolmap_version": pycolmap.__version__}
-    if covariance and loss != "trivial":
+    if rig:
+        info["rig"] = {"num_frames": problem.rig.num_frames, "num_sensors": problem.rig.num_sensors,
+                       "refined_sensor_from_rig": int((~problem.rig.sensor_is_ref).sum())}
+    if covariance and rig:
+        info["not_compared"] = {"covariance": (
+            "rig model: jaxcal's covariance is over frames and sensor_from_rig, "
+            "pycolmap.estimate_ba_covariance's over images; the two are not compared (the "
+            "adjustments are).")}
+    elif covariance and loss != "trivial":
         info["not_compared"] = {"covariance": (
             f"loss {loss}: Ceres (and so estimate_ba_covariance) linearises the robustified residual "
             f"with Triggs' corrector, jaxcal with the exact Jacobian of sqrt(rho(s)/s) r; the two "
@@ -330,6 +345,31 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     n_fail = sum(not q["pass"] for q in qs)
     progress(f"{len(qs) - n_fail}/{len(qs)} quantities within tolerance -> {out}/crosscheck.md")
     return report
+
+
+def _compare_sensors(problem, adj, rec_c, scale):
+    """sensor_from_rig of every non-reference sensor: rotation angle between the two (rad,
+    invariant under the datum) and translation difference relative to its length, jaxcal's
+    scaled by the Sim3 scale (the datum's scale)."""
+    from ..geometry import so3_np
+    from ..io.colmap import pycolmap_sensor
+
+    qs = []
+    for s, (rig_id, cam_id) in enumerate(problem.meta["colmap"]["rig_sensors"]):
+        if adj.rig.sensor_is_ref[s]:
+            continue
+        T = rec_c.rigs[int(rig_id)].sensor_from_rig(pycolmap_sensor(rec_c.rigs[int(rig_id)], cam_id))
+        Rc = np.asarray(T.rotation.matrix())
+        tc = np.asarray(T.translation)
+        Rj = so3_np.matrix_from_quat(adj.rig.sensor_quat_wxyz[s:s + 1])[0]
+        tj = scale * adj.rig.sensor_translation[s]
+        ang = _angle(Rj @ Rc.T)
+        qs.append(_q(f"rig {int(rig_id)} camera {int(cam_id)} sensor_from_rig rotation (rad)", ang, 0.0,
+                     ang, TOLERANCES["rotation_rad"], "angle between jaxcal's and COLMAP's"))
+        d = float(np.linalg.norm(tj - tc) / max(np.linalg.norm(tc), 1e-12))
+        qs.append(_q(f"rig {int(rig_id)} camera {int(cam_id)} sensor_from_rig translation", d, 0.0, d,
+                     TOLERANCES["position"], "|s t_jaxcal - t_COLMAP| / |t_COLMAP| (s: the Sim3 scale)"))
+    return qs
 
 
 def _angle(R) -> float:
