@@ -30,7 +30,7 @@ from .plan import Plan, Structure, analyze
 from .problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
 from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,
-                    RigViewReprojection)
+                    RigCameraPositionPrior, RigViewReprojection)
 
 COV_DENSE_MAX = 6000  # camera-side unknowns up to which the posterior covariance is dense
 
@@ -108,9 +108,13 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     if "position" in plan.terms:
         ps = np.asarray(problem.position_prior_sigma, np.float64)
         ok = np.all(np.isfinite(ps) & (ps > 0), axis=1, keepdims=True)
-        priors.append(CameraPositionPrior(
-            xyz=f(np.nan_to_num(np.asarray(problem.position_prior_xyz, np.float64))),
-            weight=f(np.where(ok, 1.0 / np.where(ok, ps, 1.0), 0.0))))
+        pos = dict(xyz=f(np.nan_to_num(np.asarray(problem.position_prior_xyz, np.float64))),
+                   weight=f(np.where(ok, 1.0 / np.where(ok, ps, 1.0), 0.0)))
+        if problem.rig is not None:
+            priors.append(RigCameraPositionPrior(**pos, view_frame=rep.view_frame,
+                                                 view_sensor=rep.view_sensor))
+        else:
+            priors.append(CameraPositionPrior(**pos))
     if "intrinsic" in plan.terms:
         priors.append(_intrinsic_prior(plan, problem))
     return ProblemData(intrinsics=f(problem.intrinsics), quat_wxyz=jnp.asarray(q),

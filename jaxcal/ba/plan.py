@@ -256,7 +256,8 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     """`analyze` for a rig problem (`jaxcal.ba.rig_layout`): pose blocks are the sensors
     (0..S-1) and the frames (S..S+F-1); image i is a view with columns (its frame's pose,
     its sensor's pose, its group's intrinsics). Reference sensors and sensors with
-    sensor_free False are held. Gauges: controlled (GCPs, fixed points),
+    sensor_free False are held. Position priors are on each image's composed projection
+    centre (`terms.RigCameraPositionPrior`). Gauges: controlled (GCPs, fixed points),
     first_pose_and_scale(image, scale_image), which holds image's frame and one translation
     component of scale_image's frame (COLMAP's TWO_CAMS_FROM_WORLD on frames), or free (the
     covariance's datum on those frames; scale_image in image's frame: the next frame)."""
@@ -270,9 +271,6 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         raise ValueError("Refine(fixed_images=..., fixed_pose_dofs=...) address images; a rig "
                          "problem's poses are its sensors and frames: hold a sensor with "
                          "RigLayout.sensor_free, or all poses with Refine(poses=False).")
-    if problem.position_prior_xyz is not None:
-        raise ValueError("BundleProblem.position_prior_* are per image; a rig problem's poses "
-                         "are frames and sensors (position priors on rigs are not supported).")
     if options.linear_solver in ("pcg", "banded_cholesky"):
         raise ValueError(f"SolveOptions(linear_solver={options.linear_solver!r}) does not take "
                          "rig problems; use 'auto', 'cholesky' or 'sparse_cholesky'.")
@@ -312,12 +310,18 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         terms.append("gcp")
         gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
         gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+    pos_ok = None
+    if problem.position_prior_xyz is not None:
+        # per image (its composed projection centre); the frame it moves must be free
+        terms.append("position")
+        sig = np.asarray(problem.position_prior_sigma, float)
+        pos_ok = np.all(np.isfinite(sig) & (sig > 0), axis=1) & block_free[vb[:, 0]]
     if problem.intrinsic_prior_mean is not None:
         terms.append("intrinsic")
     qb, tb = rig.block_poses()
     proxy = types.SimpleNamespace(num_images=n_blk, quat_wxyz=qb, translation=tb,
                                   points=problem.points, gcp_xyz=problem.gcp_xyz,
-                                  position_prior_xyz=None)
+                                  position_prior_xyz=problem.position_prior_xyz)
     g = gauge
     if gauge.kind in ("first_pose_and_scale", "free"):
         for name, i in (("image", gauge.image), ("scale_image", gauge.scale_image)):
@@ -333,7 +337,7 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         g = dataclasses.replace(gauge, image=b0, scale_image=b1)
     # sensors are never datum (their poses are rig-relative): only held frames count
     gauge_free = block_free | (np.arange(n_blk) < S)
-    gm = gauge_masks(proxy, g, options.method, gauge_free, point_free, gcp_ok, None)
+    gm = gauge_masks(proxy, g, options.method, gauge_free, point_free, gcp_ok, pos_ok)
     pose_mask = gm.solve * block_free[:, None]
     cov_pose_mask = gm.covariance * block_free[:, None]
 

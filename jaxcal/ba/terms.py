@@ -210,6 +210,42 @@ class CameraPositionPrior(AbstractTerm):
         return jnp.sum(self.weight > 0)
 
 
+class RigCameraPositionPrior(AbstractTerm):
+    """GNSS/RTK on a rig problem's images: image v's projection centre C_v = -R_v^T t_v, with
+    R_v = R_s R_f, t_v = R_s t_f + t_s composed of its sensor and frame blocks, ~ N(xyz[v],
+    diag(1 / weight[v]^2)) (m); weight 0: no prior. Columns: the frame's and the sensor's
+    (omega, t); Jacobian by jax.jacfwd of the composed row."""
+
+    xyz: Float[Array, "n_view 3"]
+    weight: Float[Array, "n_view 3"]
+    view_frame: Int[Array, " n_view"]
+    view_sensor: Int[Array, " n_view"]
+
+    def residual(self, st, frame):
+        f, s = self.view_frame, self.view_sensor
+        R = frame.R[s] @ frame.R[f]
+        t = jnp.einsum("nij,nj->ni", frame.R[s], frame.t[f]) + frame.t[s]
+        return jax.vmap(res.camera_center_residual)(R, t, self.xyz, self.weight)
+
+    def linearize(self, st, frame):
+        f, s = self.view_frame, self.view_sensor
+
+        def row(z, r0f, r0s, xyz, wt):
+            Rf, Rs = so3.exp(z[:3]) @ r0f, so3.exp(z[6:9]) @ r0s
+            return res.camera_center_residual(Rs @ Rf, Rs @ z[3:6] + z[9:], xyz, wt)
+
+        def jac(z, r0f, r0s, xyz, wt):
+            return row(z, r0f, r0s, xyz, wt), jax.jacfwd(row)(z, r0f, r0s, xyz, wt)
+
+        z = jnp.concatenate([frame.rot[f], frame.t[f], frame.rot[s], frame.t[s]], axis=1)
+        e, J = jax.vmap(jac)(z, frame.R0[f], frame.R0[s], self.xyz, self.weight)
+        cols = jnp.concatenate([pose_cols(st, f), pose_cols(st, s)], axis=1)
+        return TermBlocks(residual=e, cam_jac=J, cam_cols=cols)
+
+    def num_conditions(self):
+        return jnp.sum(self.weight > 0)
+
+
 class IntrinsicPrior(AbstractTerm):
     """Intrinsics of group g ~ N(mean[g], cov[g]) over its free solve columns, as
     sqrt_info[g] (theta[g] - mean[g]) with sqrt_info^T sqrt_info the information matrix on

@@ -61,38 +61,86 @@ def test_read_builds_the_rig_layout_and_composes_colmaps_poses(noisy):
     assert read_colmap(rec, rigs=False).rig is None
 
 
-def test_rig_jacobian_equals_jacfwd_of_the_composed_residual(noisy):
-    from jaxcal.ba.adjustment import problem_data
-    from jaxcal.ba.data import frame, initial_unknowns
-    from jaxcal.ba.plan import analyze
+def _jacobian_error(term, st, y, data):
+    """max |J_term - jacfwd| / max |jacfwd| over the flat camera-side columns, at y."""
+    from jaxcal.ba.data import frame
 
-    _, _, p = noisy
-    plan = analyze(p, ba.Refine(), _gauge(p), OPTS)
-    st = plan.structure
-    assert st.m == 12 + st.k and st.views == p.num_images and st.n_img == 12
-    data = problem_data(plan, p)
-    y0 = initial_unknowns(st, data)
-    rng = np.random.default_rng(0)
-    y = jax.tree_util.tree_map(lambda a: a + 1e-2 * rng.normal(size=a.shape), y0)
-    rep = data.reprojection
-    tb = rep.linearize(st, frame(st, y, data))
-
-    # reference: jacfwd of the residual rows with respect to the flat camera-side unknowns
+    tb = term.linearize(st, frame(st, y, data))
     n_c = st.n_c
 
     def rows(dc):
         pose = dc[: 6 * st.n_img].reshape(st.n_img, 6)
         yd = type(y)(rot=y.rot + pose[:, :3], trans=y.trans + pose[:, 3:],
                      intr=y.intr + dc[6 * st.n_img:].reshape(st.n_cam, st.k), pts=y.pts)
-        return rep.residual(st, frame(st, yd, data))
+        return term.residual(st, frame(st, yd, data))
 
-    J = jax.jacfwd(rows)(jnp.zeros(n_c))  # (n_obs, 2, n_c)
-    dense = np.zeros((st.n_obs, 2, n_c + 1))
+    J = np.asarray(jax.jacfwd(rows)(jnp.zeros(n_c)))  # (n, r, n_c)
+    n, r = J.shape[:2]
+    dense = np.zeros((n, r, n_c + 1))
     cols, cam = np.asarray(tb.cam_cols), np.asarray(tb.cam_jac)
     for j in range(cols.shape[1]):
-        np.add.at(dense, (np.arange(st.n_obs), slice(None), cols[:, j]), cam[:, :, j])
-    scale = np.max(np.abs(J))
-    assert np.max(np.abs(dense[:, :, :n_c] - np.asarray(J))) < 1e-9 * scale
+        np.add.at(dense, (np.arange(n), slice(None), cols[:, j]), cam[:, :, j])
+    return np.max(np.abs(dense[:, :, :n_c] - J)) / np.max(np.abs(J))
+
+
+def test_rig_jacobians_equal_jacfwd_of_the_composed_rows(noisy):
+    from jaxcal.ba.adjustment import problem_data
+    from jaxcal.ba.data import initial_unknowns
+    from jaxcal.ba.plan import analyze
+    from jaxcal.ba.terms import RigCameraPositionPrior
+
+    _, _, p = noisy
+    C = -np.einsum("nji,nj->ni", _matrices(p.quat_wxyz), p.translation)
+    p = p.replace(position_prior_xyz=C + 0.01, position_prior_sigma=np.full(C.shape, 0.05))
+    plan = analyze(p, ba.Refine(), ba.Gauge.controlled(), OPTS)
+    st = plan.structure
+    assert st.m == 12 + st.k and st.views == p.num_images and st.n_img == 12
+    data = problem_data(plan, p)
+    rng = np.random.default_rng(0)
+    y = jax.tree_util.tree_map(lambda a: a + 1e-2 * rng.normal(size=a.shape),
+                               initial_unknowns(st, data))
+    assert _jacobian_error(data.reprojection, st, y, data) < 1e-9
+    prior = next(t for t in data.priors if isinstance(t, RigCameraPositionPrior))
+    assert _jacobian_error(prior, st, y, data) < 1e-9
+
+
+def _matrices(q):
+    from jaxcal.geometry import so3_np
+
+    return so3_np.matrix_from_quat(np.asarray(q, np.float64))
+
+
+def test_rig_position_priors_define_the_datum_and_recover_the_truth(noisy):
+    """Noise-free images, RTK-like priors on every image's true projection centre, every
+    frame and free sensor perturbed: Gauge.controlled() returns the truth in the world frame."""
+    import dataclasses
+
+    truth, _, _ = noisy
+    p = read_colmap(truth)
+    rig = p.rig
+    C = -np.einsum("nji,nj->ni", _matrices(p.quat_wxyz), p.translation)
+    rng = np.random.default_rng(2)
+    fq = np.array([_qmul(_small_rot(rng), q) for q in rig.frame_quat_wxyz])
+    start_rig = dataclasses.replace(rig, frame_quat_wxyz=fq,
+                                    frame_translation=rig.frame_translation + 0.01 * rng.normal(
+                                        size=rig.frame_translation.shape),
+                                    sensor_translation=np.where(rig.sensor_free[:, None],
+                                                                rig.sensor_translation + 0.005, 0.0))
+    q, t = start_rig.compose()
+    start = p.replace(rig=start_rig, quat_wxyz=q, translation=t, position_prior_xyz=C,
+                      position_prior_sigma=np.full(C.shape, 0.01),
+                      points=p.points + 0.005 * rng.normal(size=p.points.shape))
+    r = ba.solve(start, refine=ba.Refine(intrinsics=()), gauge=ba.Gauge.controlled(), options=OPTS)
+    assert r.summary.rms_px < 1e-7
+    np.testing.assert_allclose(r.problem.rig.frame_translation, rig.frame_translation, atol=1e-8)
+    np.testing.assert_allclose(r.problem.rig.sensor_translation, rig.sensor_translation, atol=1e-8)
+    np.testing.assert_allclose(r.problem.points, p.points, atol=1e-8)
+
+
+def _small_rot(rng, s=3e-3):
+    from jaxcal.geometry import so3_np
+
+    return so3_np.quat_from_axis_angle(rng.normal(scale=s, size=(1, 3)))[0]
 
 
 def test_rig_adjustment_matches_pycolmap_with_refined_sensor_from_rig(tmp_path, noisy):
