@@ -102,6 +102,57 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         return out
 
     def as_matrix(self):
+        """The dense S (n_c, n_c). The per-image and image-pair blocks are summed as whole
+        sub-blocks (6 x 6 pose-pose, 6 x k pose-intrinsic, k x k intrinsic-intrinsic) into
+        block-indexed tensors, one windowed scatter per sub-block instead of one scalar
+        scatter per entry; the intrinsic-pose part is the pose-intrinsic part transposed (the
+        entries hold both orientations of every coupling). The camera-side term blocks,
+        whose columns are arbitrary, are scattered entry by entry."""
+        st = self.st
+        nb, ng, k, vb = st.n_img, st.n_cam, st.k, st.view_blocks
+        dtype = self.lam.dtype
+        entries = self._entries()
+        n_terms = len(self.blocks.camera_terms)
+        structured, terms = entries[:len(entries) - n_terms], entries[len(entries) - n_terms:]
+        # segments of an image's m columns: its pose blocks (6 each), then its group (k)
+        segs = [(6 * j, 6, "p") for j in range(vb)] + ([(6 * vb, k, "i")] if k else [])
+        PP = jnp.zeros((nb, nb, 6, 6), dtype)
+        PI = jnp.zeros((nb, ng, 6, k), dtype)
+        II = jnp.zeros((ng, ng, k, k), dtype)
+
+        def block_of(c, kind):
+            return c // 6 if kind == "p" else (c - 6 * nb) // k
+
+        for vals, rows, cols in structured:
+            for r0, rw, rk in segs:
+                bi = block_of(rows[:, r0], rk)
+                for c0, cw, ck in segs:
+                    bj = block_of(cols[:, c0], ck)
+                    sub = vals[:, r0:r0 + rw, c0:c0 + cw]
+                    if rk == "p" and ck == "p":
+                        PP = PP.at[bi, bj].add(sub)
+                    elif rk == "p":
+                        PI = PI.at[bi, bj].add(sub)
+                    elif ck == "p":
+                        continue  # S is symmetric and these entries hold both orientations
+                    else:
+                        II = II.at[bi, bj].add(sub)
+        top = jnp.concatenate([PP.transpose(0, 2, 1, 3).reshape(6 * nb, 6 * nb),
+                               PI.transpose(0, 2, 1, 3).reshape(6 * nb, ng * k)], axis=1)
+        PIt = jnp.swapaxes(PI, 2, 3).transpose(1, 2, 0, 3).reshape(ng * k, 6 * nb)
+        bottom = jnp.concatenate([PIt, II.transpose(0, 2, 1, 3).reshape(ng * k, ng * k)], axis=1)
+        S = jnp.concatenate([top, bottom], axis=0)
+        if terms:
+            n = st.n_c + 1
+            flat = jnp.zeros(n * n, dtype)
+            for vals, rows, cols in terms:
+                idx = (rows[:, :, None] * n + cols[:, None, :]).reshape(-1)
+                flat = flat + jax.ops.segment_sum(vals.reshape(-1), idx, num_segments=n * n)
+            S = S + flat.reshape(n, n)[:-1, :-1]
+        return S + jnp.diag(self.diag_extra)
+
+    def _as_matrix_scalar(self):
+        """S by one scalar scatter per entry (the reference `as_matrix` is tested against)."""
         n = self.st.n_c + 1
         S = jnp.zeros(n * n, self.lam.dtype)
         for vals, rows, cols in self._entries():

@@ -307,3 +307,36 @@ def test_rig_covariance_equals_the_dense_inverse_of_jacfwds_normal_matrix(noisy)
     C_cam = full[np.ix_(sel, sel)]
     assert labels[0] == "sensor1.wx" and any(lab.startswith("frame") for lab in labels)
     np.testing.assert_allclose(cc["cov"], C_cam, rtol=1e-6, atol=1e-9 * np.max(np.abs(C_cam)))
+
+
+@pytest.mark.parametrize("rigs", [True, False])
+def test_dense_reduced_camera_matrix_equals_the_entrywise_scatter(noisy, rigs):
+    """as_matrix()'s sub-block assembly (pose-pose, pose-intrinsic, intrinsic-intrinsic
+    windows, the intrinsic-pose part by symmetry) equals one scalar scatter per entry, for
+    the rig layout (overlapping frame and sensor columns) and independent images, with a
+    camera-side prior term (position priors: arbitrary columns)."""
+    from jaxcal.ba import _kernels as K
+    from jaxcal.ba import linear, normal
+    from jaxcal.ba.adjustment import problem_data
+    from jaxcal.ba.data import initial_unknowns
+    from jaxcal.ba.plan import analyze
+
+    _, rec, _ = noisy
+    p = read_colmap(rec, rigs=rigs)
+    C = -np.einsum("nji,nj->ni", _matrices(p.quat_wxyz), p.translation)
+    p = p.replace(position_prior_xyz=C, position_prior_sigma=np.full(C.shape, 0.05))
+    plan = analyze(p, ba.Refine(), ba.Gauge.controlled(), OPTS)
+    st = plan.structure
+    data = problem_data(plan, p)
+
+    @jax.jit
+    def both(data):
+        b = normal.normal_blocks(st, initial_unknowns(st, data), data, data.pose_mask)
+        lam = jnp.asarray(1e-2)
+        Vinv = K.inv3(b.V + lam * jax.vmap(jnp.diag)(b.Dp))
+        op = linear.ReducedCameraSystem(blocks=b, Vinv=Vinv, lam=lam, data=data, st=st)
+        return op.as_matrix(), op._as_matrix_scalar()
+
+    A, B = (np.asarray(a) for a in both(data))
+    assert len(data.priors) == 1 and np.allclose(A, A.T, rtol=0, atol=1e-9 * np.abs(A).max())
+    np.testing.assert_allclose(A, B, rtol=1e-12, atol=1e-12 * np.abs(B).max())
