@@ -149,3 +149,32 @@ def test_coo_triplets_sum_to_the_dense_reduced_camera_matrix():
     S = S + np.tril(S, -1).T
     np.testing.assert_allclose(S, np.asarray(op.as_matrix()), rtol=1e-12,
                                atol=1e-12 * np.abs(S).max())
+
+
+@pytest.mark.parametrize("sizes", [[9] * 40 + [18] * 5, [6] * 30 + [3] * 12, [5] * 20 + [7] * 20])
+def test_symbolic_cholesky_solves_like_numpy_with_block_and_elementwise_extend_add(sizes):
+    """The host factorisation on a random SPD matrix of supervariable blocks (numpy only):
+    node widths with a common factor g > 1 take the g x g block extend-add, coprime widths
+    the element-wise one; both equal np.linalg.solve and each other."""
+    rng = np.random.default_rng(len(sizes))
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    n = int(starts[-1])
+    B = np.zeros((n, n))
+    for i in range(len(sizes)):
+        for j in range(i, len(sizes)):
+            if i == j or rng.random() < 0.06:
+                blk = rng.normal(size=(sizes[i], sizes[j]))
+                B[starts[i]:starts[i + 1], starts[j]:starts[j + 1]] = blk
+                B[starts[j]:starts[j + 1], starts[i]:starts[i + 1]] = blk.T
+    A = B @ B.T + 0.1 * n * np.eye(n)
+    r, c = np.nonzero(np.tril(A))
+    sym = sparse.SymbolicCholesky(n, r, c)
+    assert sym.g == int(np.gcd.reduce(sizes)) if np.gcd.reduce(sizes) > 1 else sym.g == 0
+    b = rng.normal(size=n)
+    ref = np.linalg.solve(A, b)
+    x = sym.solve(A[r, c], b)
+    g, sym.g = sym.g, 0
+    x0 = sym.solve(A[r, c], b)
+    sym.g = g
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(x, x0, rtol=0, atol=1e-13 * np.abs(ref).max())
