@@ -34,12 +34,15 @@ CUP_SUBSET = ROOT / "tests" / "data" / "colmap" / "cup"
 FTOL, MAX_ITERATIONS = 1e-6, 100
 
 
-def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3) -> Path:
+def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3, *, rigs: int = 1,
+                    cameras_per_rig: int = 1) -> Path:
+    """pycolmap.synthesize_dataset, SIMPLE_RADIAL 1920 x 1080, 0.5 px noise: `rigs` rigs of
+    `cameras_per_rig` cameras, num_images frames each (COLMAP 4 rigs/frames)."""
     import pycolmap
 
     opts = pycolmap.SyntheticDatasetOptions(
-        num_rigs=1, num_cameras_per_rig=1, num_frames_per_rig=num_images, num_points3D=num_points,
-        track_length=8, camera_model_id=pycolmap.CameraModelId.SIMPLE_RADIAL,
+        num_rigs=rigs, num_cameras_per_rig=cameras_per_rig, num_frames_per_rig=num_images,
+        num_points3D=num_points, track_length=8, camera_model_id=pycolmap.CameraModelId.SIMPLE_RADIAL,
         camera_params=[1200.0, 960.0, 540.0, 0.03], camera_width=1920, camera_height=1080)
     pycolmap.set_random_seed(seed)
     rec = pycolmap.synthesize_dataset(opts)
@@ -52,22 +55,9 @@ def synthetic_model(out: Path, num_images: int, num_points: int, seed: int = 3) 
 
 
 def synthetic_rig_model(out: Path, num_frames: int, num_points: int, seed: int = 4) -> Path:
-    """Two 3-camera rigs (COLMAP 4 rigs/frames), num_frames frames each, 0.5 px noise:
-    sensor_from_rig refined by both adjusters (the rig path, m = 12 + k per observation)."""
-    import pycolmap
-
-    opts = pycolmap.SyntheticDatasetOptions(
-        num_rigs=2, num_cameras_per_rig=3, num_frames_per_rig=num_frames, num_points3D=num_points,
-        track_length=8, camera_model_id=pycolmap.CameraModelId.SIMPLE_RADIAL,
-        camera_params=[1200.0, 960.0, 540.0, 0.03], camera_width=1920, camera_height=1080)
-    pycolmap.set_random_seed(seed)
-    rec = pycolmap.synthesize_dataset(opts)
-    pycolmap.synthesize_noise(pycolmap.SyntheticNoiseOptions(
-        point2D_stddev=0.5, point3D_stddev=0.01, rig_from_world_rotation_stddev=0.1,
-        rig_from_world_translation_stddev=0.01), rec)
-    out.mkdir(parents=True, exist_ok=True)
-    rec.write_binary(str(out))
-    return out
+    """Two 3-camera rigs, num_frames frames each: sensor_from_rig refined by both adjusters
+    (the rig path, m = 12 + k camera-side columns per observation)."""
+    return synthetic_model(out, num_frames, num_points, seed, rigs=2, cameras_per_rig=3)
 
 
 def run_ceres(model_dir: Path, repeats: int) -> dict:

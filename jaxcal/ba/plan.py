@@ -172,10 +172,7 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         raise ValueError(f"image {int(bad[0])} has no observations, so its pose is undetermined "
                          f"(rank-deficient normal equations; {bad.size} such images). Hold it "
                          f"with Refine(fixed_images=({int(bad[0])},)) or remove it.")
-    bad = np.flatnonzero(group_free & ~seen_grp)
-    if bad.size:
-        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
-                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+    _check_groups_seen(group_free, seen_grp)
 
     terms = []
     gcp_ok = pos_ok = None
@@ -217,13 +214,7 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
                          "solve(terms=...): their couplings are outside the track band; use "
                          "'cholesky', 'sparse_cholesky' or 'pcg'.")
     n_pairs = len(pair_a)
-    if n_pairs:
-        # padded in the plan to whole scan chunks of the Schur assembly (dump pairs (0, 0)
-        # into the dump image pair n_ip): else the scan pads, i.e. copies, all three arrays
-        # on every trial (66 MB on the 1000-image UAV grid)
-        pad = (-n_pairs) % PAIR_CHUNK
-        pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
-        pair_ip = np.concatenate([pair_ip, np.full(pad, len(ip_a), pair_ip.dtype)])
+    pair_a, pair_b, pair_ip = _pad_pairs(pair_a, pair_b, pair_ip, len(ip_a))
     band, band_perm = 0, np.zeros(0, np.int64)
     if linear_solver in ("auto", "cholesky", "banded_cholesky") and n_c and not extra_terms:
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
@@ -249,6 +240,24 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
                 cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
                 point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
+
+
+def _check_groups_seen(group_free, seen_grp):
+    bad = np.flatnonzero(group_free & ~seen_grp)
+    if bad.size:
+        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
+                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+
+
+def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
+    """Track pairs padded in the plan to whole scan chunks of the Schur assembly (dump pairs
+    (0, 0) into the dump image pair n_ip): else the scan pads, i.e. copies, all three arrays
+    on every trial (66 MB on the 1000-image UAV grid)."""
+    pad = (-len(pair_a)) % PAIR_CHUNK
+    if not len(pair_a) or not pad:
+        return pair_a, pair_b, pair_ip
+    pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
+    return pair_a, pair_b, np.concatenate([pair_ip, np.full(pad, n_ip, pair_ip.dtype)])
 
 
 def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
@@ -301,10 +310,7 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         raise ValueError(f"rig {what} has no observations, so its pose is undetermined; hold "
                          "it (RigLayout.sensor_free) or remove the frame's images.")
     seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
-    bad = np.flatnonzero(group_free & ~seen_grp)
-    if bad.size:
-        raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
-                         f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+    _check_groups_seen(group_free, seen_grp)
     terms, gcp_ok = [], None
     if problem.gcp_point is not None and len(problem.gcp_point):
         terms.append("gcp")
@@ -346,10 +352,7 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     n_c = 6 * n_blk + k * n_cam
     pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
     n_pairs = len(pair_a)
-    if n_pairs:
-        pad = (-n_pairs) % PAIR_CHUNK
-        pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
-        pair_ip = np.concatenate([pair_ip, np.full(pad, len(ip_a), pair_ip.dtype)])
+    pair_a, pair_b, pair_ip = _pad_pairs(pair_a, pair_b, pair_ip, len(ip_a))
     linear_solver = options.linear_solver
     if linear_solver == "auto":
         linear_solver = "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky"
