@@ -65,7 +65,7 @@ def _jacobian_error(term, st, y, data):
     """max |J_term - jacfwd| / max |jacfwd| over the flat camera-side columns, at y."""
     from jaxcal.ba.data import frame
 
-    tb = term.linearize(st, frame(st, y, data))
+    tb = jax.jit(lambda y: term.linearize(st, frame(st, y, data)))(y)
     n_c = st.n_c
 
     def rows(dc):
@@ -74,7 +74,7 @@ def _jacobian_error(term, st, y, data):
                      intr=y.intr + dc[6 * st.n_img:].reshape(st.n_cam, st.k), pts=y.pts)
         return term.residual(st, frame(st, yd, data))
 
-    J = np.asarray(jax.jacfwd(rows)(jnp.zeros(n_c)))  # (n, r, n_c)
+    J = np.asarray(jax.jit(jax.jacfwd(rows))(jnp.zeros(n_c)))  # (n, r, n_c)
     n, r = J.shape[:2]
     dense = np.zeros((n, r, n_c + 1))
     cols, cam = np.asarray(tb.cam_cols), np.asarray(tb.cam_jac)
@@ -263,6 +263,7 @@ def test_written_model_round_trips_the_adjusted_rig(tmp_path, noisy):
     np.testing.assert_allclose(back.translation, r.problem.translation, atol=1e-12)
 
 
+@pytest.mark.slow  # CI time: a covariance solve plus a dense jacfwd (~16 s on 2 cores)
 def test_rig_covariance_equals_the_dense_inverse_of_jacfwds_normal_matrix(noisy):
     """The posterior covariance of sensors, frames and intrinsics through the Schur
     complement vs sigma0^2 (J^T J)^-1 of the full Jacobian (jax.jacfwd over every free
@@ -291,11 +292,11 @@ def test_rig_covariance_equals_the_dense_inverse_of_jacfwds_normal_matrix(noisy)
 
     z0 = np.concatenate([np.concatenate([np.zeros((st.n_img, 3)), tb], 1).reshape(-1),
                          np.asarray(adj.intrinsics)[:, cols].reshape(-1), adj.points.reshape(-1)])
-    J = np.asarray(jax.jacfwd(residual)(jnp.asarray(z0)))
+    J = np.asarray(jax.jit(jax.jacfwd(residual))(jnp.asarray(z0)))
     free = np.concatenate([plan.pose_mask.reshape(-1), plan.intr_mask.reshape(-1),
                            np.ones(3 * st.n_pt)]) > 0
     Jf = J[:, free]
-    e = np.asarray(residual(jnp.asarray(z0)))
+    e = np.asarray(jax.jit(residual)(jnp.asarray(z0)))
     sigma0_sq = e @ e / (len(e) - free.sum())
     N = Jf.T @ Jf
     d = 1.0 / np.sqrt(np.diag(N))  # Jacobi-scaled inverse: px, m and rad columns differ by 1e6
