@@ -33,10 +33,12 @@ def _close(got, want, what):
     assert err <= RTOL, f"{what}: max relative difference {err:.2e} > {RTOL:.0e}"
 
 
-# CI time: four cases whose features other CI tests cover (BAL free gauge: test_ladybug; first
-# pose gauge: test_gauge; fixed subsets: test_masks; Huber + PCG: test_robust, gcp_lm_pcg) run
-# with -m slow
-SLOW_CASES = ("bal_free", "first_pose", "fixed_subset", "huber_pcg")
+# CI time: cases whose features other CI tests cover (BAL free gauge: test_ladybug; first
+# pose gauge: test_gauge; fixed subsets: test_masks; Huber + PCG: test_robust, gcp_lm_pcg;
+# Gauss-Newton: test_solve's GN-vs-LM; inner gauge: test_gauge's inner-vs-first-pose; a held
+# group: test_solve's bitwise-unchanged test) run with -m slow
+SLOW_CASES = ("bal_free", "first_pose", "fixed_subset", "huber_pcg", "gcp_gn", "inner",
+              "two_groups_one_fixed")
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n
