@@ -165,8 +165,11 @@ def _rig_report(result) -> dict | None:
     sensors = problem.meta.get("colmap", {}).get("rig_sensors") or [
         (None, None)] * rig.num_sensors
     sig = {}
-    if result._cov is not None:
+    try:
         cc = result.camera_covariance()
+    except ValueError:  # solved without a covariance
+        cc = None
+    if cc is not None:
         d = np.sqrt(np.maximum(np.diag(cc["cov"]), 0.0))
         sig = {lab: float(v) for lab, v in zip(cc["labels"], d)}
     out = []

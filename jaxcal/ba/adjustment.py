@@ -94,7 +94,7 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
                obs_pt=index.obs_pt, obs_grp=index.obs_grp, obs_cols=index.obs_cols,
                loss=opts.loss, loss_scale=float(opts.loss_scale_px))
     if problem.rig is not None:
-        vb = plan.index["img_cols"][:, [0, 6]] // 6
+        vb = problem.rig.view_blocks().astype(np.int32)  # (frame block, sensor block)
         rep = RigViewReprojection(**obs, view_frame=jnp.asarray(vb[:, 0]),
                                   view_sensor=jnp.asarray(vb[:, 1]))
     else:

@@ -62,10 +62,14 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         return out
 
     def _entries(self, mirrored=True):
+        """Every contribution to S (see `_image_entries`) plus the camera-side term blocks."""
+        return self._image_entries(mirrored) + self._term_entries()
+
+    def _image_entries(self, mirrored=True):
         """S as (values (n, a, a), rows (n, a), cols (n, a)) block lists: per image its own
         blocks, per image pair the coupling (camera-pair-level assembly: per track pair the
-        block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum), and the
-        camera-side prior blocks; the damped diagonal is added by the callers. mirrored: the
+        block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum); the
+        damped diagonal is added by the callers. mirrored: the
         image-pair couplings also at their transposed position (a full S); else once, with
         a same-image pair's block (which holds both orders) as its lower triangle."""
         st, b, idx = self.st, self.blocks, self.data.index
@@ -97,9 +101,11 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
                 once = jnp.where(off, jnp.where(diag, 2.0 * Bip, Bip),
                                  jnp.where(lower, Bip, 0.0))
                 out.append((-once, ca, cb_))
-        for t in b.camera_terms:
-            out.append((t.H, t.cols, t.cols))
         return out
+
+    def _term_entries(self):
+        """The camera-side term blocks (their columns are arbitrary) as entries of S."""
+        return [(t.H, t.cols, t.cols) for t in self.blocks.camera_terms]
 
     def as_matrix(self):
         """The dense S (n_c, n_c). The per-image and image-pair blocks are summed as whole
@@ -111,9 +117,7 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         st = self.st
         nb, ng, k, vb = st.n_img, st.n_cam, st.k, st.view_blocks
         dtype = self.lam.dtype
-        entries = self._entries()
-        n_terms = len(self.blocks.camera_terms)
-        structured, terms = entries[:len(entries) - n_terms], entries[len(entries) - n_terms:]
+        structured, terms = self._image_entries(), self._term_entries()
         # segments of an image's m columns: its pose blocks (6 each), then its group (k)
         segs = [(6 * j, 6, "p") for j in range(vb)] + ([(6 * vb, k, "i")] if k else [])
         PP = jnp.zeros((nb, nb, 6, 6), dtype)

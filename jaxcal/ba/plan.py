@@ -153,12 +153,9 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         return _analyze_rig(problem, refine, gauge, options, extra_terms)
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
-    cols = solve_columns(problem.model)
+    cols, group_free, intr_mask, image_free, point_free, image_camera, obs_img, obs_pt = (
+        _host_arrays(problem, refine))
     k = len(cols)
-    group_free, intr_mask, image_free, point_free = refine_masks(problem, refine)
-    image_camera = np.asarray(problem.image_camera, dtype=np.int64)
-    obs_img = np.asarray(problem.obs_image, dtype=np.int64)
-    obs_pt = np.asarray(problem.obs_point, dtype=np.int64)
 
     # free parameters without any observation make the normal equations singular
     seen_img = np.bincount(obs_img, minlength=n_img) > 0
@@ -175,11 +172,8 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     _check_groups_seen(group_free, seen_grp)
 
     terms = []
-    gcp_ok = pos_ok = None
-    if problem.gcp_point is not None and len(problem.gcp_point):
-        terms.append("gcp")
-        gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
-        gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+    pos_ok = None
+    gcp_ok = _usable_gcps(problem, point_free, terms)
     if problem.position_prior_xyz is not None:
         # the term is there even where every sigma is inf (no information): so problems with
         # and without positions share one compile; only finite ones count for the datum
@@ -242,6 +236,24 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
                 point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
 
 
+def _host_arrays(problem, refine: Refine):
+    """(solve columns, group_free, intr_mask, image_free, point_free, image_camera, obs_img,
+    obs_pt) of `problem` under `refine`, as host int64 index arrays."""
+    i64 = lambda a: np.asarray(a, dtype=np.int64)  # noqa: E731
+    return (solve_columns(problem.model), *refine_masks(problem, refine),
+            i64(problem.image_camera), i64(problem.obs_image), i64(problem.obs_point))
+
+
+def _usable_gcps(problem, point_free, terms: list):
+    """GCPs that count for the datum (finite sigma on a free point), or None without GCPs;
+    appends "gcp" to `terms` when the problem has any."""
+    if problem.gcp_point is None or not len(problem.gcp_point):
+        return None
+    terms.append("gcp")
+    ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
+    return ok & point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+
+
 def _check_groups_seen(group_free, seen_grp):
     bad = np.flatnonzero(group_free & ~seen_grp)
     if bad.size:
@@ -289,12 +301,9 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         raise ValueError(f"Gauge.{gauge.kind}() does not take rig problems; use "
                          "Gauge.first_pose_and_scale(image, scale_image), Gauge.free() or "
                          "Gauge.controlled().")
-    cols = solve_columns(problem.model)
+    cols, group_free, intr_mask, _, point_free, image_camera, obs_img, obs_pt = (
+        _host_arrays(problem, refine))
     k = len(cols)
-    group_free, intr_mask, _, point_free = refine_masks(problem, refine)
-    image_camera = np.asarray(problem.image_camera, dtype=np.int64)
-    obs_img = np.asarray(problem.obs_image, dtype=np.int64)
-    obs_pt = np.asarray(problem.obs_point, dtype=np.int64)
     sensor_free = np.asarray(rig.sensor_free, bool) & ~np.asarray(rig.sensor_is_ref, bool)
     block_free = np.concatenate([sensor_free, np.ones(F, bool)]) & bool(refine.poses)
     vb = rig.view_blocks()
@@ -311,11 +320,8 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
                          "it (RigLayout.sensor_free) or remove the frame's images.")
     seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
     _check_groups_seen(group_free, seen_grp)
-    terms, gcp_ok = [], None
-    if problem.gcp_point is not None and len(problem.gcp_point):
-        terms.append("gcp")
-        gcp_ok = np.all(np.isfinite(np.asarray(problem.gcp_sigma, float)), axis=1)
-        gcp_ok &= point_free[np.asarray(problem.gcp_point, dtype=np.int64)]
+    terms = []
+    gcp_ok = _usable_gcps(problem, point_free, terms)
     pos_ok = None
     if problem.position_prior_xyz is not None:
         # per image (its composed projection centre); the frame it moves must be free

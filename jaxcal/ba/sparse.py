@@ -360,6 +360,18 @@ class SymbolicCholesky:
                                   + nr.astype(float) ** 2 * ns))
         self.nnz_factor = int(np.sum(ns * (ns + 1) // 2 + ns * nr))
 
+    def _extend_add_elements(self, s, P, Q, pending):
+        """The children's updates into front s entry by entry (np.ix_)."""
+        n_s = int(self.ns[s])
+        for ch in self.kids[s]:
+            U = pending.pop(ch)
+            rp, k = self.rel[ch], int(self.kcut[ch])
+            if k:
+                P[np.ix_(rp, rp[:k])] += U[:, :k]
+            if k < len(rp):
+                rq = rp[k:] - n_s
+                Q[np.ix_(rq, rq)] += U[k:, k:]
+
     def _extend_add_blocks(self, s, P, Q, pending):
         """The children's updates into front s by g x g blocks (see __init__): P (m, ns) and
         Q (nr, nr) are transposes of C-ordered buffers, viewed as [col block, col, row
@@ -394,16 +406,10 @@ class SymbolicCholesky:
             n_s, n_r, m_s = int(ns[s]), int(nr[s]), int(m[s])
             P = buf[offs[s]:offs[s + 1]].reshape(n_s, m_s).T  # (m, ns) front panel, a view
             Q = np.zeros((n_r, n_r), order="F") if n_r else None
-            if self.g and self.kids[s]:
+            if self.g:
                 self._extend_add_blocks(s, P, Q, pending)
-            for ch in () if self.g else self.kids[s]:
-                U = pending.pop(ch)
-                rp, k = self.rel[ch], int(self.kcut[ch])
-                if k:
-                    P[np.ix_(rp, rp[:k])] += U[:, :k]
-                if k < len(rp):
-                    rq = rp[k:] - n_s
-                    Q[np.ix_(rq, rq)] += U[k:, k:]
+            else:
+                self._extend_add_elements(s, P, Q, pending)
             L11, info = dpotrf(P[:n_s], lower=1, clean=0, overwrite_a=0)
             if info != 0:
                 raise np.linalg.LinAlgError("sparse Cholesky: not positive definite")

@@ -433,7 +433,6 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
     from ..ba import BundleProblem
     from ..camera import get_model
 
-    read_rigs = bool(rigs)
     if pixel_origin not in ("colmap", "opencv"):
         raise ValueError(f"read_colmap(pixel_origin={pixel_origin!r}) must be 'colmap' or 'opencv'.")
     if isinstance(model_dir, pycolmap.Reconstruction):
@@ -522,14 +521,14 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
 
     cat = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731
     obs_pixels = cat(obs_px, (0, 2)).astype(np.float64)
-    rigs = []
+    rig_meta = []
     multi_sensor = False
     for rig_id, rig in rec.rigs.items():
         non_ref = [int(s.id) for s in rig.non_ref_sensors]
         multi_sensor |= bool(non_ref)
-        rigs.append({"rig_id": int(rig_id), "ref_camera": int(rig.ref_sensor_id.id),
-                     "other_cameras": non_ref})
-    layout = _rig_layout(rec, image_ids) if multi_sensor and read_rigs else None
+        rig_meta.append({"rig_id": int(rig_id), "ref_camera": int(rig.ref_sensor_id.id),
+                         "other_cameras": non_ref})
+    layout = _rig_layout(rec, image_ids) if multi_sensor and rigs else None
     meta = {
         "pixel_origin": pixel_origin,
         "colmap": {
@@ -540,7 +539,7 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
             "colors": colors, "errors": errors,
             "obs_point2D_idx": cat(obs_idx, (0,)).astype(np.int64),
             "keypoints": tuple(keypoints),
-            "rigs": rigs, "multi_sensor": multi_sensor,
+            "rigs": rig_meta, "multi_sensor": multi_sensor,
             "rig_frame_ids": None if layout is None else np.asarray(layout[1], np.int64),
             "rig_sensors": None if layout is None else tuple(layout[2]),
             "unregistered_images": tuple(unregistered),
