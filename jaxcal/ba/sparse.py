@@ -184,13 +184,19 @@ class SymbolicCholesky:
         self.n = n
         self.rows = np.array(rows, copy=True)
         self.cols = np.array(cols, copy=True)
-        r = self.rows.astype(np.int64)
-        c = self.cols.astype(np.int64)
-        lo, hi = np.minimum(r, c), np.maximum(r, c)
-        kl = _unique(lo * n + hi)
+        # the unique off-diagonal pattern (lower, upper) as n * lo + hi keys; temporaries
+        # are dropped as soon as they are used (this runs inside the solve, beside XLA's
+        # buffers: ~15 MB per COO-length int64 array on the 1000-image UAV grid)
+        lo = np.minimum(self.rows, self.cols).astype(np.int64)
+        lo *= n
+        lo += np.maximum(self.rows, self.cols)
+        kl = _unique(lo)
+        del lo
         pa, pb = kl // n, kl % n
+        del kl
         off = pa != pb
         pa, pb = pa[off], pb[off]
+        del off
 
         # supervariables ("nodes") and their graph
         node = _supervariables(n, pa, pb)
@@ -205,6 +211,7 @@ class SymbolicCholesky:
         na, nb = na[o], np.concatenate([eb, ea])[o]
         split = np.searchsorted(na, np.arange(nn + 1))
         adj = [nb[split[i]:split[i + 1]] for i in range(nn)]
+        del pa, pb, ea, eb, na, nb
 
         # order, elimination tree and column structures (node level)
         order = _minimum_degree(adj, size)
@@ -327,20 +334,28 @@ class SymbolicCholesky:
             rp[k:] = ns[p] + np.searchsorted(R[p], Rs[k:])
             rel[s], kcut[s] = rp, k
 
-        # COO entry -> slot of its (lower, permuted) position in the panels
-        gp, gq = gpos[r], gpos[c]
-        lo, hi = np.minimum(gp, gq), np.maximum(gp, gq)  # column, row (row >= column)
-        sn_col = np.repeat(np.arange(S), ns)[lo]
+        # COO entry -> slot of its (lower, permuted) position in the panels. A supernode's
+        # panel is two column-major blocks: its diagonal block D (ns x ns) at offs, then the
+        # rows below it, B (nr x ns), so LAPACK/BLAS factor both in place
+        gpos = gpos.astype(np.int32 if n < 2 ** 31 else np.int64)
+        lo, hi = gpos[self.rows], gpos[self.cols]  # column, row (row >= column)
+        np.minimum(lo, hi, out=lo)
+        np.maximum(gpos[self.rows], hi, out=hi)
+        sn_col = np.repeat(np.arange(S, dtype=np.int32), ns)[lo]
         offs = np.concatenate([[0], np.cumsum(m * ns)])
         roff = np.concatenate([[0], np.cumsum(nr)])
         Rall = np.concatenate(R) if S else np.zeros(0, np.int64)
         rkey = np.repeat(np.arange(S), nr) * n + Rall
         below = hi >= c1[sn_col]
-        j = np.where(below, 0, hi - c0[sn_col])
+        lo -= c0[sn_col]  # the column within its supernode
+        slot = offs[sn_col] + lo.astype(np.int64) * ns[sn_col] + (hi - c0[sn_col])
         if below.any():
-            sb = sn_col[below]
-            j[below] = ns[sb] + np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]
-        self.slot = offs[sn_col] + (lo - c0[sn_col]) * m[sn_col] + j
+            sb = sn_col[below].astype(np.int64)
+            j = np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]  # row within B
+            slot[below] = offs[sb] + ns[sb] ** 2 + lo[below] * nr[sb] + j
+            del sb, j
+        del lo, hi, sn_col, below
+        self.slot = slot
         self.total = int(offs[-1])
         self.perm, self.c0, self.c1, self.ns, self.nr, self.m = perm, c0, c1, ns, nr, m
         self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
@@ -360,36 +375,42 @@ class SymbolicCholesky:
                                   + nr.astype(float) ** 2 * ns))
         self.nnz_factor = int(np.sum(ns * (ns + 1) // 2 + ns * nr))
 
-    def _extend_add_elements(self, s, P, Q, pending):
-        """The children's updates into front s entry by entry (np.ix_)."""
+    def _extend_add_elements(self, s, D, B, Q, pending):
+        """The children's updates into front s (D: its diagonal block, B: the rows below,
+        Q: its own update) entry by entry (np.ix_)."""
         n_s = int(self.ns[s])
         for ch in self.kids[s]:
             U = pending.pop(ch)
             rp, k = self.rel[ch], int(self.kcut[ch])
+            rin, rout = rp[:k], rp[k:] - n_s
             if k:
-                P[np.ix_(rp, rp[:k])] += U[:, :k]
+                D[np.ix_(rin, rin)] += U[:k, :k]
+                B[np.ix_(rout, rin)] += U[k:, :k]
             if k < len(rp):
-                rq = rp[k:] - n_s
-                Q[np.ix_(rq, rq)] += U[k:, k:]
+                Q[np.ix_(rout, rout)] += U[k:, k:]
 
-    def _extend_add_blocks(self, s, P, Q, pending):
-        """The children's updates into front s by g x g blocks (see __init__): P (m, ns) and
-        Q (nr, nr) are transposes of C-ordered buffers, viewed as [col block, col, row
-        block, row]; numpy's advanced indexing then copies whole g-runs (measured on the
-        1000-image UAV grid: ~4x faster than the element-wise np.ix_ extend-add)."""
-        g, n_s, m_s = self.g, int(self.ns[s]), int(self.m[s])
-        P4 = P.T.reshape(n_s // g, g, m_s // g, g)
+    def _extend_add_blocks(self, s, D, B, Q, pending):
+        """The children's updates into front s by g x g blocks (see __init__): D (ns, ns),
+        B (nr, ns) and Q (nr, nr) are transposes of C-ordered buffers, viewed as [col block,
+        col, row block, row]; numpy's advanced indexing then copies whole g-runs (measured on
+        the 1000-image UAV grid: ~4x faster than the element-wise np.ix_ extend-add)."""
+        g, n_s = self.g, int(self.ns[s])
+        D4 = D.T.reshape(n_s // g, g, n_s // g, g)
+        B4 = B.T.reshape(n_s // g, g, B.shape[0] // g, g)
         Q4 = Q.T.reshape(Q.shape[0] // g, g, Q.shape[0] // g, g) if Q is not None else None
         for ch in self.kids[s]:
             U = pending.pop(ch)  # Fortran-ordered: U.T is a C-ordered view
             rb, kb = self.relb[ch], int(self.kcut[ch]) // g
             L = len(rb)
             U4 = U.T.reshape(L, g, L, g)  # [col block, col, row block, row]
+            rin, rout = rb[:kb], rb[kb:] - n_s // g
             if kb:
-                P4[rb[:kb, None], :, rb[None, :], :] += U4[:kb].transpose(0, 2, 1, 3)
+                D4[rin[:, None], :, rin[None, :], :] += U4[:kb, :, :kb].transpose(0, 2, 1, 3)
             if kb < L:
-                qb = rb[kb:] - n_s // g
-                Q4[qb[:, None], :, qb[None, :], :] += U4[kb:, :, kb:, :].transpose(0, 2, 1, 3)
+                if kb:
+                    B4[rin[:, None], :, rout[None, :], :] += \
+                        U4[:kb, :, kb:].transpose(0, 2, 1, 3)
+                Q4[rout[:, None], :, rout[None, :], :] += U4[kb:, :, kb:].transpose(0, 2, 1, 3)
 
     def solve(self, vals, b):
         """x = S^-1 b for the values `vals` of the pattern. Raises LinAlgError if S is not
@@ -399,24 +420,26 @@ class SymbolicCholesky:
 
         buf = np.bincount(self.slot, weights=vals, minlength=self.total)
         x = b[self.perm]
-        c0, c1, ns, nr, m, offs = self.c0, self.c1, self.ns, self.nr, self.m, self.offs
+        c0, c1, ns, nr, offs = self.c0, self.c1, self.ns, self.nr, self.offs
         pending = {}
         Ls = []
         for s in range(self.num_supernodes):
-            n_s, n_r, m_s = int(ns[s]), int(nr[s]), int(m[s])
-            P = buf[offs[s]:offs[s + 1]].reshape(n_s, m_s).T  # (m, ns) front panel, a view
+            n_s, n_r = int(ns[s]), int(nr[s])
+            o = offs[s] + n_s * n_s
+            D = buf[offs[s]:o].reshape(n_s, n_s).T  # column-major views of the panel
+            B = buf[o:offs[s + 1]].reshape(n_s, n_r).T
             Q = np.zeros((n_r, n_r), order="F") if n_r else None
             if self.g:
-                self._extend_add_blocks(s, P, Q, pending)
+                self._extend_add_blocks(s, D, B, Q, pending)
             else:
-                self._extend_add_elements(s, P, Q, pending)
-            L11, info = dpotrf(P[:n_s], lower=1, clean=0, overwrite_a=0)
+                self._extend_add_elements(s, D, B, Q, pending)
+            L11, info = dpotrf(D, lower=1, clean=0, overwrite_a=1)  # in place
             if info != 0:
                 raise np.linalg.LinAlgError("sparse Cholesky: not positive definite")
             xs = dtrsv(L11, x[c0[s]:c1[s]], lower=1)
             x[c0[s]:c1[s]] = xs
             if n_r:
-                L21 = dtrsm(1.0, L11, P[n_s:], side=1, lower=1, trans_a=1)
+                L21 = dtrsm(1.0, L11, B, side=1, lower=1, trans_a=1, overwrite_b=1)
                 x[self.R[s]] -= L21 @ xs
                 pending[s] = dsyrk(-1.0, L21, beta=1.0, c=Q, lower=1, overwrite_c=1)
             else:
