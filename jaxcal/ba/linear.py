@@ -73,13 +73,16 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         image-pair couplings also at their transposed position (a full S); else once, with
         a same-image pair's block (which holds both orders) as its lower triangle."""
         st, b, idx = self.st, self.blocks, self.data.index
-        Z = K.bmm(b.W, self.Vinv[idx.obs_pt])
+        # Z = W V^-1 is formed per scan chunk, never for all observations at once (an
+        # (n_obs, m, 3) array: 190 MB on the 1000-image UAV grid, the solve's largest
+        # temporary beside W); the same products in the same order (coo() on that grid: bitwise
+        # equal to the whole-array Z)
 
-        def pair_block(a, c):
-            return K.outer_sum3(Z[a], b.W[c])
+        def pair_block(a, c, p):
+            return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
 
         def self_block(i):
-            return K.outer_sum3(Z[i], b.W[i])
+            return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
 
         # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
         D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
@@ -87,8 +90,8 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         ic = idx.img_cols
         out = [(D_img, ic, ic)]
         if st.n_ip:
-            Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b), idx.pair_ip, st.n_ip,
-                                     chunk=PAIR_CHUNK, sorted_=True)
+            Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b, idx.pair_pt),
+                                     idx.pair_ip, st.n_ip, chunk=PAIR_CHUNK, sorted_=True)
             ca, cb_ = ic[idx.ip_a], ic[idx.ip_b]
             off = (idx.ip_a != idx.ip_b)[:, None, None]  # same-image pairs hold both orders
             if mirrored:

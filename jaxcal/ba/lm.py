@@ -87,7 +87,8 @@ class SchurDescent(optx.AbstractDescent):
         return SchurDescentState(blocks=zeros)
 
     def query(self, y, f_info, state):
-        return SchurDescentState(blocks=normal_blocks(self.st, y, self.data, self.data.pose_mask))
+        return SchurDescentState(blocks=normal_blocks(self.st, y, self.data, self.data.pose_mask,
+                                                      previous=state.blocks))
 
     def damping(self, step_size):
         if self.gauss_newton:

@@ -55,9 +55,44 @@ class NormalBlocks(eqx.Module):
 
 
 def residual_fn(st: Structure, y: Unknowns, data: ProblemData):
-    """Residual pytree (reprojection, then each prior term); cost = 0.5 |.|^2."""
+    """Residual pytree (reprojection, then each prior term); cost = 0.5 |.|^2. From
+    CHUNKED_MIN_OBS observations the reprojection rows are evaluated in chunks (no
+    per-observation copies of the camera and point parameters at once)."""
     fr = frame(st, y, data)
-    return (data.reprojection.residual(st, fr),) + tuple(t.residual(st, fr) for t in data.priors)
+    if st.n_obs >= CHUNKED_MIN_OBS:
+        rep = _chunked_reprojection_residual(st, fr, data)
+    else:
+        rep = data.reprojection.residual(st, fr)
+    return (rep,) + tuple(t.residual(st, fr) for t in data.priors)
+
+
+def _obs_chunk(st: Structure, term, k):
+    """Chunk k of the observations as a term of the same class (the last one shifted back
+    to end at n_obs) and (start, new): new marks observations not in an earlier chunk."""
+    chunk = max(1, min(OBS_CHUNK, st.n_obs))
+    start = jnp.minimum(k * chunk, st.n_obs - chunk)
+    sub = eqx.tree_at(_obs_fields, term, tuple(jax.lax.dynamic_slice_in_dim(a, start, chunk)
+                                               for a in _obs_fields(term)))
+    return sub, start, start + jnp.arange(chunk) >= k * chunk
+
+
+def _obs_fields(t):
+    return (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)
+
+
+def _num_chunks(st: Structure):
+    return -(-st.n_obs // max(1, min(OBS_CHUNK, st.n_obs)))
+
+
+def _chunked_reprojection_residual(st: Structure, fr, data: ProblemData):
+    term = data.reprojection
+
+    def body(out, k):
+        sub, start, _ = _obs_chunk(st, term, k)
+        return jax.lax.dynamic_update_slice_in_dim(out, sub.residual(st, fr), start, 0), None
+
+    out = jnp.zeros(term.pixels.shape, data.translation.dtype)
+    return jax.lax.scan(body, out, jnp.arange(_num_chunks(st)))[0]
 
 
 def cost_of(r) -> Float[Array, ""]:
@@ -85,28 +120,24 @@ CHUNKED_MIN_OBS = 100_000
 OBS_CHUNK = 8192  # observations per step of the chunked reprojection linearisation
 
 
-def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
+def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext, W0=None):
     """The reprojection term's blocks in one chunked pass over the observations (lax.scan):
     per chunk its Jacobian, then W = Jc^T Jp (written into place), the per-image
     [Jc^T Jc | Jc^T e], the point blocks V = Jp^T Jp, gp = Jp^T e and the ray support, so no
     (n_obs, ...) Jacobian array is ever materialised (the 1000-image UAV grid's were ~330 MB
     of the solve's temporaries). Returns W (unmasked by point activity), U_aug (n_img, m,
     m + 1), V (n_pt, 3, 3), gp (n_pt, 3), cnt (n_pt,). The last chunk is shifted back to
-    end at n_obs; its observations already counted go to the dump segments."""
+    end at n_obs; its observations already counted go to the dump segments. W0: an
+    (n_obs, m, 3) buffer to write W into (its values are all overwritten: the previous
+    step's W, so XLA can update it in place instead of holding two)."""
     term = data.reprojection
     n_obs, n_img, n_pt, m = st.n_obs, st.views, st.n_pt, st.m
     dtype = data.translation.dtype
-    chunk = max(1, min(OBS_CHUNK, n_obs))
-    n_chunks = -(-n_obs // chunk)
-    fields = lambda t: (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)  # noqa: E731
 
     def body(carry, k):
         W, U_aug, V, gp, cnt = carry
-        start = jnp.minimum(k * chunk, n_obs - chunk)
-        sub = eqx.tree_at(fields, term, tuple(jax.lax.dynamic_slice_in_dim(a, start, chunk)
-                                              for a in fields(term)))
+        sub, start, new = _obs_chunk(st, term, k)
         tb = sub.linearize(st, fr)
-        new = start + jnp.arange(chunk) >= k * chunk  # not in an earlier chunk
         e = tb.residual
         Jc = tb.cam_jac * cmask_ext[tb.cam_cols][:, None, :]
         Jp = tb.pt_jac
@@ -121,19 +152,22 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext):
         cnt = cnt.at[pt].add(tb.pt_support)
         return (W, U_aug, V, gp, cnt), None
 
-    init = (jnp.zeros((n_obs, m, 3), dtype), jnp.zeros((n_img + 1, m, m + 1), dtype),
+    init = (jnp.zeros((n_obs, m, 3), dtype) if W0 is None else W0,
+            jnp.zeros((n_img + 1, m, m + 1), dtype),
             jnp.zeros((n_pt + 1, 3, 3), dtype), jnp.zeros((n_pt + 1, 3), dtype),
             jnp.zeros(n_pt + 1, dtype))
     if n_obs == 0:
         W, U_aug, V, gp, cnt = init
     else:
-        (W, U_aug, V, gp, cnt), _ = jax.lax.scan(body, init, jnp.arange(n_chunks))
+        (W, U_aug, V, gp, cnt), _ = jax.lax.scan(body, init, jnp.arange(_num_chunks(st)))
     return W, U_aug[:-1], V[:-1], gp[:-1], cnt[:-1]
 
 
-def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> NormalBlocks:
+def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
+                  previous: NormalBlocks | None = None) -> NormalBlocks:
     """The block normal equations at y with the camera mask of `pose_mask` (the solve's or
-    the covariance's)."""
+    the covariance's). previous: blocks of the same structure that are no longer needed
+    (the last accepted step's): large problems build W in their buffer."""
     dtype = data.translation.dtype
     n_c, n_pt = st.n_c, st.n_pt
     fr = frame(st, y, data)
@@ -144,7 +178,8 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask) -> N
     priors = [t.linearize(st, fr) for t in data.priors]
     chunked = st.n_obs >= CHUNKED_MIN_OBS
     if chunked:
-        W, U_aug, V, gp, cnt = _reprojection_blocks(st, fr, data, cmask_ext)
+        W, U_aug, V, gp, cnt = _reprojection_blocks(
+            st, fr, data, cmask_ext, None if previous is None else previous.W)
     else:
         rep: TermBlocks = data.reprojection.linearize(st, fr)
         cnt = K.segsum(rep.pt_support, idx.obs_pt, n_pt)

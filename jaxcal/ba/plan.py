@@ -226,8 +226,9 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
     index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
                  obs_cols=i32(obs_cols), img_cols=i32(img_cols), img_grp=i32(image_camera),
-                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip), ip_a=i32(ip_a),
-                 ip_b=i32(ip_b), band_perm=i32(band_perm))
+                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
+                 pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
+                 band_perm=i32(band_perm))
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
                           n_pt=n_pt, n_obs=n_obs, n_pairs=n_pairs, n_ip=len(ip_a),
                           merged_blocks=merged, linear_solver=linear_solver, band=band)
@@ -367,8 +368,9 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
     index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
                  obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
-                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip), ip_a=i32(ip_a),
-                 ip_b=i32(ip_b), band_perm=np.zeros(0, np.int32))
+                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
+                 pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
+                 band_perm=np.zeros(0, np.int32))
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_blk,
                           n_pt=n_pt, n_obs=problem.num_observations, n_pairs=n_pairs,
                           n_ip=len(ip_a), merged_blocks=False, linear_solver=linear_solver,

@@ -83,3 +83,20 @@ def test_track_pairs_in_chunks_equal_all_pairs():
         np.testing.assert_array_equal(ip_a[ip], obs_img[a])
         np.testing.assert_array_equal(ip_b[ip], obs_img[b])
         assert np.all(np.diff(ip) >= 0) and len(ip_a) == len(np.unique(ip_a * n_img + ip_b))
+
+
+def test_chunked_residual_equals_whole_array_residual(gcp_block, monkeypatch):
+    _, start = gcp_block
+    opts = ba.SolveOptions(linear_solver="dense_cholesky", covariance=False, loss="huber")
+    plan = analyze(start, ba.Refine(), ba.Gauge.controlled(), opts)
+    data = problem_data(plan, start)
+    st = plan.structure
+    y = initial_unknowns(st, data)
+    want = normal.residual_fn(st, y, data)
+    monkeypatch.setattr(normal, "CHUNKED_MIN_OBS", 0)
+    monkeypatch.setattr(normal, "OBS_CHUNK", 97)
+    got = jax.jit(lambda y, d: normal.residual_fn(st, y, d))(y, data)
+    assert len(got) == len(want)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0,
+                                   atol=1e-12 * max(float(np.abs(b).max()), 1.0))
