@@ -5,6 +5,7 @@ whose camera graph is banded (each camera sees a window of neighbours)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import numpy as np
@@ -27,6 +28,17 @@ def sequence():
     return problem_from_bal_arrays(*(arrays[k] for k in ARRAY_KEYS))
 
 
+@functools.lru_cache
+def _compiled(st, stb, opts):
+    """The jitted normal blocks and the dense and banded damped steps (lam an argument, not a
+    closed-over constant): both gauges and both lam share these compiles when their
+    structures agree."""
+    dense, banded = lm.make_linear_solver(st, opts), lm.make_linear_solver(stb, opts)
+    return (jax.jit(lambda y, d: normal.normal_blocks(st, y, d, d.pose_mask)),
+            jax.jit(lambda b, d, lam: linear.schur_step(st, b, d, lam, dense)),
+            jax.jit(lambda b, d, lam: linear.schur_step(stb, b, d, lam, banded)))
+
+
 @pytest.mark.parametrize("gauge", ["free", "first_pose_and_scale"])
 def test_banded_cholesky_step_equals_dense_cholesky_step(sequence, gauge):
     g = getattr(ba.Gauge, gauge)()
@@ -38,12 +50,11 @@ def test_banded_cholesky_step_equals_dense_cholesky_step(sequence, gauge):
     st = dataclasses.replace(stb, band=0, linear_solver="dense_cholesky")
     data = problem_data(plan, sequence)
     y0 = initial_unknowns(st, data)
-    blocks = normal.normal_blocks(st, y0, data, data.pose_mask)
-    dense = lm.make_linear_solver(st, opts)
-    banded = lm.make_linear_solver(stb, opts)
-    assert isinstance(banded, linear.BandedCholesky)
+    assert isinstance(lm.make_linear_solver(stb, opts), linear.BandedCholesky)
+    blocks_fn, dense_step, banded_step = _compiled(st, stb, opts)
+    blocks = blocks_fn(y0, data)
     for lam in (1e-4, 1.0):
-        dc0, dp0 = jax.jit(lambda b, d: linear.schur_step(st, b, d, lam, dense))(blocks, data)
-        dc1, dp1 = jax.jit(lambda b, d: linear.schur_step(stb, b, d, lam, banded))(blocks, data)
+        dc0, dp0 = dense_step(blocks, data, lam)
+        dc1, dp1 = banded_step(blocks, data, lam)
         np.testing.assert_allclose(dc1, dc0, rtol=0, atol=1e-9 * float(np.abs(dc0).max()))
         np.testing.assert_allclose(dp1, dp0, rtol=0, atol=1e-9 * float(np.abs(dp0).max()))

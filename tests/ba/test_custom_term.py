@@ -49,7 +49,8 @@ class CentreDistance(AbstractTerm):
 
 
 def test_user_term_plugs_in_and_reaches_the_scipy_minimum():
-    truth, start = make_block(seed=8, n_img=6, n_pt=40, noise_px=0.5, n_gcp=5)
+    # the block's shape and the plain solve's options are test_masks.py's: one compile serves both
+    truth, start = make_block(seed=8, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)
     C = projection_centres(truth.quat_wxyz, truth.translation)
     d_true = np.linalg.norm(C[0] - C[3])
     term = CentreDistance(a=jnp.array([0]), b=jnp.array([3]),
@@ -58,7 +59,7 @@ def test_user_term_plugs_in_and_reaches_the_scipy_minimum():
                    options=ba.SolveOptions(covariance=True, ftol=1e-12))
     Cs = projection_centres(res.problem.quat_wxyz, res.problem.translation)
     got = np.linalg.norm(Cs[0] - Cs[3])
-    plain = ba.solve(start, gauge=ba.Gauge.controlled(), options=ba.SolveOptions(ftol=1e-12))
+    plain = ba.solve(start, gauge=ba.Gauge.controlled(), options=ba.SolveOptions(covariance=False))
     Cp = projection_centres(plain.problem.quat_wxyz, plain.problem.translation)
     # the 1 mm baseline pulls the 5 cm-off distance most of the way (GCPs at 1 cm resist)
     assert abs(got - (d_true + 0.05)) < 0.5 * abs(np.linalg.norm(Cp[0] - Cp[3]) - (d_true + 0.05))

@@ -15,8 +15,16 @@ def _centres(p):
 
 @pytest.fixture(scope="module")
 def free_block():
-    truth, start = make_block(seed=2, n_img=8, n_pt=90, noise_px=0.5)
+    # the golden free block's shape (tests/reference/make_ba_golden.py): the first-pose solve
+    # shares its compile with test_golden.py's outlier_rejection case
+    truth, start = make_block(seed=2, n_img=8, n_pt=60, noise_px=0.5)
     return truth, start
+
+
+@pytest.fixture(scope="module")
+def target_block():
+    """90 points: enough that the known target pins k1, k2 below their prior sigma."""
+    return make_block(seed=2, n_img=8, n_pt=90, noise_px=0.5)
 
 
 def test_inner_and_first_pose_gauges_give_the_same_gauge_invariant_solution(free_block):
@@ -68,8 +76,8 @@ def test_camera_position_priors_define_the_datum(free_block):
         ba.solve(few, refine=ba.Refine(), gauge=ba.Gauge.controlled())
 
 
-def test_known_points_and_an_intrinsic_prior_calibrate_the_camera(free_block):
-    truth, start = free_block
+def test_known_points_and_an_intrinsic_prior_calibrate_the_camera(target_block):
+    truth, start = target_block
     cov = np.diag([4.0, 4.0, 4.0, 1e-4, 1e-4])
     cal = start.replace(points=truth.points.copy(), intrinsic_prior_mean=truth.intrinsics.copy(),
                         intrinsic_prior_cov=cov[None])

@@ -28,7 +28,9 @@ NAMES = ("f", "cx", "cy", "k1", "k2")
 
 @pytest.fixture(scope="module")
 def block():
-    return make_block(seed=1, n_img=8, n_pt=100, noise_px=0.5, n_gcp=6, n_check=4)
+    # the golden gcp block (tests/reference/make_ba_golden.py): lm_result's solve and
+    # covariance share test_golden.py's gcp_lm_cholesky compile
+    return make_block(seed=1, n_img=8, n_pt=60, noise_px=0.5, n_gcp=6, n_check=4)
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +95,7 @@ def test_solve_converges_and_reports_contract_fields(lm_result):
     g = (X - p.gcp_xyz) / p.gcp_sigma
     assert np.isclose(s.final_cost, 0.5 * np.sum(e * e) + 0.5 * np.sum(g * g), rtol=1e-10)
     assert np.isclose(s.rms_px, np.sqrt(np.mean(np.sum((uv - p.obs_pixels) ** 2, 1))), rtol=1e-10)
-    assert np.all(lm_result.per_image["num_obs"] == 100)
+    assert np.all(lm_result.per_image["num_obs"] == 60)
 
 
 def test_intrinsics_recovered_within_three_posterior_sigma(block, lm_result):
@@ -160,21 +162,26 @@ def test_gauss_newton_reaches_the_same_minimum_as_lm(block, lm_result):
     assert np.all(np.abs(gn.problem.intrinsics[0] - lm_result.problem.intrinsics[0]) < 0.02 * sig)
 
 
+_TRIAL = {}
+
+
 def _damped_trial(start, opts, lam):
     """One damped Schur step from the start (gauge first_pose_and_scale), its two predicted
     reductions, and the dense references: (dense, step, pred_blocks, pred_damped, r0, J0)."""
     dn = Dense(start, ba.Refine(), ba.Gauge.first_pose_and_scale(), opts)
-    st, y0 = dn.st, dn.y0
+    st = dn.st
     solver = lm.make_linear_solver(st, opts)
+    key = (st, solver)
+    if key not in _TRIAL:  # compiled once per structure and linear solver (the tests share it)
+        @jax.jit
+        def trial(y0, data, lam):
+            b = normal.normal_blocks(st, y0, data, data.pose_mask)
+            d = normal.split_step(st, *linear.schur_step(st, b, data, lam, solver))
+            return (ravel_pytree(d)[0], normal.model_reduction(st, b, data, d),
+                    normal.damped_model_reduction(st, b, d, lam))
+        _TRIAL[key] = trial
 
-    @jax.jit
-    def trial(data, lam):
-        b = normal.normal_blocks(st, y0, data, data.pose_mask)
-        d = normal.split_step(st, *linear.schur_step(st, b, data, lam, solver))
-        return (ravel_pytree(d)[0], normal.model_reduction(st, b, data, d),
-                normal.damped_model_reduction(st, b, d, lam))
-
-    step, p_blocks, p_damped = (np.asarray(a) for a in trial(dn.data, lam))
+    step, p_blocks, p_damped = (np.asarray(a) for a in _TRIAL[key](dn.y0, dn.data, lam))
     return dn, step, p_blocks, p_damped, np.asarray(dn.r(dn.x0)), np.asarray(dn.J(dn.x0))
 
 
@@ -212,8 +219,9 @@ def test_predicted_reduction_equals_the_dense_linear_model(block):
 def test_fixed_parameters_come_back_bitwise_unchanged(block):
     truth, start = block
     refine = ba.Refine(intrinsics=("f", "k1"), fixed_images=(2,), fixed_points=(0, 7))
+    # lm_result's options: its compiled solve (and covariance) serve this fix pattern too
     res = ba.solve(start, refine=refine, gauge=ba.Gauge.controlled(),
-                   options=ba.SolveOptions(covariance=False), throw=True)
+                   options=ba.SolveOptions(), throw=True)
     p = res.problem
     assert p.intrinsics[0, 1].tobytes() == start.intrinsics[0, 1].tobytes()  # cx
     assert p.intrinsics[0, 2].tobytes() == start.intrinsics[0, 2].tobytes()  # cy
