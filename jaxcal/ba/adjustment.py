@@ -214,17 +214,9 @@ def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
         compile_s = time.perf_counter() - t0
         trim_heap()  # the compiler's freed heap, before the run's buffers (~15 ms: not on every run)
     t0 = time.perf_counter()
-    if st.linear_solver in _XLA_LAPACK:  # see jaxcal._blas
-        with blas_threads(1):
-            out = jax.block_until_ready(_COMPILED[key](*args))
-    else:
+    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
         out = jax.block_until_ready(_COMPILED[key](*args))
     return out, compile_s, time.perf_counter() - t0
-
-
-# solvers whose factorisations are XLA's LAPACK calls between XLA's own kernels: one
-# OpenBLAS thread (the host sparse Cholesky keeps the default: its BLAS calls run alone)
-_XLA_LAPACK = ("dense_cholesky", "banded_cholesky")
 
 
 def num_compiled() -> int:
