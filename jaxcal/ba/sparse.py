@@ -338,9 +338,10 @@ class SymbolicCholesky:
         # panel is two column-major blocks: its diagonal block D (ns x ns) at offs, then the
         # rows below it, B (nr x ns), so LAPACK/BLAS factor both in place
         gpos = gpos.astype(np.int32 if n < 2 ** 31 else np.int64)
-        lo, hi = gpos[self.rows], gpos[self.cols]  # column, row (row >= column)
-        np.minimum(lo, hi, out=lo)
-        np.maximum(gpos[self.rows], hi, out=hi)
+        lo, hi = gpos[self.rows], gpos[self.cols]
+        swap = lo > hi  # to column, row (row >= column)
+        lo[swap], hi[swap] = hi[swap], lo[swap]
+        del swap
         sn_col = np.repeat(np.arange(S, dtype=np.int32), ns)[lo]
         offs = np.concatenate([[0], np.cumsum(m * ns)])
         roff = np.concatenate([[0], np.cumsum(nr)])
