@@ -5,9 +5,11 @@ reduced-camera-system solves) and the host sparse Cholesky (scipy's BLAS) call s
 OpenBLAS. After each call its worker threads spin for a while and take a core from XLA's own
 thread pool, which runs the rest of the step. Measured on the 2-core CPU with OpenBLAS's
 default two threads and with one: Ladybug-49 (dense) 1.44 / 1.55 s -> 1.12 / 0.86 s, the
-1000-image UAV grid (sparse) 68.0 s -> 61.2 s. `blas_threads(n)` sets every loaded OpenBLAS to n threads for
-a block and restores the previous counts; where none is loaded (MKL, Accelerate, non-Linux)
-it does nothing. JAXCAL_BLAS_THREADS=keep leaves the counts alone.
+1000-image UAV grid (sparse) 68.0 s -> 61.2 s.
+
+`blas_threads(n)` sets every loaded OpenBLAS to n threads for a block and restores the
+previous counts; where none is loaded (MKL, Accelerate, non-Linux) it does nothing.
+JAXCAL_BLAS_THREADS=keep leaves the counts alone.
 """
 
 from __future__ import annotations

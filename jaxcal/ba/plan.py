@@ -195,7 +195,6 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
     n_c = 6 * n_img + k * n_cam
     img_cols = np.concatenate([6 * np.arange(n_img)[:, None] + np.arange(6),
                                6 * n_img + k * image_camera[:, None] + np.arange(k)], axis=1)
-    obs_cols = img_cols[obs_img]
 
     linear_solver = options.linear_solver
     if linear_solver != "pcg" or options.covariance:
@@ -223,12 +222,8 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         linear_solver = "banded_cholesky" if band else "dense_cholesky"
     merged = bool(k and n_cam == n_img and np.array_equal(np.sort(image_camera), np.arange(n_img)))
 
-    i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
-    index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
-                 obs_cols=i32(obs_cols), img_cols=i32(img_cols), img_grp=i32(image_camera),
-                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
-                 pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
-                 band_perm=i32(band_perm))
+    index = _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip,
+                        ip_a, ip_b, band_perm)
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
                           n_pt=n_pt, n_obs=n_obs, n_pairs=n_pairs, n_ip=len(ip_a),
                           merged_blocks=merged, linear_solver=linear_solver, band=band)
@@ -260,6 +255,18 @@ def _check_groups_seen(group_free, seen_grp):
     if bad.size:
         raise ValueError(f"intrinsic group {int(bad[0])} has no observations, so its intrinsics "
                          f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
+
+
+def _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip, ip_a, ip_b,
+                band_perm) -> dict:
+    """The plan's index maps (data.PlanIndex's fields) as int32 host arrays; pair_a / pair_b
+    / pair_ip already padded (`_pad_pairs`)."""
+    i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
+    return dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
+                obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
+                pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
+                pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
+                band_perm=i32(band_perm))
 
 
 def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
@@ -365,12 +372,8 @@ def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         linear_solver = "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky"
     elif linear_solver == "cholesky":
         linear_solver = "dense_cholesky"
-    i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
-    index = dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
-                 obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
-                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
-                 pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
-                 band_perm=np.zeros(0, np.int32))
+    index = _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip,
+                        ip_a, ip_b, np.zeros(0, np.int32))
     structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_blk,
                           n_pt=n_pt, n_obs=problem.num_observations, n_pairs=n_pairs,
                           n_ip=len(ip_a), merged_blocks=False, linear_solver=linear_solver,

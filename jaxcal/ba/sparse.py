@@ -358,7 +358,7 @@ class SymbolicCholesky:
         del lo, hi, sn_col, below
         self.slot = slot
         self.total = int(offs[-1])
-        self.perm, self.c0, self.c1, self.ns, self.nr, self.m = perm, c0, c1, ns, nr, m
+        self.perm, self.c0, self.c1, self.ns, self.nr = perm, c0, c1, ns, nr
         self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
         # every node a multiple of g columns (g = their gcd; a BAL image: 6 + 3, images of
         # identical patterns merged: 18): every front and every extend-add map is made of
