@@ -139,6 +139,7 @@ class SchurLMState(eqx.Module):
     first_step: Bool[Array, ""]
     y_eval: Unknowns  # the pending trial point
     residual: tuple  # residual rows at the accepted point
+    initial_cost: Float[Array, ""]  # cost at the start (evaluated by the first step)
     search_state: object
     descent_state: SchurDescentState
     terminate: Bool[Array, ""]
@@ -185,6 +186,7 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         residual = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), f_struct)
         return SchurLMState(
             first_step=jnp.array(True), y_eval=y, residual=residual,
+            initial_cost=jnp.zeros((), jnp.result_type(*jax.tree_util.tree_leaves(f_struct))),
             search_state=self.search.init(y, None), descent_state=self.descent.init(y, None),
             terminate=jnp.array(False), termination=jnp.array(int(Termination.RUNNING)),
             result=optx.RESULTS.successful, num_steps=jnp.array(0),
@@ -254,6 +256,7 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
                                self.descent.damping(step_size), ordered=True)
         new_state = SchurLMState(
             first_step=jnp.array(False), y_eval=y_eval, residual=residual,
+            initial_cost=jnp.where(state.first_step, cost_of(f_eval), state.initial_cost),
             search_state=search_state, descent_state=descent_state,
             terminate=x_stop | f_stop | g_stop | r_stop | nonfinite, termination=code,
             result=result, num_steps=state.num_steps + 1,
@@ -299,13 +302,14 @@ def run_solve(st: Structure, options, data: ProblemData):
 
     y0 = initial_unknowns(st, data)
     fn = lambda y, a: (residual_fn(st, y, a), None)  # noqa: E731
-    cost0 = cost_of(residual_fn(st, y0, data))
     solver = make_solver(st, data, options)
     # +1: the first step evaluates the start (no trial step)
     sol = optx.least_squares(fn, solver, y0, args=data, max_steps=options.max_steps + 1,
                              has_aux=True, throw=False)
-    y = sol.value
-    return dict(y=y, initial_cost=cost0, final_cost=cost_of(residual_fn(st, y, data)),
+    # the costs of the start and of sol.value come from residuals the loop evaluated (a second
+    # evaluation here would put two more copies of every residual kernel in the program)
+    return dict(y=sol.value, initial_cost=sol.state.initial_cost,
+                final_cost=cost_of(sol.state.residual),
                 num_steps=sol.stats["num_steps"], num_accepted=sol.state.num_accepted_steps,
                 termination=sol.state.termination,
                 max_steps_reached=sol.result == optx.RESULTS.nonlinear_max_steps_reached,
