@@ -127,8 +127,9 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         PI = jnp.zeros((nb, ng, 6, k), dtype)
         II = jnp.zeros((ng, ng, k, k), dtype)
 
-        def block_of(c, kind):
-            return c // 6 if kind == "p" else (c - 6 * nb) // k
+        def block_of(c, kind):  # columns are >= 0: lax.div (truncation) is floor division
+            d = 6 if kind == "p" else k
+            return jax.lax.div(c if kind == "p" else c - 6 * nb, jnp.asarray(d, c.dtype))
 
         for vals, rows, cols in structured:
             for r0, rw, rk in segs:
