@@ -13,8 +13,8 @@ legacy emitters):
   skips when missing): peak RSS, compile and solve time with each emitter.
 
 Findings on the 2-core CPU machine, jax/jaxlib 0.10.2 (benchmarks/results/compile-memory-*.json):
-the default emitters keep about 0.7-1 MB per kernel alive until the compile ends, so the peak
-grows with the number of kernels in the program; the legacy emitters need a fraction of it but
+the default emitters hold ~0.4-1.1 MB per kernel until the compile ends (live memory), so the
+peak grows with the number of kernels in the program; the legacy emitters need a fraction of it but
 expand every scatter into a serial while loop, which doubles the Ladybug solve time.
 Writes benchmarks/results/compile-memory-<label>.json and prints a Markdown table.
 """
