@@ -31,7 +31,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .data import ProblemData, Unknowns
 from .linear import BandedCholesky, SchurJacobiPCG, schur_step
 from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
-                     normal_blocks, split_step)
+                     normal_blocks, normal_blocks_struct, split_step)
 from .plan import Structure
 
 MIN_RADIUS = 1e-32  # Ceres min_trust_region_radius: below it no decrease is possible
@@ -82,7 +82,7 @@ class SchurDescent(optx.AbstractDescent):
     gauss_newton: bool = eqx.field(static=True)
 
     def init(self, y, f_info_struct):
-        struct = eqx.filter_eval_shape(normal_blocks, self.st, y, self.data, self.data.pose_mask)
+        struct = normal_blocks_struct(self.st, y, self.data, self.data.pose_mask)
         zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
         return SchurDescentState(blocks=zeros)
 

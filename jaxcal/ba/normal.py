@@ -236,6 +236,36 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
                         active=active, camera_terms=tuple(camera_terms), gmax=gmax)
 
 
+def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
+                         pose_mask) -> NormalBlocks:
+    """The shapes and dtypes (jax.ShapeDtypeStruct leaves) of `normal_blocks(st, y, data,
+    pose_mask)`, for the LM state's initial blocks, without tracing the reprojection term's
+    Jacobian: jax.eval_shape of `normal_blocks` itself was ~a quarter of the solve's trace
+    (0.3 s on Ladybug-49, paid by every process, also when the compile comes from the
+    persistent cache). Only the camera-side prior terms are traced (their block shapes are the
+    term's). tests/ba/test_core.py compares it with eqx.filter_eval_shape(normal_blocks)."""
+    dtype = data.translation.dtype
+    m = data.index.obs_cols.shape[1]
+
+    def camera_terms():
+        fr = frame(st, y, data)
+        out = []
+        for b in (t.linearize(st, fr) for t in data.priors):
+            if b.cam_jac is not None:
+                H = jnp.einsum("nri,nrj->nij", b.cam_jac, b.cam_jac)
+                out.append(CameraBlocks(H=H, cols=b.cam_cols, jac=b.cam_jac, residual=b.residual))
+        return tuple(out)
+
+    def f(*shape, dt=dtype):
+        return jax.ShapeDtypeStruct(shape, dt)
+
+    cmask = eqx.filter_eval_shape(camera_mask, st, data, pose_mask)
+    return NormalBlocks(W=f(st.n_obs, m, 3), U_img=f(st.views, m, m), V=f(st.n_pt, 3, 3),
+                        gc=f(st.n_c), gp=f(st.n_pt, 3), diag_c=f(st.n_c), cmask=cmask,
+                        active=f(st.n_pt, dt=jnp.bool_),
+                        camera_terms=eqx.filter_eval_shape(camera_terms), gmax=f())
+
+
 def flat_camera_step(st: Structure, d: Unknowns):
     """The camera-side part of a step as the flat (n_c,) vector."""
     parts = [jnp.concatenate([d.rot, d.trans], 1).reshape(-1)]
