@@ -341,3 +341,26 @@ def test_dense_reduced_camera_matrix_equals_the_entrywise_scatter(noisy, rigs):
     A, B = (np.asarray(a) for a in both(data))
     assert len(data.priors) == 1 and np.allclose(A, A.T, rtol=0, atol=1e-9 * np.abs(A).max())
     np.testing.assert_allclose(A, B, rtol=1e-12, atol=1e-12 * np.abs(B).max())
+
+
+def test_lm_state_struct_of_a_rig_equals_the_traced_normal_blocks(noisy):
+    """normal_blocks_struct on a rig (per view: sensor and frame pose blocks) has the shapes
+    and dtypes jax.eval_shape traces for normal_blocks (tests/ba/test_normal_struct.py: the
+    single-camera problems)."""
+    import equinox as eqx
+
+    from jaxcal.ba.adjustment import problem_data
+    from jaxcal.ba.data import initial_unknowns
+    from jaxcal.ba.normal import normal_blocks, normal_blocks_struct
+    from jaxcal.ba.plan import analyze
+
+    p = noisy[2]
+    plan = analyze(p, ba.Refine(intrinsics="all"), _gauge(p), OPTS)
+    data = problem_data(plan, p)
+    y = initial_unknowns(plan.structure, data)
+    assert plan.structure.view_blocks == 2
+    want = eqx.filter_eval_shape(normal_blocks, plan.structure, y, data, data.pose_mask)
+    got = normal_blocks_struct(plan.structure, y, data, data.pose_mask)
+    assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want)
+    assert [(a.shape, a.dtype) for a in jax.tree_util.tree_leaves(got)] == \
+        [(b.shape, b.dtype) for b in jax.tree_util.tree_leaves(want)]
