@@ -248,6 +248,8 @@ def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
     m = data.index.obs_cols.shape[1]
 
     def camera_terms():
+        if not data.priors:
+            return ()
         fr = frame(st, y, data)
         out = []
         for b in (t.linearize(st, fr) for t in data.priors):
