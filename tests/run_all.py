@@ -1,22 +1,34 @@
-"""The test suite, one pytest process per test folder (and one for the files at tests/'s top).
+"""The test suite, one pytest process per test folder (and one for the files at tests/'s top),
+two processes at a time.
 
-Why: inside one long process, XLA:CPU's compiler hung for good three times on this machine
-(jax 0.10.2, OpenCV 5.1; py-spy: the main thread in backend_compile_and_load or
+Why fresh processes: inside one long process, XLA:CPU's compiler hung for good three times on
+this machine (jax 0.10.2, OpenCV 5.1; py-spy: the main thread in backend_compile_and_load or
 executable.serialize, waiting on a futex; CPU time flat), each time in a different test that
 passes in seconds on its own or after its neighbours. Some earlier test leaves XLA in a state
 where a later compile never returns; until that is found, folders run in fresh processes.
+Separate processes share no XLA state, so two run at once (JAXCAL_TEST_JOBS, default
+min(2, CPU count)): the suite is mostly single-threaded tracing and compiling, and on the
+2-core CI machine two at a time take ~2/3 of the serial wall time. A group's output is printed
+whole when it ends; the slowest groups start first (SECONDS: their serial time on that machine,
+only the order depends on it).
 
 Usage: python -m tests.run_all [pytest args...]  (e.g. -m slow); exit status 1 if any failed.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# serial wall time (s) of each group on the 2-core machine, 2026-12-24: the start order
+SECONDS = {"ba": 180, "camera": 100, "design": 75, "tests/*.py": 65, "rig": 55, "turntable": 50,
+           "sim": 50, "calib": 47, "block": 40, "io": 40, "handeye": 25, "geometry": 18,
+           "sweep": 17, "report": 7}
 
 
 def groups() -> list[list[str]]:
@@ -26,18 +38,45 @@ def groups() -> list[list[str]]:
     return [[str(d)] for d in dirs] + ([top] if top else [])
 
 
+def _name(g: list[str]) -> str:
+    return ", ".join(Path(p).name for p in g) if len(g) < 4 else "tests/*.py"
+
+
 def main(argv: list[str]) -> int:
-    failed = []
-    for g in groups():
-        name = ", ".join(Path(p).name for p in g) if len(g) < 4 else "tests/*.py"
-        print(f"== {name}", flush=True)
-        t0 = time.monotonic()
-        rc = subprocess.call([sys.executable, "-m", "pytest", "-q", *argv, *g])
-        print(f"== {name}: exit {rc}, {time.monotonic() - t0:.0f} s", flush=True)
-        if rc not in (0, 5):  # 5: nothing collected (e.g. -m slow in a folder without slow tests)
-            failed.append((name, rc))
+    jobs = max(1, int(os.environ.get("JAXCAL_TEST_JOBS", min(2, os.cpu_count() or 1))))
+    pending = sorted(groups(), key=lambda g: -SECONDS.get(_name(g), 30))
+    running, failed = [], []
+    t_all = time.monotonic()
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                g = pending.pop(0)
+                log = tempfile.TemporaryFile("w+")
+                proc = subprocess.Popen([sys.executable, "-m", "pytest", "-q", *argv, *g],
+                                        stdout=log, stderr=subprocess.STDOUT)
+                print(f"-- {_name(g)}: started", flush=True)
+                running.append((_name(g), proc, log, time.monotonic()))
+            time.sleep(0.2)
+            for item in [r for r in running if r[1].poll() is not None]:
+                running.remove(item)
+                name, proc, log, t0 = item
+                log.seek(0)
+                print(f"== {name}", flush=True)
+                sys.stdout.write(log.read())
+                log.close()
+                print(f"== {name}: exit {proc.returncode}, {time.monotonic() - t0:.0f} s",
+                      flush=True)
+                # 5: nothing collected (e.g. -m slow in a folder without slow tests)
+                if proc.returncode not in (0, 5):
+                    failed.append((name, proc.returncode))
+    except KeyboardInterrupt:
+        for _, proc, _, _ in running:
+            proc.terminate()
+        print("interrupted", flush=True)
+        return 130
     for name, rc in failed:
         print(f"FAILED group {name} (exit {rc})", flush=True)
+    print(f"all groups: {time.monotonic() - t_all:.0f} s, {jobs} at a time", flush=True)
     return 1 if failed else 0
 
 
