@@ -7,8 +7,8 @@ executable.serialize, waiting on a futex; CPU time flat), each time in a differe
 passes in seconds on its own or after its neighbours. Some earlier test leaves XLA in a state
 where a later compile never returns; until that is found, folders run in fresh processes.
 Separate processes share no XLA state, so two run at once (JAXCAL_TEST_JOBS, default
-min(2, CPU count)): the suite is mostly single-threaded tracing and compiling, and on the
-2-core CI machine two at a time take ~2/3 of the serial wall time. A group's output is printed
+min(2, CPU count)): on the 2-core CI machine each group runs ~1.6x slower beside another, and
+the groups took 623 / 692 s two at a time against 780-800 s serially. A group's output is printed
 whole when it ends; the slowest groups start first (SECONDS: their serial time on that machine,
 only the order depends on it).
 

@@ -163,6 +163,13 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext, W0=Non
     return W, U_aug[:-1], V[:-1], gp[:-1], cnt[:-1]
 
 
+def _camera_blocks(b: TermBlocks, cmask_ext) -> CameraBlocks:
+    """A camera-side term's blocks with held columns zeroed (cmask_ext: (n_c + 1,) mask)."""
+    Jt = b.cam_jac * cmask_ext[b.cam_cols][:, None, :]
+    return CameraBlocks(H=jnp.einsum("nri,nrj->nij", Jt, Jt), cols=b.cam_cols, jac=Jt,
+                        residual=b.residual)
+
+
 def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
                   previous: NormalBlocks | None = None) -> NormalBlocks:
     """The block normal equations at y with the camera mask of `pose_mask` (the solve's or
@@ -220,13 +227,12 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
             V = V + K.segsum(jnp.einsum("nri,nrj->nij", Jt, Jt), b.pt_idx, n_pt)
             gp = gp + K.segsum(jnp.einsum("nri,nr->ni", Jt, b.residual), b.pt_idx, n_pt)
         if b.cam_jac is not None:
-            Jt = b.cam_jac * cmask_ext[b.cam_cols][:, None, :]
-            H = jnp.einsum("nri,nrj->nij", Jt, Jt)
-            gc = gc + K.segsum(jnp.einsum("nri,nr->ni", Jt, b.residual).reshape(-1),
+            cb = _camera_blocks(b, cmask_ext)
+            gc = gc + K.segsum(jnp.einsum("nri,nr->ni", cb.jac, b.residual).reshape(-1),
                                b.cam_cols.reshape(-1), n_c)
-            diag_c = diag_c + K.segsum(jnp.einsum("nii->ni", H).reshape(-1),
+            diag_c = diag_c + K.segsum(jnp.einsum("nii->ni", cb.H).reshape(-1),
                                        b.cam_cols.reshape(-1), n_c)
-            camera_terms.append(CameraBlocks(H=H, cols=b.cam_cols, jac=Jt, residual=b.residual))
+            camera_terms.append(cb)
     V = jnp.where(active[:, None, None], V, jnp.eye(3, dtype=dtype))
     gp = jnp.where(active[:, None], gp, 0.0)
     gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
@@ -242,21 +248,18 @@ def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
     pose_mask)`, for the LM state's initial blocks, without tracing the reprojection term's
     Jacobian: jax.eval_shape of `normal_blocks` itself was ~a quarter of the solve's trace
     (0.3 s on Ladybug-49, paid by every process, also when the compile comes from the
-    persistent cache). Only the camera-side prior terms are traced (their block shapes are the
-    term's). tests/ba/test_core.py compares it with eqx.filter_eval_shape(normal_blocks)."""
+    persistent cache). Only the camera-side prior terms are traced, through the same
+    `_camera_blocks` as normal_blocks. tests/ba/test_normal_struct.py and
+    tests/rig/test_colmap_rigs.py compare it with eqx.filter_eval_shape(normal_blocks)."""
     dtype = data.translation.dtype
     m = data.index.obs_cols.shape[1]
 
     def camera_terms():
         if not data.priors:
             return ()
-        fr = frame(st, y, data)
-        out = []
-        for b in (t.linearize(st, fr) for t in data.priors):
-            if b.cam_jac is not None:
-                H = jnp.einsum("nri,nrj->nij", b.cam_jac, b.cam_jac)
-                out.append(CameraBlocks(H=H, cols=b.cam_cols, jac=b.cam_jac, residual=b.residual))
-        return tuple(out)
+        fr, cmask_ext = frame(st, y, data), K.ext(camera_mask(st, data, pose_mask))
+        blocks = (t.linearize(st, fr) for t in data.priors)
+        return tuple(_camera_blocks(b, cmask_ext) for b in blocks if b.cam_jac is not None)
 
     def f(*shape, dt=dtype):
         return jax.ShapeDtypeStruct(shape, dt)
