@@ -2,7 +2,10 @@
 vmap-able core for Monte Carlo.
 
 Problem -> `plan.analyze` (host, once) -> `problem_data` (dynamic arrays) -> the compiled
-core (`lm.run_solve`, plus the posterior covariance) -> `result.build_result`.
+core -> `result.build_result`. The core is the Levenberg-Marquardt solve of `lm`: on one
+device host-stepped (`stepped.run_stepped`, an executable per phase of a step, for the
+compiler's peak memory), sharded over several and in `Core` the one-executable optimistix loop
+(`lm.run_solve`); then the posterior covariance.
 Cost (Ceres convention): 0.5 * sum rho(|r_k / sigma_k|^2) over reprojection residuals (px)
 plus 0.5 * |prior residual|^2 for every prior term (GCPs, camera positions, intrinsics).
 """
@@ -19,17 +22,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._blas import blas_threads
-from .._memory import trim_heap
 from .._x64 import require_x64
 from . import _kernels as K
 from .config import Gauge, Refine, SolveOptions
-from .data import PlanIndex, ProblemData, frame
+from .data import PlanIndex, ProblemData, solution
+from .executables import compiled, executables
 from .linear import ReducedCameraSystem
 from .lm import Termination, run_solve
 from .normal import normal_blocks
 from .plan import Plan, Structure, analyze
 from .problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
+from .stepped import run_stepped
 from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,
                     RigCameraPositionPrior, RigViewReprojection)
 
@@ -140,15 +144,6 @@ def _check_terms(terms) -> tuple:
 # ---------------------------------------------------------------------- compiled functions
 
 
-def _finalize(st: Structure, y, data: ProblemData):
-    from ..geometry import so3
-
-    fr = frame(st, y, data)
-    qn = so3.quat_multiply(so3.quat_from_axis_angle(y.rot), data.quat_wxyz)
-    q = qn / jnp.linalg.norm(qn, axis=-1, keepdims=True)
-    return dict(intrinsics=fr.intrinsics, quat_wxyz=q, translation=fr.t, points=fr.X)
-
-
 def _covariance(st: Structure, y, data: ProblemData, cost):
     """Posterior covariance sigma0^2 S^-1 of the camera-side unknowns (undamped, through the
     Schur complement) under the covariance's gauge mask; sigma0 from the redundancy.
@@ -180,7 +175,7 @@ def _covariance(st: Structure, y, data: ProblemData, cost):
 
 def _solve_fn(st: Structure, options: SolveOptions, data: ProblemData):
     out = run_solve(st, options, data)
-    out.update(_finalize(st, out["y"], data))
+    out.update(solution(st, out["y"], data))
     return out
 
 
@@ -198,31 +193,27 @@ def _core_fn(st: Structure, options: SolveOptions, data: ProblemData):
 _jitted_core = jax.jit(_core_fn, static_argnums=(0, 1))
 _JITTED = {"solve": jax.jit(_solve_fn, static_argnums=(0, 1)),
            "covariance": jax.jit(_covariance_fn, static_argnums=(0, 1))}
-_COMPILED: dict = {}
 
 
 def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
     """Run the solve or the covariance, compiling once per (structure, options, input
-    shapes); returns (out, compile_s, run_s)."""
-    leaves, treedef = jax.tree_util.tree_flatten(args)
-    key = (what, st, options, treedef,
-           tuple((a.shape, str(a.dtype), str(getattr(a, "sharding", ""))) for a in leaves))
-    compile_s = 0.0
-    if key not in _COMPILED:
-        t0 = time.perf_counter()
-        _COMPILED[key] = _JITTED[what].lower(st, options, *args).compile()
-        compile_s = time.perf_counter() - t0
-        trim_heap()  # the compiler's freed heap, before the run's buffers (~15 ms: not on every run)
+    shapes); returns (out, compile_s, run_s). The solve on one device is host-stepped
+    (ba.stepped: a few small executables instead of one, for the compiler's peak memory);
+    sharded over several it is the one-executable loop (its phases would hand sharded state
+    from executable to executable)."""
+    if what == "solve" and options.devices == 1:
+        return run_stepped(st, options, *args)
+    exe, compile_s = compiled(what, _JITTED[what], st, options, *args)
     t0 = time.perf_counter()
     with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
-        out = jax.block_until_ready(_COMPILED[key](*args))
+        out = jax.block_until_ready(exe(*args))
     return out, compile_s, time.perf_counter() - t0
 
 
 def num_compiled() -> int:
-    """How many solver executables `solve` has compiled in this process (one per problem
-    structure and SolveOptions; every fix pattern of a structure shares it)."""
-    return sum(1 for key in _COMPILED if key[0] == "solve")
+    """How many solvers `solve` has compiled in this process (one per problem structure and
+    SolveOptions; every fix pattern of a structure shares it)."""
+    return len(executables("stepped")) + len(executables("solve"))
 
 
 def _core_options(options: SolveOptions) -> SolveOptions:

@@ -45,7 +45,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from . import _kernels as K
-from .data import ProblemData, initial_unknowns, intr_cols_array
+from .data import ProblemData, initial_unknowns, intr_cols_array, solution
 from .lm import Termination, make_linear_solver
 from .linear import ReducedCameraSystem
 from .normal import cost_of, flat_camera_step, normal_blocks, residual_fn, split_step, to_flat
@@ -177,8 +177,6 @@ def _chord_solve(st: Structure, options, shared, data: ProblemData, *, xtol: flo
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 4, 5, 9))
 def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, divergence, anderson):
-    from .adjustment import _finalize
-
     in_axes = jax.tree_util.tree_unflatten(in_axes[0], in_axes[1])
     shared = _shared_linearisation(st, options, _restart(st, take_trial(data, in_axes, reference), ref))
 
@@ -187,7 +185,7 @@ def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, d
         cost0 = cost_of(residual_fn(st, initial_unknowns(st, d), d))
         y, info = _chord_solve(st, options, shared, d, xtol=xtol, max_iterations=max_iterations,
                                divergence=divergence, anderson=anderson)
-        out = _finalize(st, y, d)
+        out = solution(st, y, d)
         out.update(info, initial_cost=cost0)
         return out
 

@@ -96,3 +96,11 @@ def frame(st, y: Unknowns, data: ProblemData) -> Frame:
     R0 = so3.matrix_from_quat(data.quat_wxyz)
     R = so3.exp(y.rot) @ R0
     return Frame(intrinsics=intr, R=R, t=y.trans, X=y.pts, R0=R0, rot=y.rot)
+
+
+def solution(st, y: Unknowns, data: ProblemData) -> dict:
+    """The problem's parameters at y: intrinsics, unit quat_wxyz, translation, points."""
+    fr = frame(st, y, data)
+    qn = so3.quat_multiply(so3.quat_from_axis_angle(y.rot), data.quat_wxyz)
+    q = qn / jnp.linalg.norm(qn, axis=-1, keepdims=True)
+    return dict(intrinsics=fr.intrinsics, quat_wxyz=q, translation=fr.t, points=fr.X)

@@ -5,10 +5,11 @@ composes its own: a descent (`SchurDescent`, an `optx.AbstractDescent`: the bloc
 equations once per accepted step in `query`, the damped Schur step for every trial in `step`,
 the reduced camera system solved by a `lineax` solver), a search (`CeresTrustRegion`, an
 `optx.AbstractSearch` with Ceres's radius schedule, or `optx.LearningRate(1)` for
-Gauss-Newton) and its own typed state. optimistix runs the loop (`optx.least_squares`),
-max_steps, `throw` and RESULTS; the solver adds Ceres's stopping rules (relative cost decrease
-< ftol, gradient max-norm < gtol, minimum radius) and records why it stopped as a
-`Termination` code.
+Gauss-Newton) and its own typed state. optimistix runs the loop (`optx.least_squares` in
+`run_solve`: `Core`, vmap, sharded solves), max_steps, `throw` and RESULTS, or `ba.stepped`
+drives the same phases of `step` from the host; the solver adds Ceres's stopping rules
+(relative cost decrease < ftol, gradient max-norm < gtol, minimum radius) and records why it
+stopped as a `Termination` code.
 
 The predicted reduction of the gain ratio comes from the descent's blocks
 (`normal.damped_model_reduction` after an exact Cholesky solve, `normal.model_reduction`
@@ -149,8 +150,23 @@ class SchurLMState(eqx.Module):
     num_accepted_steps: Int[Array, ""]
 
 
-def _tree_where(pred, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+class Trial(eqx.Module):
+    """The evaluated trial: its residual rows and the search's verdict."""
+
+    f_eval: tuple
+    step_size: Float[Array, ""]
+    accept: Bool[Array, ""]
+    search_result: optx.RESULTS
+    search_state: object
+
+
+class Linearization(eqx.Module):
+    """The point the next step starts from (the trial if accepted, else the current point),
+    its residual and normal equations."""
+
+    y: Unknowns
+    residual: tuple
+    descent_state: SchurDescentState
 
 
 def _cauchy_converged(rtol, atol, norm, y, y_diff, f, f_diff):
@@ -201,7 +217,11 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             return damped_model_reduction(self.descent.st, blocks, d, lam)
         return model_reduction(self.descent.st, blocks, self.descent.data, d)
 
-    def step(self, fn, y, args, options, state, tags):
+    # One step is five phases; `step` composes them in one program (the jitted loop of
+    # `run_solve`), `ba.stepped` runs each as its own executable under a host loop.
+
+    def evaluate(self, fn, y, args, state: SchurLMState) -> Trial:
+        """The residual at the pending trial point and the search's verdict on it."""
         f_eval, _ = fn(state.y_eval, args)
         f_eval_info = optx.FunctionInfo.Residual(f_eval)
         f_info = optx.FunctionInfo.Residual(state.residual)
@@ -211,30 +231,44 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
                                             self._predicted(y, state))
         step_size, accept, search_result, search_state = self.search.step(
             state.first_step, y, state.y_eval, f_info, f_eval_info, search_state)
+        return Trial(f_eval=f_eval, step_size=step_size, accept=accept,
+                     search_result=search_result, search_state=search_state)
 
-        def accepted(ds):
-            ds = self.descent.query(state.y_eval, f_eval_info, ds)
-            y_diff = jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y)
-            f_diff = jax.tree_util.tree_map(lambda a, b: a - b, f_eval, state.residual)
-            stop = _cauchy_converged(self.rtol, self.atol, self.norm, state.y_eval, y_diff,
-                                     f_eval, f_diff)
-            return state.y_eval, f_eval, ds, stop
+    def accept_trial(self, state: SchurLMState, trial: Trial) -> Linearization:
+        """Move to the trial point: the normal equations there."""
+        ds = self.descent.query(state.y_eval, optx.FunctionInfo.Residual(trial.f_eval),
+                                state.descent_state)
+        return Linearization(y=state.y_eval, residual=trial.f_eval, descent_state=ds)
 
-        def rejected(ds):
-            return y, state.residual, ds, jnp.array(False)
+    @staticmethod
+    def reject_trial(y, state: SchurLMState) -> Linearization:
+        """Stay at y (its normal equations are kept)."""
+        return Linearization(y=y, residual=state.residual, descent_state=state.descent_state)
 
-        y_new, residual, descent_state, x_stop = jax.lax.cond(
-            accept, accepted, rejected, state.descent_state)
-        y_diff, descent_result = self.descent.step(step_size, descent_state)
-        y_eval = jax.tree_util.tree_map(lambda a, b: a + b, y_new, y_diff)
-        result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result,
-                                    search_result)
+    def descend(self, trial: Trial, lin: Linearization):
+        """The next trial step from lin's blocks: (y_diff, descent result)."""
+        return self.descent.step(trial.step_size, lin.descent_state)
+
+    def advance(self, y, state: SchurLMState, trial: Trial, lin: Linearization, y_diff,
+                descent_result):
+        """The next trial point and the stopping rules (y: the point the step started
+        from). Returns (y, state) as `step` does."""
+        step_size, accept = trial.step_size, trial.accept
+        search_state, descent_state, residual = trial.search_state, lin.descent_state, lin.residual
+        y_eval = jax.tree_util.tree_map(lambda a, b: a + b, lin.y, y_diff)
+        result = optx.RESULTS.where(trial.search_result == optx.RESULTS.successful,
+                                    descent_result, trial.search_result)
 
         # Ceres's stopping rules on top of the Cauchy test
         took = accept & ~state.first_step
         cost_old, cost_new = cost_of(state.residual), cost_of(residual)
         f_stop = took & (cost_old - cost_new <= self.ftol * cost_old)
         g_stop = accept & (descent_state.blocks.gmax <= self.gtol)
+        # the Cauchy test of an accepted move (from y to the trial point)
+        x_stop = accept & _cauchy_converged(
+            self.rtol, self.atol, self.norm, state.y_eval,
+            jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y), trial.f_eval,
+            jax.tree_util.tree_map(lambda a, b: a - b, trial.f_eval, state.residual))
         leaves = jax.tree_util.tree_leaves(y_eval)
         trial_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
         if self.descent.gauss_newton:
@@ -251,16 +285,23 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         result = optx.RESULTS.where(nonfinite, optx.RESULTS.nonfinite, result)
         if self.verbose:
             step_norm = jnp.sqrt(sum(jnp.sum((a - b) ** 2) for a, b in zip(
-                leaves, jax.tree_util.tree_leaves(y_new))))
+                leaves, jax.tree_util.tree_leaves(lin.y))))
             jax.debug.callback(_print_step, state.num_steps, took, cost_new, step_norm,
                                self.descent.damping(step_size), ordered=True)
         new_state = SchurLMState(
             first_step=jnp.array(False), y_eval=y_eval, residual=residual,
-            initial_cost=jnp.where(state.first_step, cost_of(f_eval), state.initial_cost),
+            initial_cost=jnp.where(state.first_step, cost_of(trial.f_eval), state.initial_cost),
             search_state=search_state, descent_state=descent_state,
             terminate=x_stop | f_stop | g_stop | r_stop | nonfinite, termination=code,
             result=result, num_steps=state.num_steps + 1,
             num_accepted_steps=state.num_accepted_steps + jnp.where(accept, 1, 0))
+        return lin.y, new_state
+
+    def step(self, fn, y, args, options, state, tags):
+        trial = self.evaluate(fn, y, args, state)
+        lin = jax.lax.cond(trial.accept, lambda: self.accept_trial(state, trial),
+                           lambda: self.reject_trial(y, state))
+        y_new, new_state = self.advance(y, state, trial, lin, *self.descend(trial, lin))
         return y_new, new_state, None
 
     def terminate(self, fn, y, args, options, state, tags):

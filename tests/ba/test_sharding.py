@@ -44,13 +44,15 @@ for lin in sys.argv[1].split(","):
     out[lin] = {"dev": dev, "cost": [r[1].summary.final_cost, r[4].summary.final_cost],
                 "steps": [r[1].summary.iterations, r[4].summary.iterations],
                 "termination": [r[1].summary.termination, r[4].summary.termination]}
-from jaxcal.ba.adjustment import _COMPILED, problem_data
+from jaxcal.ba.adjustment import problem_data
+from jaxcal.ba.executables import executables
 from jaxcal.ba.plan import analyze
 from jaxcal.ba.sharding import shard
 plan = analyze(p, make_refine(names), ba.Gauge.controlled(), ba.SolveOptions(devices=4))
 st4, d4 = shard(plan.structure, problem_data(plan, p), 4)
-# the executable the 4-device solve ran (the one compiled for the padded structure)
-exe = [v for k, v in _COMPILED.items() if k[0] == "solve" and k[1] == st4]
+# the executable the 4-device solve ran (the one-executable loop, compiled for the padded
+# structure)
+exe = executables("solve", st4)
 out["all_reduce"] = exe[0].as_text().count("all-reduce(") if len(exe) == 1 else -1
 out["shard_rows"] = [int(s.data.shape[0]) for s in d4.reprojection.pixels.addressable_shards]
 out["n_obs_padded"] = st4.n_obs

@@ -1,0 +1,164 @@
+"""The host-stepped solve: `lm.SchurLevenbergMarquardt`'s loop driven from Python, with each
+phase of a step compiled as its own executable. `solve` runs it on one device.
+
+Why: XLA:CPU's fusion emitters hold about 0.4-1.1 MB per kernel until a compile ends
+(benchmarks/compile_memory.py), so a compile's peak memory grows with the kernels of one
+executable. The one-executable loop of `lm.run_solve` (what `Core` jits and vmaps, and what a
+sharded solve runs) has ~295 kernels at Ladybug-49; its largest phase here has ~105, and a
+compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~350-370 MB
+with synchronous CPU dispatch (`jaxcal._x64.cpu_sync_dispatch`, what the CLI uses), ~400-420
+MB with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
+
+A step is `evaluate` (the residual at the trial and the search's verdict), on acceptance
+`linearize` (the normal equations at the trial), `descend` (the damped Schur step for the
+next trial) and `advance` (the Cauchy test and Ceres's stopping rules). These are the
+solver's own methods, the ones `SchurLevenbergMarquardt.step` composes under `lax.cond`, so
+both drivers take the same steps (tests/ba/test_stepped.py compares them). The host reads two
+scalars per step (accept, stop); a rejected step runs no linearization. The phases trade
+~1 ms of dispatch each per step for the memory; the new state's blocks and residual are
+lin's, put back on the host rather than copied through `advance`'s outputs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from .._blas import blas_threads
+from .._memory import trim_heap
+from .data import ProblemData, initial_unknowns, solution
+from .executables import cached
+from .lm import SchurLevenbergMarquardt, make_solver
+from .normal import cost_of, residual_fn
+from .plan import Structure
+
+
+def _fn(st: Structure):
+    return lambda y, a: (residual_fn(st, y, a), None)
+
+
+def _start(st: Structure, options, data: ProblemData):
+    y0 = initial_unknowns(st, data)
+    solver = make_solver(st, data, options)
+    f_struct = jax.eval_shape(lambda: residual_fn(st, y0, data))
+    return y0, solver.init(_fn(st), y0, data, None, f_struct, None, frozenset())
+
+
+def _evaluate(st: Structure, options, data: ProblemData, y, state):
+    return make_solver(st, data, options).evaluate(_fn(st), y, data, state)
+
+
+def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks):
+    # blocks (donated): the current normal equations, no longer needed once the new ones
+    # exist; their buffers take the new ones (large problems build W in the old W's place:
+    # 330 MB on the 1000-image UAV grid)
+    state = dataclasses.replace(state, descent_state=blocks)
+    return make_solver(st, data, options).accept_trial(state, trial)
+
+
+def _descend(st: Structure, options, data: ProblemData, trial, lin):
+    return make_solver(st, data, options).descend(trial, lin)
+
+
+def _advance(st: Structure, options, data: ProblemData, y, state, trial, lin, y_diff,
+             descent_result):
+    solver = make_solver(st, data, options)
+    y_new, state = solver.advance(y, state, trial, lin, y_diff, descent_result)
+    terminate, result = solver.terminate(_fn(st), y_new, data, None, state, frozenset())
+    # as optimistix's loop: a non-finite iterate (the step's start point) fails the solve
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y)]))
+    result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
+    # the new state's blocks and residual are lin's: the host puts them back (as outputs
+    # they would be copied, ~8 MB per step at Ladybug-49, held beside lin's)
+    state = dataclasses.replace(state, descent_state=None, residual=None)
+    return state, terminate | (result != optx.RESULTS.successful), terminate, result
+
+
+def _without_blocks(state):
+    return dataclasses.replace(state, descent_state=None)
+
+
+def _with_lin(state, lin):
+    return dataclasses.replace(state, descent_state=lin.descent_state, residual=lin.residual)
+
+
+def _finish(st: Structure, options, data: ProblemData, y, state, terminate, result):
+    result = optx.RESULTS.where((result == optx.RESULTS.successful) & ~terminate,
+                                optx.RESULTS.nonlinear_max_steps_reached, result)
+    out = dict(y=y, initial_cost=state.initial_cost, final_cost=cost_of(state.residual),
+               num_steps=state.num_steps, num_accepted=state.num_accepted_steps,
+               termination=state.termination,
+               max_steps_reached=result == optx.RESULTS.nonlinear_max_steps_reached,
+               nonfinite=result == optx.RESULTS.nonfinite,
+               successful=result == optx.RESULTS.successful)
+    out.update(solution(st, y, data))
+    return out
+
+
+PHASES = {name: jax.jit(f, static_argnums=(0, 1), donate_argnums=donate)
+          for name, f, donate in (
+              ("start", _start, ()), ("evaluate", _evaluate, ()),
+              ("linearize", _linearize, (5,)), ("descend", _descend, ()),
+              ("advance", _advance, ()), ("finish", _finish, ()))}
+
+
+ORDER = ("linearize", "descend", "advance", "evaluate", "start", "finish")  # largest first
+
+
+def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
+    """Every phase traced once (each one's abstract outputs are the next one's arguments),
+    then all compiled, largest first, before any runs: each compile reuses the heap the
+    previous one freed, and the solve's buffers come after the last."""
+    traced = {}
+
+    def trace(name, *args):
+        traced[name] = PHASES[name].trace(st, options, data, *args)
+        return traced[name].out_info
+
+    y, state = trace("start")
+    trial = trace("evaluate", y, state)
+    lin = trace("linearize", _without_blocks(state), trial, state.descent_state)
+    y_diff, descent_result = trace("descend", trial, lin)
+    state, _, terminate, result = trace("advance", y, _without_blocks(state), trial, lin,
+                                        y_diff, descent_result)
+    trace("finish", lin.y, _with_lin(state, lin), terminate, result)
+    exes = {}
+    for name in ORDER:
+        exes[name] = traced.pop(name).lower().compile()
+        trim_heap()  # the compiler's freed heap, before the next compile
+    return exes
+
+
+def run_stepped(st: Structure, options, data: ProblemData):
+    """The solve of `lm.run_solve` (same outputs, plus the problem's parameters at the
+    solution) with a host loop over per-phase executables, compiled once per (structure,
+    options, input shapes). Returns (out, compile_s, run_s)."""
+    exes, compile_s = cached("stepped", _compile_phases, st, options, data)
+
+    def call(name, *args):
+        return exes[name](data, *args)
+
+    t0 = time.perf_counter()
+    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
+        y, state = call("start")
+        terminate = result = None
+        for _ in range(options.max_steps + 1):  # +1: the first step evaluates the start
+            trial = call("evaluate", y, state)
+            if bool(trial.accept):
+                lin = call("linearize", _without_blocks(state), trial, state.descent_state)
+            else:
+                lin = SchurLevenbergMarquardt.reject_trial(y, state)
+            y_diff, descent_result = call("descend", trial, lin)
+            state, stop, terminate, result = call("advance", y, _without_blocks(state), trial,
+                                                  lin, y_diff, descent_result)
+            y, state = lin.y, _with_lin(state, lin)
+            if bool(stop):
+                break
+        out = jax.block_until_ready(call("finish", y, state, terminate, result))
+    del y, state, trial, lin
+    trim_heap()  # the loop's freed buffers, before the caller's next solve (~5 ms)
+    return out, compile_s, time.perf_counter() - t0
