@@ -93,6 +93,12 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from jaxcal._x64 import cpu_sync_dispatch
+
+    # as the jaxcal CLI runs (jaxcal._x64.enable_x64_and_cache), unless --async-dispatch
+    sync_dispatch = os.environ.get("JAXCAL_BENCH_ASYNC") != "1"
+    if sync_dispatch:  # (before the backend starts: nothing has computed yet)
+        cpu_sync_dispatch()
     cache = os.environ.get("JAXCAL_BENCH_CACHE")
     if cache:  # persistent compilation cache, to time a second process's (cached) compile
         jax.config.update("jax_compilation_cache_dir", cache)
@@ -122,7 +128,8 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
     return {**best, "compile_s": runs[0]["compile_s"], "compile_s_cached": runs[-1]["compile_s"] if repeats > 1 else None,
             "final_cost": _cost(final), "rss_before_solve_mb": rss_before, "runs": runs,
             "gauge": gauge.kind, "linear_solver": linear_solver,
-            "device": str(jax.devices()[0]), "jax": jax.__version__}
+            "device": str(jax.devices()[0]), "jax": jax.__version__,
+            "cpu_sync_dispatch": bool(sync_dispatch)}
 
 
 def _ry_pi(x):
@@ -389,6 +396,9 @@ def main(argv=None) -> int:
     ap.add_argument("--linear-solver", default="auto", choices=("auto", "cholesky", "dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg"))
     ap.add_argument("--no-cached-run", action="store_true",
                     help="skip the second jaxcal process that times a cached compile")
+    ap.add_argument("--async-dispatch", action="store_true",
+                    help="jaxcal with JAX's default asynchronous CPU dispatch (the library default; "
+                         "the CLI and this benchmark otherwise dispatch synchronously)")
     ap.add_argument("--label", default=None, help="results file name suffix (default quick/full)")
     ap.add_argument("--worker", nargs=3, metavar=("SOLVER", "NPZ", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -396,6 +406,8 @@ def main(argv=None) -> int:
         worker_main(*args.worker, repeats=args.repeats, linear_solver=args.linear_solver)
         return 0
 
+    if args.async_dispatch:
+        os.environ["JAXCAL_BENCH_ASYNC"] = "1"
     names = args.problems or (["ladybug-49", "synthetic-50"] if args.quick else list(FULL))
     rows = []
     with tempfile.TemporaryDirectory(prefix="jaxcal-bal-bench-") as tmp:

@@ -14,12 +14,26 @@ def require_x64() -> None:
         raise RuntimeError(X64_MESSAGE)
 
 
+def cpu_sync_dispatch() -> None:
+    """Run CPU computations on the calling thread (jax_cpu_enable_async_dispatch=False).
+    JAX reads the flag when its backend starts: call this before the first computation.
+
+    Why: the solve runs a few executables per Levenberg-Marquardt step (jaxcal.ba.stepped).
+    With asynchronous dispatch their outputs and temporaries are allocated on PJRT's worker
+    threads, whose glibc arenas keep the freed blocks: Ladybug-49's peak RSS is ~395-425 MB
+    that way against ~350-365 MB on the calling thread (2-core CPU). The steps synchronise
+    on the host anyway (accept / stop), so little overlap is lost."""
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
 def enable_x64_and_cache() -> None:
-    """For CLI/examples only: switch x64 on and turn on the persistent compilation cache
-    (JAXCAL_CACHE_DIR, default ~/.cache/jaxcal/jax; "none" turns it off)."""
+    """For CLI/examples only: switch x64 on, dispatch CPU work synchronously
+    (`cpu_sync_dispatch`) and turn on the persistent compilation cache (JAXCAL_CACHE_DIR,
+    default ~/.cache/jaxcal/jax; "none" turns it off)."""
     import os
 
     jax.config.update("jax_enable_x64", True)
+    cpu_sync_dispatch()
     cache = os.environ.get("JAXCAL_CACHE_DIR", os.path.expanduser("~/.cache/jaxcal/jax"))
     if cache.strip().lower() in ("", "none", "off"):  # JAXCAL_CACHE_DIR=none: no persistent cache
         return
