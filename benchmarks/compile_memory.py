@@ -10,7 +10,10 @@ legacy emitters):
   before the compile, its peak during it, the compile time and the fusions in the compiled HLO
   (``Compiled.as_text()``). The peak's growth per fusion is the compiler's memory per kernel.
 * ladybug: the Ladybug-49 solve of benchmarks/bal.py (needs ../shared/data/bal; says so and
-  skips when missing): peak RSS, compile and solve time with each emitter.
+  skips when missing): peak RSS, compile and solve time with each emitter. Since 2026-12-24
+  this is the host-stepped solve (jaxcal/ba/stepped.py: an executable per phase of a step),
+  with JAX's default asynchronous dispatch; compile-memory-2026-12-24.json was measured on the
+  one-executable loop before it.
 
 Findings on the 2-core CPU machine, jax/jaxlib 0.10.2 (benchmarks/results/compile-memory-*.json):
 the default emitters hold ~0.4-1.1 MB per kernel until the compile ends (live memory), so the
