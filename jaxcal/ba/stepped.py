@@ -99,10 +99,20 @@ def _finish(st: Structure, options, data: ProblemData, y, state, terminate, resu
     return out
 
 
-PHASES = {name: jax.jit(f, static_argnums=(0, 1), donate_argnums=donate)
+def _flat_data(f):
+    """f(st, options, data, *args) taking data as (treedef, leaves): a tuple of arrays is
+    flattened in C++ on every call, ProblemData's ~35 leaves through Python (~0.5 ms a call)."""
+
+    def g(st, options, treedef, leaves, *args):
+        return f(st, options, jax.tree_util.tree_unflatten(treedef, leaves), *args)
+
+    return g
+
+
+PHASES = {name: jax.jit(_flat_data(f), static_argnums=(0, 1, 2), donate_argnums=donate)
           for name, f, donate in (
               ("start", _start, ()), ("evaluate", _evaluate, ()),
-              ("linearize", _linearize, (5,)), ("descend", _descend, ()),
+              ("linearize", _linearize, (6,)), ("descend", _descend, ()),
               ("advance", _advance, ()), ("finish", _finish, ()))}
 
 
@@ -114,9 +124,10 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     then all compiled, largest first, before any runs: each compile reuses the heap the
     previous one freed, and the solve's buffers come after the last."""
     traced = {}
+    leaves, treedef = jax.tree_util.tree_flatten(data)
 
     def trace(name, *args):
-        traced[name] = PHASES[name].trace(st, options, data, *args)
+        traced[name] = PHASES[name].trace(st, options, treedef, tuple(leaves), *args)
         return traced[name].out_info
 
     y, state = trace("start")
@@ -138,9 +149,10 @@ def run_stepped(st: Structure, options, data: ProblemData):
     solution) with a host loop over per-phase executables, compiled once per (structure,
     options, input shapes). Returns (out, compile_s, run_s)."""
     exes, compile_s = cached("stepped", _compile_phases, st, options, data)
+    leaves = tuple(jax.tree_util.tree_leaves(data))
 
     def call(name, *args):
-        return exes[name](data, *args)
+        return exes[name](leaves, *args)
 
     t0 = time.perf_counter()
     with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
