@@ -54,8 +54,8 @@ def _evaluate(st: Structure, options, data: ProblemData, y, state):
 
 def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks):
     # blocks (donated): the current normal equations, no longer needed once the new ones
-    # exist; their buffers take the new ones (large problems build W in the old W's place:
-    # 330 MB on the 1000-image UAV grid)
+    # exist; problems of >= normal.CHUNKED_MIN_OBS observations build W in the old W's
+    # buffer (~200 MB on the 1000-image UAV grid, whose peak RSS stayed at 1.40x Ceres)
     state = dataclasses.replace(state, descent_state=blocks)
     return make_solver(st, data, options).accept_trial(state, trial)
 
