@@ -1,5 +1,6 @@
-"""The compile cache of `solve`: one XLA executable per (function, structure, options, input
-shapes and shardings), compiled ahead of time on first use and kept for the process."""
+"""The compile cache of `solve`: per (what, structure, options, input shapes and shardings)
+one compiled value (an XLA executable, or the host-stepped solve's set of phase executables),
+built ahead of time on first use and kept for the process."""
 
 from __future__ import annotations
 
