@@ -29,10 +29,10 @@ import lineax as lx
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .data import ProblemData, Unknowns
+from .data import ProblemData, Unknowns, initial_unknowns
 from .linear import BandedCholesky, SchurJacobiPCG, schur_step
 from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
-                     normal_blocks, normal_blocks_struct, split_step)
+                     normal_blocks, normal_blocks_struct, residual_fn, split_step)
 from .plan import Structure
 
 MIN_RADIUS = 1e-32  # Ceres min_trust_region_radius: below it no decrease is possible
@@ -169,6 +169,16 @@ class Linearization(eqx.Module):
     descent_state: SchurDescentState
 
 
+def all_finite(tree) -> Bool[Array, ""]:
+    """Whether every entry of every leaf of `tree` is finite."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(tree)]))
+
+
+def loop_fn(st: Structure):
+    """The residual function the loop iterates on, optimistix's fn(y, args) -> (r, aux)."""
+    return lambda y, data: (residual_fn(st, y, data), None)
+
+
 def _cauchy_converged(rtol, atol, norm, y, y_diff, f, f_diff):
     """|dy| < atol + rtol |y| and |df| < atol + rtol |f| in `norm` (optimistix's test)."""
     ys = jax.tree_util.tree_map(lambda d, v: jnp.abs(d) / (atol + rtol * jnp.abs(v)), y_diff, y)
@@ -217,8 +227,9 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             return damped_model_reduction(self.descent.st, blocks, d, lam)
         return model_reduction(self.descent.st, blocks, self.descent.data, d)
 
-    # One step is five phases; `step` composes them in one program (the jitted loop of
-    # `run_solve`), `ba.stepped` runs each as its own executable under a host loop.
+    # One step is four phases (evaluate, accept_trial or reject_trial, descend, advance):
+    # `step` composes them in one program (the jitted loop of `run_solve`), `ba.stepped`
+    # runs each as its own executable under a host loop.
 
     def evaluate(self, fn, y, args, state: SchurLMState) -> Trial:
         """The residual at the pending trial point and the search's verdict on it."""
@@ -270,7 +281,7 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             jax.tree_util.tree_map(lambda a, b: a - b, state.y_eval, y), trial.f_eval,
             jax.tree_util.tree_map(lambda a, b: a - b, trial.f_eval, state.residual))
         leaves = jax.tree_util.tree_leaves(y_eval)
-        trial_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+        trial_finite = all_finite(y_eval)
         if self.descent.gauss_newton:
             r_stop = jnp.array(False)
             nonfinite = ~trial_finite | ~jnp.isfinite(cost_new)
@@ -338,11 +349,8 @@ def make_solver(st: Structure, data: ProblemData, options) -> SchurLevenbergMarq
 
 def run_solve(st: Structure, options, data: ProblemData):
     """The whole solve for one problem (pure; jit- and vmap-able). Returns a dict."""
-    from .data import initial_unknowns
-    from .normal import residual_fn
-
     y0 = initial_unknowns(st, data)
-    fn = lambda y, a: (residual_fn(st, y, a), None)  # noqa: E731
+    fn = loop_fn(st)
     solver = make_solver(st, data, options)
     # +1: the first step evaluates the start (no trial step)
     sol = optx.least_squares(fn, solver, y0, args=data, max_steps=options.max_steps + 1,

@@ -25,31 +25,26 @@ import dataclasses
 import time
 
 import jax
-import jax.numpy as jnp
 import optimistix as optx
 
 from .._blas import blas_threads
 from .._memory import trim_heap
 from .data import ProblemData, initial_unknowns, solution
 from .executables import cached
-from .lm import SchurLevenbergMarquardt, make_solver
+from .lm import SchurLevenbergMarquardt, all_finite, loop_fn, make_solver
 from .normal import cost_of, residual_fn
 from .plan import Structure
-
-
-def _fn(st: Structure):
-    return lambda y, a: (residual_fn(st, y, a), None)
 
 
 def _start(st: Structure, options, data: ProblemData):
     y0 = initial_unknowns(st, data)
     solver = make_solver(st, data, options)
     f_struct = jax.eval_shape(lambda: residual_fn(st, y0, data))
-    return y0, solver.init(_fn(st), y0, data, None, f_struct, None, frozenset())
+    return y0, solver.init(loop_fn(st), y0, data, None, f_struct, None, frozenset())
 
 
 def _evaluate(st: Structure, options, data: ProblemData, y, state):
-    return make_solver(st, data, options).evaluate(_fn(st), y, data, state)
+    return make_solver(st, data, options).evaluate(loop_fn(st), y, data, state)
 
 
 def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks):
@@ -68,10 +63,9 @@ def _advance(st: Structure, options, data: ProblemData, y, state, trial, lin, y_
              descent_result):
     solver = make_solver(st, data, options)
     y_new, state = solver.advance(y, state, trial, lin, y_diff, descent_result)
-    terminate, result = solver.terminate(_fn(st), y_new, data, None, state, frozenset())
+    terminate, result = solver.terminate(loop_fn(st), y_new, data, None, state, frozenset())
     # as optimistix's loop: a non-finite iterate (the step's start point) fails the solve
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y)]))
-    result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
+    result = optx.RESULTS.where(all_finite(y), result, optx.RESULTS.nonfinite)
     # the new state's blocks and residual are lin's: the host puts them back (as outputs
     # they would be copied, ~8 MB per step at Ladybug-49, held beside lin's)
     state = dataclasses.replace(state, descent_state=None, residual=None)
