@@ -32,7 +32,8 @@ from jaxtyping import Array, Bool, Float, Int
 from .data import ProblemData, Unknowns, initial_unknowns
 from .linear import BandedCholesky, SchurJacobiPCG, schur_step
 from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
-                     normal_blocks, normal_blocks_struct, residual_fn, split_step)
+                     normal_blocks, normal_blocks_struct, residual_fn, split_step,
+                     term_linearizations)
 from .plan import Structure
 
 MIN_RADIUS = 1e-32  # Ceres min_trust_region_radius: below it no decrease is possible
@@ -87,9 +88,14 @@ class SchurDescent(optx.AbstractDescent):
         zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), struct)
         return SchurDescentState(blocks=zeros)
 
-    def query(self, y, f_info, state):
+    def linearize_terms(self, y):
+        """The terms' rows linearised at y (`normal.term_linearizations`), for `query`."""
+        return term_linearizations(self.st, y, self.data)
+
+    def query(self, y, f_info, state, linearized=None):
         return SchurDescentState(blocks=normal_blocks(self.st, y, self.data, self.data.pose_mask,
-                                                      previous=state.blocks))
+                                                      previous=state.blocks,
+                                                      linearized=linearized))
 
     def damping(self, step_size):
         if self.gauss_newton:
@@ -245,10 +251,11 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         return Trial(f_eval=f_eval, step_size=step_size, accept=accept,
                      search_result=search_result, search_state=search_state)
 
-    def accept_trial(self, state: SchurLMState, trial: Trial) -> Linearization:
-        """Move to the trial point: the normal equations there."""
+    def accept_trial(self, state: SchurLMState, trial: Trial, linearized=None) -> Linearization:
+        """Move to the trial point: the normal equations there (linearized: the terms'
+        rows linearised there, `SchurDescent.linearize_terms`, where the caller has them)."""
         ds = self.descent.query(state.y_eval, optx.FunctionInfo.Residual(trial.f_eval),
-                                state.descent_state)
+                                state.descent_state, linearized)
         return Linearization(y=state.y_eval, residual=trial.f_eval, descent_state=ds)
 
     @staticmethod

@@ -170,25 +170,33 @@ def _camera_blocks(b: TermBlocks, cmask_ext) -> CameraBlocks:
                         residual=b.residual)
 
 
+def term_linearizations(st: Structure, y: Unknowns, data: ProblemData):
+    """Every term's rows linearised at y, before any assembly: (the reprojection term's
+    TermBlocks, or None where `normal_blocks` linearises it in chunks, and a tuple of the
+    prior terms' TermBlocks). `ba.stepped` runs this as its own executable."""
+    fr = frame(st, y, data)
+    rep = None if st.n_obs >= CHUNKED_MIN_OBS else data.reprojection.linearize(st, fr)
+    return rep, tuple(t.linearize(st, fr) for t in data.priors)
+
+
 def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
-                  previous: NormalBlocks | None = None) -> NormalBlocks:
+                  previous: NormalBlocks | None = None, linearized=None) -> NormalBlocks:
     """The block normal equations at y with the camera mask of `pose_mask` (the solve's or
     the covariance's). previous: blocks of the same structure that are no longer needed
-    (the last accepted step's): large problems build W in their buffer."""
+    (the last accepted step's): large problems build W in their buffer. linearized:
+    `term_linearizations(st, y, data)` where the caller has it."""
     dtype = data.translation.dtype
     n_c, n_pt = st.n_c, st.n_pt
-    fr = frame(st, y, data)
     cmask = camera_mask(st, data, pose_mask)
     cmask_ext = K.ext(cmask)
     pmask = data.point_mask
     idx = data.index
-    priors = [t.linearize(st, fr) for t in data.priors]
+    rep, priors = term_linearizations(st, y, data) if linearized is None else linearized
     chunked = st.n_obs >= CHUNKED_MIN_OBS
     if chunked:
         W, U_aug, V, gp, cnt = _reprojection_blocks(
-            st, fr, data, cmask_ext, None if previous is None else previous.W)
+            st, frame(st, y, data), data, cmask_ext, None if previous is None else previous.W)
     else:
-        rep: TermBlocks = data.reprojection.linearize(st, fr)
         cnt = K.segsum(rep.pt_support, idx.obs_pt, n_pt)
 
     # points seen by fewer than two weighted rays (and no 3-D prior) are held: not estimable

@@ -47,12 +47,16 @@ def _evaluate(st: Structure, options, data: ProblemData, y, state):
     return make_solver(st, data, options).evaluate(loop_fn(st), y, data, state)
 
 
-def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks):
+def _jacobians(st: Structure, options, data: ProblemData, state):
+    return make_solver(st, data, options).descent.linearize_terms(state.y_eval)
+
+
+def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks, linearized):
     # blocks (donated): the current normal equations, no longer needed once the new ones
     # exist; problems of >= normal.CHUNKED_MIN_OBS observations build W in the old W's
     # buffer (~200 MB on the 1000-image UAV grid, whose peak RSS stayed at 1.40x Ceres)
     state = dataclasses.replace(state, descent_state=blocks)
-    return make_solver(st, data, options).accept_trial(state, trial)
+    return make_solver(st, data, options).accept_trial(state, trial, linearized)
 
 
 def _descend(st: Structure, options, data: ProblemData, trial, lin):
@@ -103,14 +107,22 @@ def _flat_data(f):
     return g
 
 
-PHASES = {name: jax.jit(_flat_data(f), static_argnums=(0, 1, 2), donate_argnums=donate)
-          for name, f, donate in (
-              ("start", _start, ()), ("evaluate", _evaluate, ()),
-              ("linearize", _linearize, (6,)), ("descend", _descend, ()),
-              ("advance", _advance, ()), ("finish", _finish, ()))}
+# name: (function, donated argument indices); linearize keeps its unused arguments so that the
+# donated blocks stay in its program and XLA writes the new blocks into them (without
+# keep_unused, jit drops the blocks an unchunked linearisation never reads: 0 bytes aliased
+# and Ladybug-49's loop peaked ~15 MB higher)
+PHASES = {"start": (_start, ()), "evaluate": (_evaluate, ()), "jacobians": (_jacobians, ()),
+          "linearize": (_linearize, (6,)), "descend": (_descend, ()), "advance": (_advance, ()),
+          "finish": (_finish, ())}
+ORDER = ("linearize", "descend", "jacobians", "advance", "evaluate", "start", "finish")  # largest first
 
 
-ORDER = ("linearize", "descend", "advance", "evaluate", "start", "finish")  # largest first
+def _phase_jits() -> dict:
+    """Fresh jit wrappers of the phases, dropped once compiled: JAX's trace caches hold a
+    function's jaxprs for as long as the function lives (~7 MB at Ladybug-49)."""
+    return {name: jax.jit(_flat_data(f), static_argnums=(0, 1, 2), donate_argnums=donate,
+                          keep_unused=bool(donate))
+            for name, (f, donate) in PHASES.items()}
 
 
 def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
@@ -119,18 +131,21 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     previous one freed, and the solve's buffers come after the last."""
     traced = {}
     leaves, treedef = jax.tree_util.tree_flatten(data)
+    jits = _phase_jits()
 
     def trace(name, *args):
-        traced[name] = PHASES[name].trace(st, options, treedef, tuple(leaves), *args)
+        traced[name] = jits[name].trace(st, options, treedef, tuple(leaves), *args)
         return traced[name].out_info
 
     y, state = trace("start")
     trial = trace("evaluate", y, state)
-    lin = trace("linearize", _without_blocks(state), trial, state.descent_state)
+    linearized = trace("jacobians", _without_blocks(state))
+    lin = trace("linearize", _without_blocks(state), trial, state.descent_state, linearized)
     y_diff, descent_result = trace("descend", trial, lin)
     state, _, terminate, result = trace("advance", y, _without_blocks(state), trial, lin,
                                         y_diff, descent_result)
     trace("finish", lin.y, _with_lin(state, lin), terminate, result)
+    jits.clear()  # (the traced phases below go one by one)
     exes = {}
     for name in ORDER:
         exes[name] = traced.pop(name).lower().compile()
@@ -155,7 +170,10 @@ def run_stepped(st: Structure, options, data: ProblemData):
         for _ in range(options.max_steps + 1):  # +1: the first step evaluates the start
             trial = call("evaluate", y, state)
             if bool(trial.accept):
-                lin = call("linearize", _without_blocks(state), trial, state.descent_state)
+                linearized = call("jacobians", _without_blocks(state))
+                lin = call("linearize", _without_blocks(state), trial, state.descent_state,
+                           linearized)
+                del linearized
             else:
                 lin = SchurLevenbergMarquardt.reject_trial(y, state)
             y_diff, descent_result = call("descend", trial, lin)
