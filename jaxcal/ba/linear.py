@@ -444,20 +444,50 @@ class SchurJacobiPCG(_SymmetricSolver):
         return x, lx.RESULTS.successful, {"num_steps": its}
 
 
-def schur_step(st: Structure, blocks: NormalBlocks, data: ProblemData, lam, solver):
-    """Solve the damped normal equations by eliminating the points; returns (dc, dp)."""
+class SchurReduction(eqx.Module):
+    """The points eliminated at one damping: Vinv = (V + lam D_p)^-1 per point and the
+    reduced camera system's right-hand side b = -(g_c - W V_lam^-1 g_p)."""
+
+    Vinv: Float[Array, "n_pt 3 3"]
+    b: Float[Array, " n_c"]
+    lam: Float[Array, ""]
+
+
+def eliminate_points(st: Structure, blocks: NormalBlocks, data: ProblemData,
+                     lam) -> SchurReduction:
+    """The first part of `schur_step`: invert the damped point blocks, reduce g."""
     idx = data.index
     lam = jnp.asarray(lam, blocks.gc.dtype)
     Vd = blocks.V + lam * jax.vmap(jnp.diag)(blocks.Dp)
     Vinv = K.inv3(Vd)
     q = jnp.einsum("pij,pj->pi", Vinv, blocks.gp)
     b = -(blocks.gc - to_flat(st, data, K.bmv(blocks.W, q[idx.obs_pt])))
-    op = ReducedCameraSystem(blocks=blocks, Vinv=Vinv, lam=lam, data=data, st=st)
+    return SchurReduction(Vinv=Vinv, b=b, lam=lam)
+
+
+def reduced_system(st: Structure, blocks: NormalBlocks, data: ProblemData,
+                   red: SchurReduction) -> ReducedCameraSystem:
+    """S of the blocks at red's damping, as the lineax operator the solvers take."""
+    return ReducedCameraSystem(blocks=blocks, Vinv=red.Vinv, lam=red.lam, data=data, st=st)
+
+
+def solve_reduced(st: Structure, blocks: NormalBlocks, data: ProblemData, red: SchurReduction,
+                  solver, factor=None):
+    """The rest of `schur_step`: solve S dc = b (factor: `solver.init` of the reduced system
+    where the caller has it), then back-substitute the points. Returns (dc, dp)."""
+    idx = data.index
+    op = reduced_system(st, blocks, data, red)
+    given = {} if factor is None else {"state": factor}
     # a singular / non-finite solve is not an error here: the trial is rejected by the trust
     # region (non-finite cost), or ends a Gauss-Newton solve as "nonfinite"
-    dc = lx.linear_solve(op, b, solver, throw=False).value
+    dc = lx.linear_solve(op, red.b, solver, throw=False, **given).value
     dc = dc * blocks.cmask
     z = K.segsum(K.btv(blocks.W, K.ext(dc)[idx.obs_cols]), idx.obs_pt, st.n_pt)
-    dp = -jnp.einsum("pij,pj->pi", Vinv, blocks.gp + z)
+    dp = -jnp.einsum("pij,pj->pi", red.Vinv, blocks.gp + z)
     dp = jnp.where(blocks.active[:, None], dp, 0.0)
     return dc, dp
+
+
+def schur_step(st: Structure, blocks: NormalBlocks, data: ProblemData, lam, solver):
+    """Solve the damped normal equations by eliminating the points; returns (dc, dp)."""
+    return solve_reduced(st, blocks, data, eliminate_points(st, blocks, data, lam), solver)

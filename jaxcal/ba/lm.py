@@ -30,7 +30,8 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .data import ProblemData, Unknowns, initial_unknowns
-from .linear import BandedCholesky, SchurJacobiPCG, schur_step
+from .linear import (BandedCholesky, SchurJacobiPCG, SchurReduction, eliminate_points,
+                     reduced_system, solve_reduced)
 from .normal import (NormalBlocks, cost_of, damped_model_reduction, model_reduction,
                      normal_blocks, normal_blocks_struct, residual_fn, split_step,
                      term_linearizations)
@@ -102,10 +103,29 @@ class SchurDescent(optx.AbstractDescent):
             return jnp.zeros((), jnp.result_type(step_size, float))
         return 1.0 / (self.initial_radius * step_size)
 
-    def step(self, step_size, state):
-        lam = self.damping(step_size)
-        dc, dp = schur_step(self.st, state.blocks, self.data, lam, self.linear_solver)
+    # A step is three parts, which `ba.stepped` runs as separate executables: eliminate the
+    # points, factor the reduced camera system (dense Cholesky only: the other solvers'
+    # states hold index arrays, Python sizes or the whole operator, so they factor in
+    # `solve`), solve it and back-substitute.
+
+    @property
+    def factors_apart(self) -> bool:
+        """Whether `factor` is a step of its own (its state: the dense Cholesky factor)."""
+        return isinstance(self.linear_solver, lx.Cholesky)
+
+    def eliminate(self, step_size, state) -> SchurReduction:
+        return eliminate_points(self.st, state.blocks, self.data, self.damping(step_size))
+
+    def factor(self, state, red: SchurReduction):
+        """The linear solver's state (`lineax.AbstractLinearSolver.init`) for red's S."""
+        return self.linear_solver.init(reduced_system(self.st, state.blocks, self.data, red), {})
+
+    def solve(self, state, red: SchurReduction, factor=None):
+        dc, dp = solve_reduced(self.st, state.blocks, self.data, red, self.linear_solver, factor)
         return split_step(self.st, dc, dp), optx.RESULTS.successful
+
+    def step(self, step_size, state):
+        return self.solve(state, self.eliminate(step_size, state))
 
 
 class TrustRegionState(eqx.Module):

@@ -59,8 +59,16 @@ def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks, 
     return make_solver(st, data, options).accept_trial(state, trial, linearized)
 
 
-def _descend(st: Structure, options, data: ProblemData, trial, lin):
-    return make_solver(st, data, options).descend(trial, lin)
+def _eliminate(st: Structure, options, data: ProblemData, trial, lin):
+    return make_solver(st, data, options).descent.eliminate(trial.step_size, lin.descent_state)
+
+
+def _factor(st: Structure, options, data: ProblemData, lin, red):
+    return make_solver(st, data, options).descent.factor(lin.descent_state, red)
+
+
+def _descend(st: Structure, options, data: ProblemData, lin, red, factor):
+    return make_solver(st, data, options).descent.solve(lin.descent_state, red, factor)
 
 
 def _advance(st: Structure, options, data: ProblemData, y, state, trial, lin, y_diff,
@@ -74,6 +82,11 @@ def _advance(st: Structure, options, data: ProblemData, y, state, trial, lin, y_
     # they would be copied, ~8 MB per step at Ladybug-49, held beside lin's)
     state = dataclasses.replace(state, descent_state=None, residual=None)
     return state, terminate | (result != optx.RESULTS.successful), terminate, result
+
+
+def factors_apart(st: Structure, options, data: ProblemData) -> bool:
+    """Whether the reduced camera system is factored by a phase of its own."""
+    return make_solver(st, data, options).descent.factors_apart
 
 
 def _without_blocks(state):
@@ -112,9 +125,11 @@ def _flat_data(f):
 # keep_unused, jit drops the blocks an unchunked linearisation never reads: 0 bytes aliased
 # and Ladybug-49's loop peaked ~15 MB higher)
 PHASES = {"start": (_start, ()), "evaluate": (_evaluate, ()), "jacobians": (_jacobians, ()),
-          "linearize": (_linearize, (6,)), "descend": (_descend, ()), "advance": (_advance, ()),
+          "linearize": (_linearize, (6,)), "eliminate": (_eliminate, ()),
+          "factor": (_factor, ()), "descend": (_descend, ()), "advance": (_advance, ()),
           "finish": (_finish, ())}
-ORDER = ("linearize", "descend", "jacobians", "advance", "evaluate", "start", "finish")  # largest first
+ORDER = ("linearize", "factor", "jacobians", "evaluate", "advance", "descend", "eliminate",
+         "start", "finish")  # largest first
 
 
 def _phase_jits() -> dict:
@@ -141,13 +156,15 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     trial = trace("evaluate", y, state)
     linearized = trace("jacobians", _without_blocks(state))
     lin = trace("linearize", _without_blocks(state), trial, state.descent_state, linearized)
-    y_diff, descent_result = trace("descend", trial, lin)
+    red = trace("eliminate", trial, lin)
+    factor = trace("factor", lin, red) if factors_apart(st, options, data) else None
+    y_diff, descent_result = trace("descend", lin, red, factor)
     state, _, terminate, result = trace("advance", y, _without_blocks(state), trial, lin,
                                         y_diff, descent_result)
     trace("finish", lin.y, _with_lin(state, lin), terminate, result)
     jits.clear()  # (the traced phases below go one by one)
     exes = {}
-    for name in ORDER:
+    for name in (n for n in ORDER if n in traced):
         exes[name] = traced.pop(name).lower().compile()
         trim_heap()  # the compiler's freed heap, before the next compile
     return exes
@@ -163,6 +180,9 @@ def run_stepped(st: Structure, options, data: ProblemData):
     def call(name, *args):
         return exes[name](leaves, *args)
 
+    # the plan's and the last result's freed host temporaries, before the loop's buffers
+    # (~25 MB at Ladybug-49 on a repeated solve, whose loop then peaked ~12 MB higher)
+    trim_heap()
     t0 = time.perf_counter()
     with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
         y, state = call("start")
@@ -176,7 +196,10 @@ def run_stepped(st: Structure, options, data: ProblemData):
                 del linearized
             else:
                 lin = SchurLevenbergMarquardt.reject_trial(y, state)
-            y_diff, descent_result = call("descend", trial, lin)
+            red = call("eliminate", trial, lin)
+            factor = call("factor", lin, red) if "factor" in exes else None
+            y_diff, descent_result = call("descend", lin, red, factor)
+            del red, factor
             state, stop, terminate, result = call("advance", y, _without_blocks(state), trial,
                                                   lin, y_diff, descent_result)
             y, state = lin.y, _with_lin(state, lin)
