@@ -4,19 +4,23 @@ phase of a step compiled as its own executable. `solve` runs it on one device.
 Why: XLA:CPU's fusion emitters hold about 0.4-1.1 MB per kernel until a compile ends
 (benchmarks/compile_memory.py), so a compile's peak memory grows with the kernels of one
 executable. The one-executable loop of `lm.run_solve` (what `Core` jits and vmaps, and what a
-sharded solve runs) has ~295 kernels at Ladybug-49; its largest phase here has ~105, and a
-compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~350-370 MB
-with synchronous CPU dispatch (`jaxcal._x64.cpu_sync_dispatch`, what the CLI uses), ~400-420
-MB with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
+sharded solve runs) has ~295 kernels at Ladybug-49; here the largest phase (factor) has 62, and a
+compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~335 MB
+with synchronous CPU dispatch (`jaxcal._x64.cpu_sync_dispatch`, what the CLI uses), ~360 MB
+with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
 
-A step is `evaluate` (the residual at the trial and the search's verdict), on acceptance
-`linearize` (the normal equations at the trial), `descend` (the damped Schur step for the
-next trial) and `advance` (the Cauchy test and Ceres's stopping rules). These are the
-solver's own methods, the ones `SchurLevenbergMarquardt.step` composes under `lax.cond`, so
-both drivers take the same steps (tests/ba/test_stepped.py compares them). The host reads two
-scalars per step (accept, stop); a rejected step runs no linearization. The phases trade
-~1 ms of dispatch each per step for the memory; the new state's blocks and residual are
-lin's, put back on the host rather than copied through `advance`'s outputs.
+A step is `evaluate` (the residual at the trial and the search's verdict); on acceptance
+`jacobians` (the terms' rows linearised at the trial) and `linearize` (their normal
+equations); then the damped Schur step for the next trial in three parts, `eliminate` (the
+points), `factor` (the dense reduced camera system; the other linear solvers factor inside
+the next part) and `descend` (solve and back-substitute); and `advance` (the Cauchy test and
+Ceres's stopping rules). These are the solver's own methods, the ones
+`SchurLevenbergMarquardt.step` composes under `lax.cond`, so both drivers take the same steps
+(tests/ba/test_stepped.py compares them). The host reads two scalars per step (accept,
+stop); a rejected step runs no linearization. The phases trade ~0.5-1 ms of dispatch each
+per step for the memory (synthetic-50: advance, a few scalars, takes 1.1 ms a call); the new
+state's blocks and residual are lin's, put back on the host rather than copied through
+`advance`'s outputs.
 """
 
 from __future__ import annotations

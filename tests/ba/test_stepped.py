@@ -13,7 +13,7 @@ import jaxcal.ba as ba
 from jaxcal.ba.adjustment import _JITTED, _core_options, problem_data
 from jaxcal.ba.lm import Termination
 from jaxcal.ba.plan import analyze
-from jaxcal.ba.stepped import run_stepped
+from jaxcal.ba.stepped import factors_apart, run_stepped
 from tests.ba.synth import make_block
 
 
@@ -24,7 +24,9 @@ def _both(options):
     data = problem_data(plan, start)
     stepped, _, _ = run_stepped(st, opts, data)
     loop = jax.block_until_ready(_JITTED["solve"](st, opts, data))
-    return jax.tree_util.tree_map(np.asarray, stepped), jax.tree_util.tree_map(np.asarray, loop)
+    apart = factors_apart(st, opts, data)
+    return (jax.tree_util.tree_map(np.asarray, stepped), jax.tree_util.tree_map(np.asarray, loop),
+            apart)
 
 
 def _same(a, b):
@@ -38,7 +40,8 @@ def _same(a, b):
 
 def test_stepped_solve_takes_the_loops_steps():
     # a large initial radius (small damping) makes the first trial steps overshoot: rejected
-    a, b = _both(ba.SolveOptions(covariance=False, initial_radius=1e16))
+    a, b, apart = _both(ba.SolveOptions(covariance=False, initial_radius=1e16))
+    assert apart  # dense Cholesky: S is factored by a phase of its own
     _same(a, b)
     assert int(a["termination"]) != Termination.RUNNING and bool(a["successful"])
     assert int(a["num_accepted"]) < int(a["num_steps"])  # the rejected-step path ran
@@ -46,6 +49,14 @@ def test_stepped_solve_takes_the_loops_steps():
 
 @pytest.mark.slow
 def test_stepped_solve_stops_at_max_steps_as_the_loop():
-    a, b = _both(ba.SolveOptions(covariance=False, max_steps=2))
+    a, b, _ = _both(ba.SolveOptions(covariance=False, max_steps=2))
     _same(a, b)
     assert bool(a["max_steps_reached"]) and int(a["num_steps"]) == 3
+
+
+def test_stepped_pcg_solve_takes_the_loops_steps():
+    # PCG's state holds the whole operator: it factors (preconditions) inside `descend`
+    a, b, apart = _both(ba.SolveOptions(covariance=False, linear_solver="pcg"))
+    assert not apart
+    _same(a, b)
+    assert bool(a["successful"])
