@@ -4,8 +4,8 @@ phase of a step compiled as its own executable. `solve` runs it on one device.
 Why: XLA:CPU's fusion emitters hold about 0.4-1.1 MB per kernel until a compile ends
 (benchmarks/compile_memory.py), so a compile's peak memory grows with the kernels of one
 executable. The one-executable loop of `lm.run_solve` (what `Core` jits and vmaps, and what a
-sharded solve runs) has ~295 kernels at Ladybug-49; here the largest phase (factor) has 62, and a
-compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~335 MB
+sharded solve runs) has ~295 kernels at Ladybug-49; here the largest phase (factor) has 62,
+and a compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~335 MB
 with synchronous CPU dispatch (`jaxcal._x64.cpu_sync_dispatch`, what the CLI uses), ~360 MB
 with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
 
