@@ -33,6 +33,7 @@ import optimistix as optx
 
 from .._blas import blas_threads
 from .._memory import trim_heap
+from . import stored
 from .data import ProblemData, initial_unknowns, solution
 from .executables import cached
 from .lm import SchurLevenbergMarquardt, all_finite, loop_fn, make_solver
@@ -147,9 +148,14 @@ def _phase_jits() -> dict:
 def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     """Every phase traced once (each one's abstract outputs are the next one's arguments),
     then all compiled, largest first, before any runs: each compile reuses the heap the
-    previous one freed, and the solve's buffers come after the last."""
-    traced = {}
+    previous one freed, and the solve's buffers come after the last. Where JAX's persistent
+    compilation cache is on, the set is also read from / written to disk (`ba.stored`)."""
     leaves, treedef = jax.tree_util.tree_flatten(data)
+    file_key = stored.key(st, options, treedef, leaves) if stored.folder() else None
+    exes = stored.load(file_key) if file_key else None
+    if exes is not None:
+        return exes
+    traced = {}
     jits = _phase_jits()
 
     def trace(name, *args):
@@ -168,9 +174,11 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     trace("finish", lin.y, _with_lin(state, lin), terminate, result)
     jits.clear()  # (the traced phases below go one by one)
     exes = {}
-    for name in (n for n in ORDER if n in traced):
-        exes[name] = traced.pop(name).lower().compile()
+    for phase in (n for n in ORDER if n in traced):
+        exes[phase] = traced.pop(phase).lower().compile()
         trim_heap()  # the compiler's freed heap, before the next compile
+    if file_key:
+        stored.save(file_key, exes)
     return exes
 
 
