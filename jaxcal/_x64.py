@@ -29,7 +29,8 @@ def cpu_sync_dispatch() -> None:
 def enable_x64_and_cache() -> None:
     """For CLI/examples only: switch x64 on, dispatch CPU work synchronously
     (`cpu_sync_dispatch`) and turn on the persistent compilation cache (JAXCAL_CACHE_DIR,
-    default ~/.cache/jaxcal/jax; "none" turns it off)."""
+    default ~/.cache/jaxcal/jax; "none" turns it off). The host-stepped solve keeps its
+    compiled phases in the same folder (`jaxcal.ba.stored`), so a later run skips tracing."""
     import os
 
     jax.config.update("jax_enable_x64", True)
