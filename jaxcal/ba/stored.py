@@ -12,7 +12,9 @@ key covers everything that shapes the executables: the structure, the options, t
 tree and shapes, the source of the jaxcal package, the versions of jax, jaxlib, optimistix,
 lineax and equinox, the device, XLA_FLAGS, the x64 flag and the host's CPU flags. A file
 that cannot be read or loaded counts as absent (the phases are compiled and the file
-written again); a stale key cannot match, it only misses.
+written again); a stale key cannot match, it only misses. Sets that call back into Python
+(the sparse Cholesky's host factorisation, verbose printing) are not stored: a callback
+lives in the process that compiled it.
 """
 
 from __future__ import annotations
@@ -53,10 +55,8 @@ def _cpu_flags() -> str:
 @functools.cache
 def _environment() -> bytes:
     """What, beside the key's arguments, decides the compiled code (once per process)."""
-    import jaxcal
-
     h = hashlib.sha256()
-    root = Path(jaxcal.__file__).parent
+    root = Path(__file__).resolve().parents[1]  # the jaxcal package
     for p in sorted(root.rglob("*.py")):
         h.update(p.relative_to(root).as_posix().encode())
         h.update(p.read_bytes())
