@@ -151,7 +151,7 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     previous one freed, and the solve's buffers come after the last. Where JAX's persistent
     compilation cache is on, the set is also read from / written to disk (`ba.stored`)."""
     leaves, treedef = jax.tree_util.tree_flatten(data)
-    file_key = stored.key(st, options, treedef, leaves) if stored.folder() else None
+    file_key = stored.key(st, options, treedef, leaves)
     exes = stored.load(file_key) if file_key else None
     if exes is not None:
         return exes

@@ -75,8 +75,10 @@ def _environment() -> bytes:
 
 
 def key(st, options, treedef, leaves) -> str | None:
-    """The file name of a phase set (hex digest); None where the static parts cannot be
-    pickled (a user's term holding a function, say): such a set is not stored."""
+    """The file name of a phase set (hex digest); None where the cache is off or the static
+    parts cannot be pickled (a user's term holding a function, say): no file then."""
+    if folder() is None:
+        return None
     avals = tuple((tuple(a.shape), str(a.dtype)) for a in leaves)
     try:
         static = pickle.dumps((st, options, treedef, avals), protocol=4)
