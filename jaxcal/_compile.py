@@ -1,8 +1,45 @@
-"""XLA compile settings for compile-dominated runs (the demo's quick mode, example 04)."""
+"""XLA compile settings: the options the solver's executables are compiled with
+(`compile_lowered`), and quick compiles for compile-dominated runs (the demo's quick mode,
+example 04)."""
 
 from __future__ import annotations
 
 import os
+
+import jax
+
+# XLA:CPU (jaxlib 0.10) hands every reduction to a YNNPACK library call by default, one kernel
+# of its own per reduction. The solver's reductions are over tiny axes (a 2 x 9 Jacobian's
+# rows, a 3-vector's norm), which XLA's loop fusions would have folded into their neighbours:
+# the reprojection Jacobians of synthetic-50 (30k observations) take 7-9 ms a call with them,
+# ~2 ms without, and its whole solve 0.27 -> 0.18 s (2-core CPU, /tmp probes of stop 27;
+# benchmarks/bal.py). The list keeps YNNPACK's dot fusions, the other default.
+CPU_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"}
+_OPTIONS_REFUSED = []  # set once this jaxlib has refused the options (it predates them)
+
+
+def compile_lowered(lowered, platform: str):
+    """`lowered.compile()` with `CPU_COMPILER_OPTIONS` on CPU, unless XLA_FLAGS already sets
+    the YNN fusion types or this jaxlib does not know the option (then XLA's defaults)."""
+    if (platform != "cpu" or _OPTIONS_REFUSED
+            or "ynn_fusion_type" in os.environ.get("XLA_FLAGS", "")):
+        return lowered.compile()
+    try:
+        return lowered.compile(compiler_options=CPU_COMPILER_OPTIONS)
+    except Exception as e:  # JaxRuntimeError (XlaRuntimeError before jax 0.5)
+        if "xla_cpu_experimental_ynn_fusion_type" not in str(e):
+            raise
+        _OPTIONS_REFUSED.append(str(e))
+        return lowered.compile()
+
+
+def platform_of(leaves) -> str:
+    """The platform of the first array among `leaves` (JAX's default backend if none)."""
+    for leaf in leaves:
+        devices = getattr(leaf, "devices", None)
+        if callable(devices):
+            return next(iter(devices())).platform
+    return jax.default_backend()
 
 FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 

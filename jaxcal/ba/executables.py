@@ -8,6 +8,7 @@ import time
 
 import jax
 
+from .._compile import compile_lowered, platform_of
 from .._memory import trim_heap
 
 _COMPILED: dict = {}
@@ -32,7 +33,8 @@ def compiled(what: str, jitted, st, options, *args):
     first use; returns (executable, compile_s), 0 s on a hit."""
 
     def build(st, options, *args):
-        exe = jitted.lower(st, options, *args).compile()
+        exe = compile_lowered(jitted.lower(st, options, *args),
+                              platform_of(jax.tree_util.tree_leaves(args)))
         trim_heap()  # the compiler's freed heap, before the run's buffers (~15 ms)
         return exe
 

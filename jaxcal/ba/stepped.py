@@ -32,6 +32,7 @@ import jax
 import optimistix as optx
 
 from .._blas import blas_threads
+from .._compile import compile_lowered, platform_of
 from .._memory import trim_heap
 from . import stored
 from .data import ProblemData, initial_unknowns, solution
@@ -173,9 +174,9 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
                                         y_diff, descent_result)
     trace("finish", lin.y, _with_lin(state, lin), terminate, result)
     jits.clear()  # (the traced phases below go one by one)
-    exes = {}
+    exes, platform = {}, platform_of(leaves)
     for phase in (n for n in ORDER if n in traced):
-        exes[phase] = traced.pop(phase).lower().compile()
+        exes[phase] = compile_lowered(traced.pop(phase).lower(), platform)
         trim_heap()  # the compiler's freed heap, before the next compile
     if file_key:
         stored.save(file_key, exes)

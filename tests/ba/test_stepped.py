@@ -11,6 +11,7 @@ import pytest
 
 import jaxcal.ba as ba
 from jaxcal.ba.adjustment import _JITTED, _core_options, problem_data
+from jaxcal.ba.executables import compiled
 from jaxcal.ba.lm import Termination
 from jaxcal.ba.plan import analyze
 from jaxcal.ba.stepped import factors_apart, run_stepped
@@ -23,7 +24,9 @@ def _both(options):
     st, opts = plan.structure, _core_options(options)
     data = problem_data(plan, start)
     stepped, _, _ = run_stepped(st, opts, data)
-    loop = jax.block_until_ready(_JITTED["solve"](st, opts, data))
+    # compiled as `solve` compiles it (jaxcal._compile.compile_lowered: the same XLA options)
+    loop_exe, _ = compiled("solve", _JITTED["solve"], st, opts, data)
+    loop = jax.block_until_ready(loop_exe(data))
     apart = factors_apart(st, opts, data)
     return (jax.tree_util.tree_map(np.asarray, stepped), jax.tree_util.tree_map(np.asarray, loop),
             apart)
