@@ -27,7 +27,7 @@ from jaxtyping import Array, Float
 
 from . import _kernels as K
 from .data import ProblemData
-from .normal import NormalBlocks, to_flat
+from .normal import CHUNKED_MIN_OBS, NormalBlocks, to_flat
 from .plan import PAIR_CHUNK, Structure
 
 PCG_DEBUG = False
@@ -73,16 +73,27 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         image-pair couplings also at their transposed position (a full S); else once, with
         a same-image pair's block (which holds both orders) as its lower triangle."""
         st, b, idx = self.st, self.blocks, self.data.index
-        # Z = W V^-1 is formed per scan chunk, never for all observations at once (an
-        # (n_obs, m, 3) array: 190 MB on the 1000-image UAV grid, the solve's largest
-        # temporary beside W); the same products in the same order (coo() on that grid: bitwise
-        # equal to the whole-array Z)
+        if st.n_obs < CHUNKED_MIN_OBS:
+            # Z = W V^-1 once per observation (Ladybug-49: 6.9 MB), not once per track pair
+            # and again per observation: a quarter of the products
+            Z = K.bmm(b.W, self.Vinv[idx.obs_pt])
 
-        def pair_block(a, c, p):
-            return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
+            def pair_block(a, c, p):
+                return K.outer_sum3(Z[a], b.W[c])
 
-        def self_block(i):
-            return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
+            def self_block(i):
+                return K.outer_sum3(Z[i], b.W[i])
+        else:
+            # Z is formed per scan chunk, never for all observations at once (an (n_obs, m,
+            # 3) array: 190 MB on the 1000-image UAV grid, the solve's largest temporary
+            # beside W); the same products in the same order (coo() on that grid: bitwise
+            # equal to the whole-array Z)
+
+            def pair_block(a, c, p):
+                return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
+
+            def self_block(i):
+                return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
 
         # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
         D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
