@@ -4,33 +4,48 @@ example 04)."""
 
 from __future__ import annotations
 
+import functools
 import os
 
 import jax
+import numpy as np
 
 # XLA:CPU (jaxlib 0.10) hands every reduction to a YNNPACK library call by default, one kernel
 # of its own per reduction. The solver's reductions are over tiny axes (a 2 x 9 Jacobian's
 # rows, a 3-vector's norm), which XLA's loop fusions would have folded into their neighbours:
 # the reprojection Jacobians of synthetic-50 (30k observations) take 7-9 ms a call with them,
-# ~2 ms without, and its whole solve 0.27 -> 0.18 s (2-core CPU, /tmp probes of stop 27;
-# benchmarks/bal.py). The list keeps YNNPACK's dot fusions, the other default.
+# ~2-3 ms without; the solve 0.27 / 0.28 -> 0.17 / 0.21 s (2-core CPU, `python -m
+# benchmarks.bal --problems synthetic-50 ladybug-49 --repeats 5`, alternated with the tree
+# before). The list keeps YNNPACK's dot fusions, the other default.
 CPU_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"}
-_OPTIONS_REFUSED = []  # set once this jaxlib has refused the options (it predates them)
 
 
-def compile_lowered(lowered, platform: str):
-    """`lowered.compile()` with `CPU_COMPILER_OPTIONS` on CPU, unless XLA_FLAGS already sets
-    the YNN fusion types or this jaxlib does not know the option (then XLA's defaults)."""
-    if (platform != "cpu" or _OPTIONS_REFUSED
-            or "ynn_fusion_type" in os.environ.get("XLA_FLAGS", "")):
-        return lowered.compile()
+def compiler_options(platform: str) -> dict | None:
+    """`CPU_COMPILER_OPTIONS` where they apply (for `jax.jit(..., compiler_options=)`): on
+    CPU, unless XLA_FLAGS already sets the YNN fusion types or this jaxlib does not know the
+    option (then None: XLA's defaults)."""
+    if platform != "cpu" or "ynn_fusion_type" in os.environ.get("XLA_FLAGS", ""):
+        return None
+    return dict(CPU_COMPILER_OPTIONS) if _option_known() else None
+
+
+@functools.cache
+def _option_known() -> bool:
+    """Whether this jaxlib compiles with the option (one tiny CPU compile per process)."""
+    x = jax.device_put(np.zeros(2), jax.devices("cpu")[0])
     try:
-        return lowered.compile(compiler_options=CPU_COMPILER_OPTIONS)
+        jax.jit(lambda v: v.sum()).lower(x).compile(compiler_options=CPU_COMPILER_OPTIONS)
     except Exception as e:  # JaxRuntimeError (XlaRuntimeError before jax 0.5)
         if "xla_cpu_experimental_ynn_fusion_type" not in str(e):
             raise
-        _OPTIONS_REFUSED.append(str(e))
-        return lowered.compile()
+        return False
+    return True
+
+
+def compile_lowered(lowered, platform: str):
+    """`lowered.compile()` with `compiler_options(platform)`."""
+    options = compiler_options(platform)
+    return lowered.compile(compiler_options=options) if options else lowered.compile()
 
 
 def platform_of(leaves) -> str:
@@ -40,6 +55,7 @@ def platform_of(leaves) -> str:
         if callable(devices):
             return next(iter(devices())).platform
     return jax.default_backend()
+
 
 FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 

@@ -48,10 +48,14 @@ def batch_values(core, problems):
 
 
 def vmapped(core, in_axes):
-    """jit(vmap(core)) over the batched keys of `in_axes`."""
+    """jit(vmap(core)) over the batched keys of `in_axes`, compiled with the options of
+    `solve`'s executables (`jaxcal._compile.compiler_options`)."""
     import jax
 
-    return jax.jit(jax.vmap(core, in_axes=(in_axes,)))
+    from .._compile import compiler_options
+
+    return jax.jit(jax.vmap(core, in_axes=(in_axes,)),
+                   compiler_options=compiler_options(jax.default_backend()))
 
 
 METHODS = ("batched", "vmap", "loop")
