@@ -65,13 +65,9 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         """Every contribution to S (see `_image_entries`) plus the camera-side term blocks."""
         return self._image_entries(mirrored) + self._term_entries()
 
-    def _image_entries(self, mirrored=True):
-        """S as (values (n, a, a), rows (n, a), cols (n, a)) block lists: per image its own
-        blocks, per image pair the coupling (camera-pair-level assembly: per track pair the
-        block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum); the
-        damped diagonal is added by the callers. mirrored: the
-        image-pair couplings also at their transposed position (a full S); else once, with
-        a same-image pair's block (which holds both orders) as its lower triangle."""
+    def _block_fns(self):
+        """(pair_block(a, c, p), self_block(i)): the track pair's block Z_a W_c^T and the
+        observation's Z_i W_i^T (m, m) for index arrays of a scan chunk, Z = W V^-1."""
         st, b, idx = self.st, self.blocks, self.data.index
         if st.n_obs < CHUNKED_MIN_OBS:
             # Z = W V^-1 once per observation (Ladybug-49: 6.9 MB), not once per track pair
@@ -94,19 +90,33 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
 
             def self_block(i):
                 return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
+        return pair_block, self_block
 
-        # per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)
-        D_img = b.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),), idx.obs_img,
-                                             st.views)
+    def _self_entries(self, self_block):
+        """Per image: U - sum_a Z_a W_a^T (each observation with itself, no pair gathers)."""
+        st, idx = self.st, self.data.index
+        D_img = self.blocks.U_img - K.scan_segment_sum(self_block, (jnp.arange(st.n_obs),),
+                                                       idx.obs_img, st.views)
+        return [(D_img, idx.img_cols, idx.img_cols)]
+
+    def _image_entries(self, mirrored=True):
+        """S as (values (n, a, a), rows (n, a), cols (n, a)) block lists: per image its own
+        blocks, per image pair the coupling (camera-pair-level assembly: per track pair the
+        block Z_a W_b^T, Z = W V^-1, summed per image pair by a sorted segment sum); the
+        damped diagonal is added by the callers. mirrored: the
+        image-pair couplings also at their transposed position (a full S); else once, with
+        a same-image pair's block (which holds both orders) as its lower triangle."""
+        st, idx = self.st, self.data.index
+        pair_block, self_block = self._block_fns()
+        out = self._self_entries(self_block)
         ic = idx.img_cols
-        out = [(D_img, ic, ic)]
         if st.n_ip:
             Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b, idx.pair_pt),
                                      idx.pair_ip, st.n_ip, chunk=PAIR_CHUNK, sorted_=True)
             ca, cb_ = ic[idx.ip_a], ic[idx.ip_b]
             off = (idx.ip_a != idx.ip_b)[:, None, None]  # same-image pairs hold both orders
             if mirrored:
-                out += [(-Bip, ca, cb_), (-jnp.where(off, jnp.swapaxes(Bip, 1, 2), 0.0), cb_, ca)]
+                out += _mirrored(Bip, ca, cb_, off)
             else:
                 # once: a different-image block's entries that land on S's diagonal (shared
                 # intrinsic columns) count twice, as block + transpose do in the full S
@@ -128,34 +138,46 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         scatter per entry; the intrinsic-pose part is the pose-intrinsic part transposed (the
         entries hold both orientations of every coupling). The camera-side term blocks,
         whose columns are arbitrary, are scattered entry by entry."""
-        st = self.st
-        nb, ng, k, vb = st.n_img, st.n_cam, st.k, st.view_blocks
+        st, idx = self.st, self.data.index
+        nb, ng, k = st.n_img, st.n_cam, st.k
         dtype = self.lam.dtype
-        structured, terms = self._image_entries(), self._term_entries()
-        # segments of an image's m columns: its pose blocks (6 each), then its group (k)
-        segs = [(6 * j, 6, "p") for j in range(vb)] + ([(6 * vb, k, "i")] if k else [])
-        PP = jnp.zeros((nb, nb, 6, 6), dtype)
-        PI = jnp.zeros((nb, ng, 6, k), dtype)
-        II = jnp.zeros((ng, ng, k, k), dtype)
+        terms = self._term_entries()
+        # block-indexed tensors with a dump block row/column (index nb / ng) each
+        acc = (jnp.zeros((nb + 1, nb + 1, 6, 6), dtype), jnp.zeros((nb + 1, ng + 1, 6, k), dtype),
+               jnp.zeros((ng + 1, ng + 1, k, k), dtype))
+        if direct_pairs(st):
+            # the track pairs' blocks go straight into S's block tensors, chunk by chunk: the
+            # image pairs' accumulator (n_ip, m, m) would be larger than S itself (the
+            # 300-view COLMAP rig: 40k view pairs, 83 MB against S's 3.5 MB)
+            pair_block, self_block = self._block_fns()
+            for vals, rows, cols in self._self_entries(self_block):
+                acc = _add_blocks(st, acc, vals, rows, cols)
+            ic = jnp.concatenate([idx.img_cols, _dump_columns(st)[None]])  # + a dump view
+            dump = jnp.full((1,), st.views, idx.ip_a.dtype)  # the dump image pair's views
+            ia, ib = (jnp.concatenate([v, dump]) for v in (idx.ip_a, idx.ip_b))
+            chunk = DIRECT_PAIR_CHUNK
+            n = idx.pair_a.shape[0]
+            pad = (-n) % chunk
 
-        def block_of(c, kind):  # columns are >= 0: lax.div (truncation) is floor division
-            d = 6 if kind == "p" else k
-            return jax.lax.div(c if kind == "p" else c - 6 * nb, jnp.asarray(d, c.dtype))
+            def chunks(x, fill):
+                return jnp.pad(x, (0, pad), constant_values=fill).reshape(-1, chunk)
 
-        for vals, rows, cols in structured:
-            for r0, rw, rk in segs:
-                bi = block_of(rows[:, r0], rk)
-                for c0, cw, ck in segs:
-                    bj = block_of(cols[:, c0], ck)
-                    sub = vals[:, r0:r0 + rw, c0:c0 + cw]
-                    if rk == "p" and ck == "p":
-                        PP = PP.at[bi, bj].add(sub)
-                    elif rk == "p":
-                        PI = PI.at[bi, bj].add(sub)
-                    elif ck == "p":
-                        continue  # S is symmetric and these entries hold both orientations
-                    else:
-                        II = II.at[bi, bj].add(sub)
+            xs = (chunks(idx.pair_a, 0), chunks(idx.pair_b, 0), chunks(idx.pair_pt, 0),
+                  chunks(idx.pair_ip, st.n_ip))
+
+            def body(acc, x):
+                a, c, p, seg = x
+                va, vb_ = ia[seg], ib[seg]
+                off = (va != vb_)[:, None, None]
+                for vals, rows, cols in _mirrored(pair_block(a, c, p), ic[va], ic[vb_], off):
+                    acc = _add_blocks(st, acc, vals, rows, cols)
+                return acc, None
+
+            acc, _ = jax.lax.scan(body, acc, xs)
+        else:
+            for vals, rows, cols in self._image_entries():
+                acc = _add_blocks(st, acc, vals, rows, cols)
+        PP, PI, II = acc[0][:nb, :nb], acc[1][:nb, :ng], acc[2][:ng, :ng]
         top = jnp.concatenate([PP.transpose(0, 2, 1, 3).reshape(6 * nb, 6 * nb),
                                PI.transpose(0, 2, 1, 3).reshape(6 * nb, ng * k)], axis=1)
         PIt = jnp.swapaxes(PI, 2, 3).transpose(1, 2, 0, 3).reshape(ng * k, 6 * nb)
@@ -277,6 +299,61 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
 
     def out_structure(self):
         return self.in_structure()
+
+
+# track pairs per scan step of the direct assembly (`direct_pairs`): each step scatters ~16
+# sub-block sets, so fewer, larger steps
+DIRECT_PAIR_CHUNK = 2048
+
+
+def direct_pairs(st: Structure) -> bool:
+    """Whether the dense S is assembled from the track pairs directly (no per-image-pair
+    accumulator): where that accumulator, n_ip m^2 values, would outgrow S's n_c^2 (rigs,
+    whose many view pairs share few pose blocks; wide unordered collections)."""
+    return st.n_ip * st.m * st.m > st.n_c * st.n_c
+
+
+def _mirrored(B, ca, cb, off):
+    """The image-pair blocks B (n, m, m) at (ca, cb) and, where off (different images),
+    transposed at (cb, ca), negated: their entries of the full S."""
+    return [(-B, ca, cb), (-jnp.where(off, jnp.swapaxes(B, 1, 2), 0.0), cb, ca)]
+
+
+def _dump_columns(st: Structure):
+    """Columns (m,) whose pose / intrinsic blocks are the dump blocks nb / ng of as_matrix's
+    block tensors."""
+    k = st.k
+    return jnp.concatenate([jnp.full(6 * st.view_blocks, 6 * st.n_img, jnp.int32),
+                            jnp.full(k, st.n_c, jnp.int32)])
+
+
+def _add_blocks(st: Structure, acc, vals, rows, cols):
+    """vals (n, m, m) at columns rows / cols (n, m) added to as_matrix's block tensors
+    acc = (PP, PI, II) by whole sub-blocks (6 x 6 pose-pose, 6 x k pose-intrinsic, k x k
+    intrinsic-intrinsic); the intrinsic-pose parts are skipped, as S is symmetric and the
+    entries hold both orientations of every coupling."""
+    PP, PI, II = acc
+    nb, k, vb = st.n_img, st.k, st.view_blocks
+    # segments of an image's m columns: its pose blocks (6 each), then its group (k)
+    segs = [(6 * j, 6, "p") for j in range(vb)] + ([(6 * vb, k, "i")] if k else [])
+
+    def block_of(c, kind):  # columns are >= 0: lax.div (truncation) is floor division
+        d = 6 if kind == "p" else k
+        return jax.lax.div(c if kind == "p" else c - 6 * nb, jnp.asarray(d, c.dtype))
+
+    for r0, rw, rk in segs:
+        bi = block_of(rows[:, r0], rk)
+        for c0, cw, ck in segs:
+            bj = block_of(cols[:, c0], ck)
+            sub = vals[:, r0:r0 + rw, c0:c0 + cw]
+            if rk == "p" and ck == "p":
+                PP = PP.at[bi, bj].add(sub)
+            elif rk == "p":
+                PI = PI.at[bi, bj].add(sub)
+            elif ck != "p":
+                II = II.at[bi, bj].add(sub)
+    return PP, PI, II
+
 
 
 class BlockJacobi(eqx.Module):

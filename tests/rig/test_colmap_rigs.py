@@ -310,12 +310,15 @@ def test_rig_covariance_equals_the_dense_inverse_of_jacfwds_normal_matrix(noisy)
     np.testing.assert_allclose(cc["cov"], C_cam, rtol=1e-6, atol=1e-9 * np.max(np.abs(C_cam)))
 
 
+@pytest.mark.parametrize("direct", [True, False])
 @pytest.mark.parametrize("rigs", [True, False])
-def test_dense_reduced_camera_matrix_equals_the_entrywise_scatter(noisy, rigs):
+def test_dense_reduced_camera_matrix_equals_the_entrywise_scatter(noisy, rigs, direct,
+                                                                  monkeypatch):
     """as_matrix()'s sub-block assembly (pose-pose, pose-intrinsic, intrinsic-intrinsic
     windows, the intrinsic-pose part by symmetry) equals one scalar scatter per entry, for
     the rig layout (overlapping frame and sensor columns) and independent images, with a
-    camera-side prior term (position priors: arbitrary columns)."""
+    camera-side prior term (position priors: arbitrary columns); the track pairs summed per
+    image pair first, or scattered straight into S's blocks (`linear.direct_pairs`)."""
     from jaxcal.ba import _kernels as K
     from jaxcal.ba import linear, normal
     from jaxcal.ba.adjustment import problem_data
@@ -329,6 +332,7 @@ def test_dense_reduced_camera_matrix_equals_the_entrywise_scatter(noisy, rigs):
     plan = analyze(p, ba.Refine(), ba.Gauge.controlled(), OPTS)
     st = plan.structure
     data = problem_data(plan, p)
+    monkeypatch.setattr(linear, "direct_pairs", lambda st: direct)
 
     @jax.jit
     def both(data):
