@@ -27,7 +27,7 @@ from jaxtyping import Array, Float
 
 from . import _kernels as K
 from .data import ProblemData
-from .normal import CHUNKED_MIN_OBS, NormalBlocks, to_flat
+from .normal import NormalBlocks, to_flat
 from .plan import PAIR_CHUNK, Structure
 
 PCG_DEBUG = False
@@ -68,28 +68,19 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
     def _block_fns(self):
         """(pair_block(a, c, p), self_block(i)): the track pair's block Z_a W_c^T and the
         observation's Z_i W_i^T (m, m) for index arrays of a scan chunk, Z = W V^-1."""
-        st, b, idx = self.st, self.blocks, self.data.index
-        if st.n_obs < CHUNKED_MIN_OBS:
-            # Z = W V^-1 once per observation (Ladybug-49: 6.9 MB), not once per track pair
-            # and again per observation: a quarter of the products
-            Z = K.bmm(b.W, self.Vinv[idx.obs_pt])
+        b, idx = self.blocks, self.data.index
+        # Z is formed per scan chunk, never for all observations at once (an (n_obs, m, 3)
+        # array: 190 MB on the 1000-image UAV grid, the solve's largest temporary beside W;
+        # at Ladybug-49 a whole Z, 6.9 MB, made the assembly 5-8 % faster but raised the
+        # solve's peak RSS by ~9 MB, the margin of the <= 2.5x Ceres target); the same
+        # products in the same order (coo() on that grid: bitwise equal to the whole-array Z)
 
-            def pair_block(a, c, p):
-                return K.outer_sum3(Z[a], b.W[c])
+        def pair_block(a, c, p):
+            return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
 
-            def self_block(i):
-                return K.outer_sum3(Z[i], b.W[i])
-        else:
-            # Z is formed per scan chunk, never for all observations at once (an (n_obs, m,
-            # 3) array: 190 MB on the 1000-image UAV grid, the solve's largest temporary
-            # beside W); the same products in the same order (coo() on that grid: bitwise
-            # equal to the whole-array Z)
+        def self_block(i):
+            return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
 
-            def pair_block(a, c, p):
-                return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
-
-            def self_block(i):
-                return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
         return pair_block, self_block
 
     def _self_entries(self, self_block):
