@@ -292,8 +292,8 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         return self.in_structure()
 
 
-# track pairs per scan step of the direct assembly (`direct_pairs`): each step scatters ~16
-# sub-block sets, so fewer, larger steps
+# track pairs per scan step of the direct assembly (`direct_pairs`): each step scatters 6
+# (one pose block per view) to 16 (rig views) sets of sub-blocks, so fewer, larger steps
 DIRECT_PAIR_CHUNK = 2048
 
 
@@ -344,7 +344,6 @@ def _add_blocks(st: Structure, acc, vals, rows, cols):
             elif ck != "p":
                 II = II.at[bi, bj].add(sub)
     return PP, PI, II
-
 
 
 class BlockJacobi(eqx.Module):
