@@ -95,9 +95,11 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
         w = np.where(obs_inlier, w, 0.0)
     index = PlanIndex(**{k: jax.device_put(a) for k, a in plan.index.items()})
     opts = plan.options
+    robust = (None if problem.obs_robust is None or opts.loss == "trivial"
+              else f(np.asarray(problem.obs_robust, bool)))
     obs = dict(pixels=f(problem.obs_pixels), weight=f(w), obs_img=index.obs_img,
                obs_pt=index.obs_pt, obs_grp=index.obs_grp, obs_cols=index.obs_cols,
-               loss=opts.loss, loss_scale=float(opts.loss_scale_px))
+               robust=robust, loss=opts.loss, loss_scale=float(opts.loss_scale_px))
     if problem.rig is not None:
         vb = problem.rig.view_blocks().astype(np.int32)  # (frame block, sensor block)
         rep = RigViewReprojection(**obs, view_frame=jnp.asarray(vb[:, 0]),

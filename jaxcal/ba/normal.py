@@ -77,7 +77,8 @@ def _obs_chunk(st: Structure, term, k):
 
 
 def _obs_fields(t):
-    return (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)
+    base = (t.pixels, t.weight, t.obs_img, t.obs_pt, t.obs_grp, t.obs_cols)
+    return base if t.robust is None else base + (t.robust,)
 
 
 def _num_chunks(st: Structure):

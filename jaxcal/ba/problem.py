@@ -7,7 +7,8 @@ Conventions
 * Observations are a struct of arrays: observation k is point `obs_point[k]` seen in image
   `obs_image[k]` at pixel `obs_pixels[k]` with isotropic standard deviation `obs_sigma_px[k]`
   (inf: the observation carries no information, e.g. a held-out view; it is left out of the
-  cost and the RMS).
+  cost and the RMS). `obs_robust[k]` False keeps observation k outside SolveOptions' robust
+  loss (control-point markers: a blunder there is found by a test, not silently down-weighted).
 * Ground control points are tie points with a prior: point `gcp_point[g]` has surveyed XYZ
   `gcp_xyz[g]` with per-axis sigma `gcp_sigma[g]` (m). Check points never enter the adjustment:
   they are triangulated afterwards from `check_obs_*` and compared to `check_xyz`.
@@ -118,6 +119,8 @@ class BundleProblem:
     obs_image: np.ndarray  # (n_obs,) int
     obs_point: np.ndarray  # (n_obs,) int
     obs_sigma_px: np.ndarray | None = None  # (n_obs,), default 1 px
+    # (n_obs,) bool: False keeps an observation outside the robust loss (None: all inside)
+    obs_robust: np.ndarray | None = None
     # ground control (tie points with a position prior)
     gcp_point: np.ndarray | None = None  # (n_gcp,) int index into points
     gcp_xyz: np.ndarray | None = None  # (n_gcp, 3)
@@ -258,6 +261,8 @@ class BundleProblem:
             if not np.all(np.asarray(self.obs_sigma_px) > 0):
                 k = int(np.flatnonzero(~(np.asarray(self.obs_sigma_px) > 0))[0])
                 raise ValueError(f"BundleProblem.obs_sigma_px[{k}] must be > 0, got {self.obs_sigma_px[k]}.")
+        if self.obs_robust is not None:
+            shape("obs_robust", (n_obs,))
         def index(name, n, what):
             a = np.asarray(getattr(self, name))
             bad = np.flatnonzero((a < 0) | (a >= n))

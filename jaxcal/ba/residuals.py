@@ -71,11 +71,15 @@ def rho_derivatives(loss: str, s, a):
     raise ValueError(f"Unknown loss {loss!r}; expected trivial, huber, cauchy or soft_l1.")
 
 
-def corrector(loss: str, a, r):
+def corrector(loss: str, a, r, robust=None):
     """Ceres's Corrector for residual r (k,): (r_c, A) with r_c the corrected residual and
-    A (k, k) the matrix applied to the residual's Jacobian, J_c = A J."""
+    A (k, k) the matrix applied to the residual's Jacobian, J_c = A J. robust: None or a
+    scalar flag; 0 takes the observation out of the loss (r_c = r, A = I)."""
     s = jnp.sum(r * r)
     r1, r2 = rho_derivatives(loss, s, a)
+    if robust is not None:
+        on = robust > 0
+        r1, r2 = jnp.where(on, r1, 1.0), jnp.where(on, r2, 0.0)
     sqrt_r1 = jnp.sqrt(r1)
     curved = (s > 0) & (r2 > 0)
     s_safe = jnp.where(curved, s, 1.0)
@@ -86,11 +90,15 @@ def corrector(loss: str, a, r):
     return r_c, A
 
 
-def robust_residual(loss: str, a, r):
-    """e = sqrt(rho(|r|^2) / |r|^2) r, so |e|^2 = rho(|r|^2)."""
+def robust_residual(loss: str, a, r, robust=None):
+    """e = sqrt(rho(|r|^2) / |r|^2) r, so |e|^2 = rho(|r|^2); robust = 0 (a scalar flag):
+    e = r, the observation outside the loss."""
     if loss == "trivial":
         return r
-    return jnp.sqrt(rho_over_s(loss, jnp.sum(r * r), a)) * r
+    ratio = rho_over_s(loss, jnp.sum(r * r), a)
+    if robust is not None:
+        ratio = jnp.where(robust > 0, ratio, 1.0)
+    return jnp.sqrt(ratio) * r
 
 
 def left_jacobian(omega):
@@ -105,13 +113,14 @@ def left_jacobian(omega):
     return jnp.eye(3, dtype=omega.dtype) + b * K + c * (K @ K)
 
 
-def reprojection_residual(model, loss, loss_scale, theta, R, t, X, pixel, weight):
+def reprojection_residual(model, loss, loss_scale, theta, R, t, X, pixel, weight, robust=None):
     """Robustified, weighted reprojection residual e (2,) of one observation. An observation
     whose point is invalid for the model (behind the camera, outside its domain) contributes
-    zero, as in Ceres/COLMAP; the solver counts such observations in `num_invalid`."""
+    zero, as in Ceres/COLMAP; the solver counts such observations in `num_invalid`.
+    robust: None (the loss applies) or this observation's flag (0: outside the loss)."""
     uv, valid = model.project(theta, R @ X + t)
     weight = jnp.where(valid, weight, 0.0)
-    return robust_residual(loss, loss_scale, (uv - pixel) * weight)
+    return robust_residual(loss, loss_scale, (uv - pixel) * weight, robust)
 
 
 def _mat_vec(A, x):
@@ -134,10 +143,12 @@ def _value_and_jac(f, a, b):
     return val, jnp.stack(cols_a, -1), jnp.stack(cols_b, -1)
 
 
-def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X, pixel, weight):
+def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X, pixel, weight,
+                          robust=None):
     """Linear-model residual (2,) and its blocks: camera side (2, 6 + k) ordered (omega, t,
     intrinsics `intr_cols`), point (2, 3). Chain rule through the model's jacfwd at the camera
-    point. Trivial loss: r and its Jacobian; robust: Ceres's corrected r_c and J_c."""
+    point. Trivial loss: r and its Jacobian; robust: Ceres's corrected r_c and J_c (robust = 0:
+    r and J)."""
     RX = _mat_vec(R, X)
     pc = RX + t
 
@@ -152,7 +163,7 @@ def reprojection_jacobian(model, loss, loss_scale, intr_cols, theta, R, Jl, t, X
         J_pc = weight * J_pc
         J_th = weight * J_th
     else:
-        e, A = corrector(loss, loss_scale, r)  # model residual r_c, J_c = A J
+        e, A = corrector(loss, loss_scale, r, robust)  # model residual r_c, J_c = A J
         A = weight * A
         J_pc = _mat_mat(A, J_pc)
         J_th = _mat_mat(A, J_th)

@@ -262,7 +262,8 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
     cov = intr_report = None
     if "intrinsics_cov" in out:
         cov = dict(camera_cov_unscaled=out["camera_cov_unscaled"], W=out["W"], Vinv=out["Vinv"],
-                   active=out["active"], sigma0_sq=sigma0 ** 2)
+                   active=out["active"], sigma0_sq=sigma0 ** 2, cmask=out["cmask"],
+                   redundancy=float(out["redundancy"]))
         intr_report = intrinsics_report(plan, cur, out["intrinsics_cov"], bool(out["pd"]))
     summary = Summary(
         method=plan.options.method, initial_cost=float(initial_cost),

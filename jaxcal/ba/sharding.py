@@ -34,8 +34,13 @@ from .data import ProblemData
 from .plan import Structure
 
 AXIS = "d"
-_OBS_FIELDS = ("pixels", "weight", "obs_img", "obs_pt", "obs_grp", "obs_cols")
+_BASE_OBS_FIELDS = ("pixels", "weight", "obs_img", "obs_pt", "obs_grp", "obs_cols")
 _INDEX_OBS_FIELDS = ("obs_img", "obs_pt", "obs_grp", "obs_cols")
+
+
+def _obs_fields(rep) -> tuple:
+    """The reprojection term's per-observation fields (its robust flags where it has them)."""
+    return _BASE_OBS_FIELDS + (() if rep.robust is None else ("robust",))
 
 
 def devices_for(n: int):
@@ -62,9 +67,10 @@ def pad_observations(st: Structure, data: ProblemData, multiple: int) -> tuple[S
         return jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
 
     rep = data.reprojection
-    new_rep = [grow(getattr(rep, f)) for f in _OBS_FIELDS]
+    fields = _obs_fields(rep)
+    new_rep = [grow(getattr(rep, f)) for f in fields]
     new_rep[1] = new_rep[1].at[n:].set(0.0)  # weight
-    data = eqx.tree_at(lambda d: tuple(getattr(d.reprojection, f) for f in _OBS_FIELDS), data,
+    data = eqx.tree_at(lambda d: tuple(getattr(d.reprojection, f) for f in fields), data,
                        tuple(new_rep))
     data = eqx.tree_at(lambda d: tuple(getattr(d.index, f) for f in _INDEX_OBS_FIELDS), data,
                        tuple(grow(getattr(data.index, f)) for f in _INDEX_OBS_FIELDS))
@@ -79,9 +85,10 @@ def shard(st: Structure, data: ProblemData, n_devices: int) -> tuple[Structure, 
     st, data = pad_observations(st, data, n_devices)
     split, whole = NamedSharding(mesh, P(AXIS)), NamedSharding(mesh, P())
     data = jax.device_put(data, whole)
-    obs = tuple(getattr(data.reprojection, f) for f in _OBS_FIELDS) + tuple(
+    fields = _obs_fields(data.reprojection)
+    obs = tuple(getattr(data.reprojection, f) for f in fields) + tuple(
         getattr(data.index, f) for f in _INDEX_OBS_FIELDS)
-    data = eqx.tree_at(lambda d: tuple(getattr(d.reprojection, f) for f in _OBS_FIELDS)
+    data = eqx.tree_at(lambda d: tuple(getattr(d.reprojection, f) for f in fields)
                        + tuple(getattr(d.index, f) for f in _INDEX_OBS_FIELDS),
                        data, tuple(jax.device_put(a, split) for a in obs))
     if st.n_pt and st.n_pt % n_devices == 0:

@@ -82,7 +82,9 @@ def intrinsic_cols(st, group_idx) -> Int[Array, "n k"]:
 class ReprojectionTerm(AbstractTerm):
     """Observations: point obs_pt[k] seen in image obs_img[k] at pixel obs_pixels[k] (px),
     weight 1 / sigma_px (0 = excluded), robust loss of Ceres (see residuals.py). Cost rows
-    e = sqrt(rho / s) r; linear model: Ceres's corrected r_c, J_c."""
+    e = sqrt(rho / s) r; linear model: Ceres's corrected r_c, J_c. robust: None (the loss
+    applies to every observation) or (n_obs,) flags, 0 for observations kept outside the loss
+    (control-point markers, which are tested by data snooping instead of down-weighted)."""
 
     pixels: Float[Array, "n_obs 2"]
     weight: Float[Array, " n_obs"]
@@ -90,6 +92,7 @@ class ReprojectionTerm(AbstractTerm):
     obs_pt: Int[Array, " n_obs"]
     obs_grp: Int[Array, " n_obs"]
     obs_cols: Int[Array, "n_obs m"]
+    robust: Float[Array, " n_obs"] | None
     loss: str = eqx.field(static=True)
     loss_scale: float = eqx.field(static=True)
 
@@ -98,7 +101,7 @@ class ReprojectionTerm(AbstractTerm):
         oi, op = self.obs_img, self.obs_pt
         kern = partial(res.reprojection_residual, model, self.loss, self.loss_scale)
         return jax.vmap(kern)(frame.intrinsics[self.obs_grp], frame.R[oi], frame.t[oi],
-                              frame.X[op], self.pixels, self.weight)
+                              frame.X[op], self.pixels, self.weight, self.robust)
 
     def linearize(self, st, frame):
         model = get_model(st.model)
@@ -106,7 +109,8 @@ class ReprojectionTerm(AbstractTerm):
         Jl = jax.vmap(res.left_jacobian)(frame.rot)
         kern = partial(res.reprojection_jacobian, model, self.loss, self.loss_scale, st.intr_cols)
         e, Jc, Jp = jax.vmap(kern)(frame.intrinsics[self.obs_grp], frame.R[oi], Jl[oi],
-                                   frame.t[oi], frame.X[op], self.pixels, self.weight)
+                                   frame.t[oi], frame.X[op], self.pixels, self.weight,
+                                   self.robust)
         support = (self.weight > 0).astype(e.dtype)
         return TermBlocks(residual=e, cam_jac=Jc, cam_cols=self.obs_cols, pt_jac=Jp, pt_idx=op,
                           pt_support=support)
@@ -139,7 +143,7 @@ class RigViewReprojection(ReprojectionTerm):
         Rv, tv, _, _ = self._view_poses(frame)
         kern = partial(res.reprojection_residual, model, self.loss, self.loss_scale)
         return jax.vmap(kern)(frame.intrinsics[self.obs_grp], Rv[oi], tv[oi], frame.X[op],
-                              self.pixels, self.weight)
+                              self.pixels, self.weight, self.robust)
 
     def linearize(self, st, frame):
         model = get_model(st.model)
@@ -149,7 +153,7 @@ class RigViewReprojection(ReprojectionTerm):
         eye = jnp.broadcast_to(jnp.eye(3, dtype=tv.dtype), (oi.shape[0], 3, 3))
         kern = partial(res.reprojection_jacobian, model, self.loss, self.loss_scale, st.intr_cols)
         e, Jc, Jp = jax.vmap(kern)(frame.intrinsics[self.obs_grp], Rv[oi], eye, tv[oi],
-                                   frame.X[op], self.pixels, self.weight)
+                                   frame.X[op], self.pixels, self.weight, self.robust)
         Jw, Jt, Jth = Jc[:, :, :3], Jc[:, :, 3:6], Jc[:, :, 6:]
         Jl_s = Jl[self.view_sensor]
         A_f = Rs @ Jl[self.view_frame]  # (n_view, 3, 3)
