@@ -31,9 +31,12 @@ IMAGE_EXT = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="SIMPLE_RADIAL",
         matcher="auto", exhaustive_max=40, threads=-1, adjust=True, gps_sigma=(5.0, 10.0),
         gcp=None, check=(), check_loo=False, gcp_sigma=None, calibration=None, calibration_mode=None,
-        verbose=False, progress=None) -> dict:
+        verbose=False, progress=None, adjust_camera_model=None, gcp_accuracy=None, snooping=True,
+        snooping_alpha=0.001) -> dict:
     """Run the pipeline of the module docstring in `out_dir` (an existing folder); returns the
-    sfm.json dict. `progress(msg)` receives one line per stage (default: silent)."""
+    sfm.json dict. `progress(msg)` receives one line per stage (default: silent).
+    adjust_camera_model, gcp_accuracy, snooping, snooping_alpha: the adjustment's camera-model
+    selection and control statistics (jaxcal.block.workflow.adjust_block)."""
     import pycolmap
 
     from .io.exif import read_exif_prior
@@ -137,12 +140,14 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
         block = load_block(sparse / str(best_key), gcp=gcp, check=check, gcp_sigma=gcp_sigma,
                            positions=positions, position_sigma=gps_sigma or (5.0, 10.0),
                            calibration=calibration, calibration_mode=calibration_mode,
-                           images_total=len(names), progress=progress)
+                           images_total=len(names), progress=progress,
+                           gcp_accuracy=gcp_accuracy)
         block.exif_prior = prior if prior["focal_px"] else None
         progress(f"jaxcal self-calibrating adjustment ({block.prep.problem.model}, "
                  f"{'intrinsics held' if calibration_mode == 'fixed' else 'all intrinsics'}) ...")
         outcome = adjust_block(block, refine_intrinsics=() if calibration_mode == "fixed" else "all",
-                               check_loo=check_loo, progress=progress)
+                               check_loo=check_loo, progress=progress, snooping=snooping,
+                               alpha=snooping_alpha, camera_model=adjust_camera_model)
         times["jaxcal_adjust"] = time.perf_counter() - t0
         rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report", model_dirname="model",
                                   exif={"make": priors[0].make or "unknown",

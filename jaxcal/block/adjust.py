@@ -11,7 +11,12 @@ compiled solver serves them all (the masks and infinite sigmas are dynamic data 
 `run_block(prep, roles, ...)` adjusts once: a check point's coordinate prior has infinite sigma,
 its image observations are left out (infinite sigma) and its point is held, so it has no
 influence at all; after the solve it is triangulated from the adjusted cameras and compared
-with its surveyed coordinates. The start is the block moved by the similarity (Umeyama) that
+with its surveyed coordinates. A rejected point (a blunder found by data snooping,
+jaxcal.block.estimation) is left out the same way. A 2-D point ("2d": its height is not
+surveyed) enters with X and Y only. The robust loss acts on the tie observations alone: the
+markers are tested, not down-weighted (`BundleProblem.obs_robust`). Group sigmas are scaled
+per run by `sigma_factors` (the variance components) and single marker observations left out
+by `excluded_obs`, all as data of the same compiled solver. The start is the block moved by the similarity (Umeyama) that
 takes the triangulated control GCPs (never the checks) onto their surveyed coordinates, or its
 projection centres onto the position priors. `leave_one_out(prep, ...)` runs once per GCP with
 that GCP as the only check point: the honest accuracy figure when there are only a handful.
@@ -37,6 +42,13 @@ from .control import match_images, triangulate_control
 
 BLOCK_FTOL = 1e-10  # relative cost decrease at which a block run stops (module docstring)
 BLOCK_MAX_STEPS = 500
+# sigma (m) of the pseudo-observations that make the best-fitting plane of 2-D control the
+# vertical datum: loose enough that they only fix the block's height and tilt (a minimal
+# datum), not its shape
+PLANE_DATUM_SIGMA_M = 1000.0
+FACTOR_GROUPS = ("tie", "marker", "gcp_xy", "gcp_z", "position_xy", "position_z",
+                 "intrinsic_prior")
+ROLES = ("gcp", "2d", "check", "rejected")
 
 
 def block_options(**kw):
@@ -55,8 +67,10 @@ class PreparedBlock:
     names, xyz (n, 3) local m, sigma (n, 3) m: the usable control points; point_index (n,):
     their index in problem.points; obs_index: per control point the indices of its observations
     in problem.obs_* ; marker_sigma_px: the sigma of their image observations. base_obs_sigma:
-    problem.obs_sigma_px with every control point active. default_roles: name -> "gcp"|"check"
-    from the file (and --check). num_tie_points / num_tie_obs: before the control was appended.
+    problem.obs_sigma_px with every control point active. default_roles: name -> "gcp", "2d"
+    (a GCP without a surveyed height) or "check", from the file (and --check). is_2d (n,):
+    points whose heights are not surveyed. num_tie_points / num_tie_obs: before the control
+    was appended.
     """
 
     problem: object
@@ -71,6 +85,13 @@ class PreparedBlock:
     num_tie_points: int
     num_tie_obs: int
     initial: object  # the block as read (its own frame), the start of every run
+    is_2d: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, bool))
+
+    @property
+    def marker_obs(self) -> np.ndarray:
+        """Indices of every control point's image observations in problem.obs_*."""
+        return (np.concatenate(self.obs_index).astype(np.int64) if self.obs_index
+                else np.zeros(0, np.int64))
 
 
 def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None, check=(),
@@ -105,8 +126,12 @@ def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None
             sigma = np.tile([gcp_sigma[0], gcp_sigma[0], gcp_sigma[1]], (len(usable), 1)).astype(float)
         pidx = np.arange(n_pt0, n_pt0 + len(usable))
         check = set(check)
-        roles = {n: ("check" if (n in check or control.is_check[g]) else "gcp")
-                 for n, g in zip(names, usable)}
+        flat = getattr(control, "is_2d", None)
+        is_2d = (np.zeros(len(usable), bool) if flat is None
+                 else np.asarray(flat, bool)[usable].reshape(-1))
+        roles = {n: ("check" if (n in check or control.is_check[g]) else
+                     "2d" if is_2d[j] else "gcp")
+                 for j, (n, g) in enumerate(zip(names, usable))}
         o_px, o_img, o_pt = [problem.obs_pixels], [problem.obs_image], [problem.obs_point]
         start = n_obs0
         for j, k in enumerate(ks):
@@ -117,7 +142,9 @@ def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None
             start += len(k)
         extra = start - n_obs0
         obs_sigma = np.concatenate([obs_sigma, np.full(extra, ms)])
+        robust = np.concatenate([np.ones(n_obs0, bool), np.zeros(extra, bool)])
         problem = problem.replace(
+            obs_robust=robust,
             points=np.concatenate([problem.points, X.reshape(-1, 3)]),
             obs_pixels=np.concatenate(o_px), obs_image=np.concatenate(o_img).astype(np.int64),
             obs_point=np.concatenate(o_pt).astype(np.int64),
@@ -133,7 +160,8 @@ def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None
     return PreparedBlock(problem=problem, names=names, xyz=xyz, sigma=sigma,
                          point_index=np.asarray(pidx, np.int64), obs_index=oidx,
                          marker_sigma_px=ms, base_obs_sigma=obs_sigma, default_roles=roles,
-                         num_tie_points=n_pt0, num_tie_obs=n_obs0, initial=problem)
+                         num_tie_points=n_pt0, num_tie_obs=n_obs0, initial=problem,
+                         is_2d=(is_2d if control is not None else np.zeros(0, bool)))
 
 
 @dataclasses.dataclass
@@ -147,19 +175,41 @@ class BlockRun:
     check_rmse_m: dict
     datum: str
     notes: list
+    plane_datum: bool = False  # the 2-D control's best-fitting plane holds the vertical
 
 
 def _datum_start(prep: PreparedBlock, problem, roles):
-    """(problem moved to the datum, datum description, gauge kind)."""
+    """(problem moved to the datum, datum description, gauge kind). 3-D GCPs (>= 3) hold the
+    datum; else camera positions; else >= 3 GCPs of which some are 2-D hold it with the
+    best-fitting plane through them as the vertical ("plane")."""
     from ..io.gcp import transform_problem
 
     gcps = [j for j, n in enumerate(prep.names) if roles.get(n) == "gcp"]
+    flat = [j for j, n in enumerate(prep.names) if roles.get(n) == "2d"]
     has_pos = (problem.position_prior_sigma is not None
                and np.sum(np.all(np.isfinite(problem.position_prior_sigma), 1)) >= 3)
+    both = f"{len(gcps)} GCPs" + (f" + {len(flat)} 2-D GCPs (X, Y)" if flat else "")
     if len(gcps) >= 3:
         s, R, t = umeyama(problem.points[prep.point_index[gcps]], prep.xyz[gcps])
         moved = transform_problem(problem, s, R, t)
-        return moved, f"{len(gcps)} GCPs" + (" + camera-position priors" if has_pos else ""), "controlled"
+        return moved, both + (" + camera-position priors" if has_pos else ""), "controlled"
+    if flat and has_pos:
+        ok = np.all(np.isfinite(problem.position_prior_sigma), 1)
+        from ..ba.gauge import projection_centres
+
+        c = projection_centres(problem.quat_wxyz, problem.translation)
+        s, R, t = umeyama(c[ok], np.asarray(problem.position_prior_xyz)[ok])
+        moved = transform_problem(problem, s, R, t)
+        return moved, (f"{both}; vertical from the camera positions ({int(ok.sum())} "
+                       f"images)"), "controlled"
+    if len(gcps) + len(flat) >= 3 and flat:
+        use = gcps + flat
+        s, R, t = umeyama(problem.points[prep.point_index[use]], prep.xyz[use])
+        moved = transform_problem(problem, s, R, t)
+        h = float(np.mean(prep.xyz[flat, 2]))
+        return moved, (f"{both}; vertical: the best-fitting plane through the control at its "
+                       f"mean height {h:.3f} m (no surveyed heights and no camera positions: "
+                       f"the smallest vertical datum that holds the block)"), "plane"
     if has_pos:
         ok = np.all(np.isfinite(problem.position_prior_sigma), 1)
         from ..ba.gauge import projection_centres
@@ -173,7 +223,8 @@ def _datum_start(prep: PreparedBlock, problem, roles):
 
 
 def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", options=None,
-              intrinsics=None, intrinsic_prior=None, start=None, exclude_images=()):
+              intrinsics=None, intrinsic_prior=None, start=None, exclude_images=(),
+              sigma_factors=None, excluded_obs=()):
     """Adjust the block once with `roles` (name -> "gcp" | "check"; default the file's).
 
     intrinsics: (n_cam, p) values to start from (default the block's); intrinsic_prior:
@@ -182,20 +233,35 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     moved to the datum (same structure; LM converges to the same minimum, to its tolerance).
     exclude_images: image indices left out (observations excluded, poses held; points and
     control points left without observations held): a sub-block with the same compiled solver,
-    adjusted as a free network (first pose and scale of its own images). Returns BlockRun."""
+    adjusted as a free network (first pose and scale of its own images). sigma_factors:
+    {group: factor} scaling the a-priori sigmas of FACTOR_GROUPS (default 1); excluded_obs:
+    marker observation indices left out (rejected blunders). Returns BlockRun."""
     from .. import ba
 
     roles = dict(prep.default_roles if roles is None else roles)
+    bad = sorted({r for r in roles.values()} - set(ROLES))
+    if bad:
+        raise ValueError(f"run_block(roles=...): unknown role(s) {bad}; use one of {ROLES}")
     options = options or block_options()
+    fac = {g: 1.0 for g in FACTOR_GROUPS}
+    fac.update(sigma_factors or {})
     p = prep.initial
     sig = prep.sigma.copy()
+    sig[:, :2] *= fac["gcp_xy"]
+    sig[:, 2] *= fac["gcp_z"]
     obs_sigma = prep.base_obs_sigma.copy()
+    obs_sigma[:prep.num_tie_obs] *= fac["tie"]
+    obs_sigma[prep.num_tie_obs:] *= fac["marker"]
+    if len(excluded_obs):
+        obs_sigma[np.asarray(list(excluded_obs), np.int64)] = np.inf
     held = []
     for j, n in enumerate(prep.names):
-        if roles.get(n) == "check":
+        if roles.get(n) in ("check", "rejected"):
             sig[j] = np.inf
             obs_sigma[prep.obs_index[j]] = np.inf
             held.append(int(prep.point_index[j]))
+        elif roles.get(n) == "2d":
+            sig[j, 2] = np.inf
     free_net = None
     if len(exclude_images):
         ex = np.zeros(p.num_images, bool)
@@ -208,6 +274,10 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
         keep = np.flatnonzero(~ex)
         free_net = (int(keep[0]), int(keep[len(keep) // 2]), tuple(np.flatnonzero(ex).tolist()))
     changes = dict(obs_sigma_px=obs_sigma)
+    if p.position_prior_sigma is not None:
+        changes["position_prior_sigma"] = (np.asarray(p.position_prior_sigma, np.float64)
+                                           * np.array([fac["position_xy"], fac["position_xy"],
+                                                       fac["position_z"]]))
     if len(prep.names):
         changes["gcp_sigma"] = sig
     if intrinsics is not None:
@@ -217,8 +287,20 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     elif p.intrinsic_prior_mean is not None:
         k = p.intrinsics.shape[1]
         changes["intrinsic_prior_cov"] = np.tile(np.diag(np.full(k, np.inf)), (p.num_cameras, 1, 1))
+    if "intrinsic_prior_cov" in changes and fac["intrinsic_prior"] != 1.0:
+        changes["intrinsic_prior_cov"] = (np.asarray(changes["intrinsic_prior_cov"], np.float64)
+                                          * fac["intrinsic_prior"] ** 2)
     p = p.replace(**changes)
     moved, datum, gauge_kind = _datum_start(prep, p, roles)
+    plane = gauge_kind == "plane"
+    if plane:  # the 2-D points' heights become the loose plane pseudo-observations
+        for j, n in enumerate(prep.names):
+            if roles.get(n) == "2d":
+                sig[j, 2] = PLANE_DATUM_SIGMA_M
+        changes["gcp_sigma"] = sig
+        p = p.replace(gcp_sigma=sig)
+        moved = moved.replace(gcp_sigma=sig)
+        gauge_kind = "controlled"
     if start is not None:
         moved = start.replace(**changes)
     notes = []
@@ -239,66 +321,82 @@ def run_block(prep: PreparedBlock, roles=None, *, refine_intrinsics="all", optio
     refine = ba.Refine(intrinsics=refine_intrinsics, fixed_points=tuple(held),
                        fixed_images=fixed_images)
     result = ba.solve(moved, refine=refine, gauge=gauge, options=options, throw=False)
-    control, rmse = evaluate_control(prep, result.problem, roles)
+    control, rmse = evaluate_control(prep, result.problem, roles, excluded_obs)
     if gauge_kind != "controlled" and free_net is None:
         for r in control:
             r.update(dx_m=float("nan"), dy_m=float("nan"), dz_m=float("nan"), no_datum=True)
         rmse = {"x": float("nan"), "y": float("nan"), "z": float("nan")}
     return BlockRun(result=result, roles=roles, control=control, check_rmse_m=rmse, datum=datum,
-                    notes=notes)
+                    notes=notes, plane_datum=plane)
 
 
-def evaluate_control(prep: PreparedBlock, adjusted, roles):
+def evaluate_control(prep: PreparedBlock, adjusted, roles, excluded_obs=()):
     """Control table rows {name, role, dx_m, dy_m, dz_m, reproj_px, n_images} and the check RMSE
     {x, y, z} (m). GCPs: the adjusted point minus surveyed and the RMS reprojection error of its
-    observations. Checks: triangulated from the adjusted cameras, minus surveyed."""
+    observations in the adjustment. Checks and rejected points: triangulated from the adjusted
+    cameras with their observations that are not excluded, minus surveyed (a rejected point
+    never enters the RMSE). No height difference (NaN) for a point without a surveyed height;
+    the check RMSE's Z is NaN when no check point has one."""
     from ..ba.result import project_all
 
     rows = []
+    nan = float("nan")
     if not len(prep.names):
-        return rows, {"x": float("nan"), "y": float("nan"), "z": float("nan")}
+        return rows, {"x": nan, "y": nan, "z": nan}
     uv, _ = project_all(adjusted)
     err = np.linalg.norm(uv - np.asarray(adjusted.obs_pixels), axis=1)
-    chk = [j for j, n in enumerate(prep.names) if roles.get(n) == "check"]
+    excluded = np.zeros(adjusted.num_observations, bool)
+    if len(excluded_obs):
+        excluded[np.asarray(list(excluded_obs), np.int64)] = True
+    kept = [prep.obs_index[j][~excluded[prep.obs_index[j]]] for j in range(len(prep.names))]
+    tri_pts = [j for j, n in enumerate(prep.names) if roles.get(n) in ("check", "rejected")
+               and len(kept[j])]
     tri = {}
-    if chk:
-        ks = np.concatenate([prep.obs_index[j] for j in chk])
-        pt = np.concatenate([np.full(len(prep.obs_index[j]), i) for i, j in enumerate(chk)])
+    if tri_pts:
+        ks = np.concatenate([kept[j] for j in tri_pts])
+        pt = np.concatenate([np.full(len(kept[j]), i) for i, j in enumerate(tri_pts)])
         X, rms, _ = triangulate_control(adjusted, np.asarray(adjusted.obs_image)[ks],
-                                        np.asarray(adjusted.obs_pixels)[ks], pt, len(chk))
-        tri = {j: (X[i], rms[i]) for i, j in enumerate(chk)}
+                                        np.asarray(adjusted.obs_pixels)[ks], pt, len(tri_pts))
+        tri = {j: (X[i], rms[i]) for i, j in enumerate(tri_pts)}
     d_chk = []
     for j, n in enumerate(prep.names):
-        ks = prep.obs_index[j]
+        ks = kept[j]
         n_img = len(set(np.asarray(adjusted.obs_image)[ks].tolist()))
-        if j in tri:
-            X, rp = tri[j]
+        role = roles.get(n, "gcp")
+        if role in ("check", "rejected"):
+            X, rp = tri.get(j, (np.full(3, np.nan), nan))
         else:
             X = np.asarray(adjusted.points)[prep.point_index[j]]
-            rp = float(np.sqrt(np.mean(err[ks] ** 2)))
+            rp = float(np.sqrt(np.mean(err[ks] ** 2))) if len(ks) else nan
         d = X - prep.xyz[j]
-        role = roles.get(n, "gcp")
+        if len(prep.is_2d) and prep.is_2d[j]:
+            d = np.array([d[0], d[1], np.nan])
         if role == "check":
             d_chk.append(d)
         rows.append(dict(name=n, role=role, dx_m=float(d[0]), dy_m=float(d[1]), dz_m=float(d[2]),
                          reproj_px=float(rp), n_images=int(n_img)))
     if d_chk:
-        r = np.sqrt(np.mean(np.square(d_chk), axis=0))
-        rmse = {"x": float(r[0]), "y": float(r[1]), "z": float(r[2])}
+        dc = np.asarray(d_chk, np.float64)
+        r = [float(np.sqrt(np.nanmean(dc[:, a] ** 2))) if np.any(np.isfinite(dc[:, a]))
+             else nan for a in range(3)]
+        rmse = {"x": r[0], "y": r[1], "z": r[2]}
     else:
-        rmse = {"x": float("nan"), "y": float("nan"), "z": float("nan")}
+        rmse = {"x": nan, "y": nan, "z": nan}
     return rows, rmse
 
 
-def leave_one_out(prep: PreparedBlock, *, progress=None, **kw):
-    """One run per GCP of the file (roles "gcp"), with that GCP the only check point; `kw` go to
-    run_block (pass start= the solution with all GCPs: module docstring). Returns
-    (rows: the check row of each left-out GCP, rmse {x, y, z} m over them, runs)."""
+def leave_one_out(prep: PreparedBlock, *, progress=None, roles=None, **kw):
+    """One run per GCP (roles "gcp" or "2d"; default the file's roles, else `roles`, e.g. with
+    the rejected points of an estimated run), with that GCP the only check point; `kw` go to
+    run_block (pass start= the solution with all GCPs, and that run's sigma_factors and
+    excluded_obs: module docstring). Returns (rows: the check row of each left-out GCP, rmse
+    {x, y, z} m over them, runs)."""
     progress = progress or (lambda msg: None)
-    gcps = [n for n in prep.names if prep.default_roles.get(n) == "gcp"]
+    base = dict(prep.default_roles if roles is None else roles)
+    gcps = [n for n in prep.names if base.get(n) in ("gcp", "2d")]
     rows, runs = [], []
     for i, n in enumerate(gcps):
-        roles = dict(prep.default_roles)
+        roles = dict(base)
         roles[n] = "check"
         run = run_block(prep, roles, **kw)
         runs.append(run)
@@ -309,8 +407,9 @@ def leave_one_out(prep: PreparedBlock, *, progress=None, **kw):
                  f"dz {row['dz_m']:+.3f} m ({run.result.summary.termination})")
     if rows:
         d = np.array([[r["dx_m"], r["dy_m"], r["dz_m"]] for r in rows])
-        r = np.sqrt(np.mean(d ** 2, axis=0))
-        rmse = {"x": float(r[0]), "y": float(r[1]), "z": float(r[2])}
+        r = [float(np.sqrt(np.nanmean(d[:, a] ** 2))) if np.any(np.isfinite(d[:, a]))
+             else float("nan") for a in range(3)]
+        rmse = {"x": r[0], "y": r[1], "z": r[2]}
     else:
         rmse = {"x": float("nan"), "y": float("nan"), "z": float("nan")}
     return rows, rmse, runs

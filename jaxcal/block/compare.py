@@ -97,9 +97,14 @@ def _rmse(rows):
 
 
 def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwrite=False,
-                  progress=None) -> dict:
+                  progress=None, gcp_accuracy=None, snooping=True, snooping_alpha=0.001,
+                  camera_model=None) -> dict:
     """Run every available strategy on the block and write compare.json, compare.md,
-    compare.html and the PNGs into `out_dir` (built aside, swapped in whole)."""
+    compare.html and the PNGs into `out_dir` (built aside, swapped in whole). The observation
+    groups' sigmas and the blunders are estimated once, on the self-calibration
+    (jaxcal.block.estimation; gcp_accuracy, snooping, snooping_alpha; camera_model: the
+    camera-model selection of jaxcal.block.camera_model), and every strategy and leave-one-out
+    run reuses those weights, rejections and the solution as its start."""
     from .. import ba
     from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
     from ..report import block_plots as bp
@@ -112,7 +117,16 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
     folder.check()
     t_all = time.perf_counter()
     model_dir, exif, total = resolve_block(block_dir)
-    block = load_block(model_dir, gcp=gcp, check=check, images_total=total, progress=progress)
+    block = load_block(model_dir, gcp=gcp, check=check, images_total=total, progress=progress,
+                       gcp_accuracy=gcp_accuracy)
+    from .workflow import adjust_block
+
+    est_outcome = adjust_block(block, refine_intrinsics="all", snooping=snooping,
+                               alpha=snooping_alpha, camera_model=camera_model,
+                               progress=progress)
+    est = est_outcome["estimation"]
+    weights = dict(sigma_factors=est.sigma_factors, excluded_obs=est.excluded_obs,
+                   start=est.run.result.problem)
     prep = block.prep
     p0 = prep.problem
     names = _names(p0.model)
@@ -154,8 +168,8 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         skipped.append({"name": "pre-calibration fixed / prior", "why": "no --calibration given"})
     strategies.append(dict(name="transferred from half", refine=(), half=True))
 
-    n_gcp = sum(1 for r in prep.default_roles.values() if r == "gcp")
-    has_checks = any(r == "check" for r in prep.default_roles.values())
+    n_gcp = sum(1 for r in est.run.roles.values() if r in ("gcp", "2d"))
+    has_checks = any(r == "check" for r in est.run.roles.values())
     do_loo = not has_checks and n_gcp >= 4
     results = []
     first_pts = None
@@ -168,18 +182,23 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         note = ""
         if st.get("half"):
             half = _split_half(p0)
-            sub = run_block(prep, refine_intrinsics="all", options=dataclasses.replace(options, covariance=False),
-                            exclude_images=half)
+            sub = run_block(prep, est.run.roles, refine_intrinsics="all",
+                            options=dataclasses.replace(options, covariance=False),
+                            exclude_images=half, **weights)
             intr = sub.result.problem.intrinsics
             note = (f"intrinsics self-calibrated on {p0.num_images - len(half)} of {p0.num_images} images "
                     f"({sub.result.summary.termination}), then held on the whole block")
-        run = run_block(prep, refine_intrinsics=st["refine"], options=options, intrinsics=intr,
-                        intrinsic_prior=st.get("prior"))
+        if i == 0:  # the self-calibration is the estimated run itself
+            run = est.run
+        else:
+            run = run_block(prep, est.run.roles, refine_intrinsics=st["refine"], options=options,
+                            intrinsics=intr, intrinsic_prior=st.get("prior"), **weights)
         loo_rows = []
         if do_loo:
             loo_rows, _, _ = leave_one_out(prep, refine_intrinsics=st["refine"], options=loo_opts,
                                            intrinsics=intr, intrinsic_prior=st.get("prior"),
-                                           start=run.result.problem)
+                                           roles=est.run.roles,
+                                           **dict(weights, start=run.result.problem))
         rows, src = _check_errors(prep, run, loo_rows)
         res = run.result
         pts = np.asarray(res.problem.points)[:prep.num_tie_points]
@@ -237,6 +256,11 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         out = {"block": str(block_dir), "model_dir": str(model_dir), "gcp": str(gcp), "crs": block.crs,
                "strategies": [{k_: v for k_, v in r.items() if not k_.startswith("_")} for r in results],
                "recommendation": rec, "skipped": skipped,
+               "variance_components": [c.to_json() for c in est.components],
+               "gcp_accuracy": block.gcp_accuracy,
+               "snooping": {"enabled": est.snooping, "alpha": est.alpha,
+                            "rejections": [r.to_json() for r in est.rejections]},
+               "lm_steps_estimation": list(est.steps),
                "warnings": list(block.diagnosis.warnings if block.diagnosis else []) + block.notes,
                "num_compiled": ba.num_compiled(), "time_s": time.perf_counter() - t_all}
         md = compare_markdown(out, figs)

@@ -4,9 +4,11 @@
 writes the files. Each sentence of report.md is computed from the numbers beside it and printed
 only when they support it (an RMS increase is explained by the share of the prior terms in the
 cost; an intrinsic far from its initial value is flagged with its figure; |rho| > 0.9 is warned).
-Contract keys of report.json (issue 11): images_total, images_registered, num_points,
-num_observations, rms_px, crs, intrinsics, intrinsics_sigma, control [{name, role, dx_m, dy_m,
-dz_m, reproj_px, n_images}], check_rmse_m {x, y, z}.
+Contract keys of report.json: images_total, images_registered, num_points, num_observations,
+rms_px, crs, intrinsics, intrinsics_sigma, control [{name, role, dx_m, dy_m, dz_m, reproj_px,
+n_images, status (gcp, check, 2d, rejected), w, redundancy, reason}], check_rmse_m {x, y, z},
+variance_components [{group, sigma_prior, sigma_estimated, redundancy, determined}],
+camera_model {used, candidates [{name, significant_params, check_rmse_m}]}.
 """
 
 from __future__ import annotations
@@ -92,9 +94,55 @@ def _cost_shares(block, result):
     return out
 
 
+def _control_rows(run, est):
+    """The control table with each point's status, normalised residual, redundancy, the reason
+    of a rejection and its marker observations (from the estimated run, when there is one)."""
+    rows = []
+    why = {}
+    for r in (est.rejections if est is not None else []):
+        why.setdefault(r.point, []).append(r.reason)
+    for r in run.control:
+        t = (est.point_tests.get(r["name"]) if est is not None else None) or {}
+        status = r["role"]
+        reason = None
+        if status == "rejected":
+            reason = "; ".join(why.get(r["name"], [])) or "rejected"
+        elif r["name"] in why:  # single marker observations rejected, the point kept
+            reason = None
+        markers = [m for m in (est.markers if est is not None else []) if m["point"] == r["name"]]
+        rows.append(dict(r, status=status, w=t.get("w"),
+                         redundancy=(t.get("redundancy") if t.get("rows") else None),
+                         reason=reason, markers=markers,
+                         markers_rejected=[m["image"] for m in markers if m["status"] == "rejected"]))
+    return rows
+
+
+def _camera_model_section(outcome, res):
+    """report.json's camera_model: the auto selection's candidates, or the model used with its
+    significant additional parameters (|t| beyond the two-sided 5 % Student-t value)."""
+    cam = outcome.get("camera_model")
+    if cam:
+        return {"used": cam["used"], "candidates": cam["candidates"],
+                "tested": cam.get("tested"), "warnings": cam.get("warnings", [])}
+    from scipy import stats
+
+    sig = []
+    red = (res._cov or {}).get("redundancy")
+    crit = float(stats.t.ppf(0.975, max(float(red or 1e6), 1.0)))
+    for g in res.intrinsics_report or []:
+        sig += [n for n, t in zip(g["names"], g["t_stat"]) if np.isfinite(t) and abs(t) > crit]
+    rmse = None
+    if any(r["role"] == "check" for r in outcome["run"].control):
+        rmse = outcome["run"].check_rmse_m
+    return {"used": res.problem.model,
+            "candidates": [{"name": res.problem.model, "significant_params": sorted(set(sig)),
+                            "check_rmse_m": rmse}]}
+
+
 def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> dict:
     """report.json for one adjusted block (module docstring). outcome: adjust_block's dict."""
     run = outcome["run"]
+    est = outcome.get("estimation")
     res = run.result
     s = res.summary
     p = res.problem
@@ -118,7 +166,12 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     rmse = run.check_rmse_m
     if outcome.get("loo_rmse") is not None and not any(r["role"] == "check" for r in run.control):
         rmse = outcome["loo_rmse"]
-    warnings = list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes) + list(run.notes)
+    warnings = (list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes)
+                + list(run.notes) + list(est.notes if est is not None else []))
+    if est is not None:
+        warnings += [f"data snooping rejected the {r.reason}" for r in est.rejections]
+    cam = _camera_model_section(outcome, res)
+    warnings += list(cam.get("warnings") or [])
     if s.termination != "converged":
         warnings.append(f"the adjustment did not converge: {s.termination} ({s.termination_message})")
     for r in outcome.get("loo_rows") or []:
@@ -189,8 +242,15 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
         "crs": block.crs,
         "intrinsics": intr,
         "intrinsics_sigma": intr_sig,
-        "control": run.control,
+        "control": _control_rows(run, est),
         "check_rmse_m": rmse,
+        "variance_components": [c.to_json() for c in est.components] if est is not None else [],
+        "gcp_accuracy": getattr(block, "gcp_accuracy", None),
+        "snooping": (None if est is None else
+                     {"enabled": est.snooping, "alpha": est.alpha,
+                      "rejections": [r.to_json() for r in est.rejections]}),
+        "camera_model": cam,
+        "lm_steps_per_solve": list(est.steps) if est is not None else [int(s.iterations)],
         "check_rmse_source": ("leave-one-out" if rmse is outcome.get("loo_rmse") else
                               "check points" if any(r["role"] == "check" for r in run.control) else "none"),
         "leave_one_out": outcome.get("loo_rows") or None,
@@ -227,9 +287,40 @@ def _f(v, fmt="{:.3f}"):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt.format(v)
 
 
+def _accuracy_lines(rep: dict) -> list:
+    """The report's first lines: the datum used and the estimated accuracies, each from the
+    numbers in report.json."""
+    L = [f"**Datum:** {rep['datum']}.", ""]
+    vc = rep.get("variance_components") or []
+    if vc:
+        L += ["**Accuracies** (variance components; a group whose redundancy is too small, or "
+              "held by --gcp-accuracy file, keeps its a-priori sigma):", "",
+              "| observation group | sigma a priori | sigma estimated | redundancy | estimated |",
+              "|---|---|---|---|---|"]
+        for c in vc:
+            unit = ("px" if c["group"] in ("tie", "marker") else
+                    "" if c["group"] == "intrinsic_prior" else "m")
+            L.append(f"| {c['group']} | {c['sigma_prior']:.3g} {unit} | "
+                     f"{c['sigma_estimated']:.3g} {unit} | {c['redundancy']:.1f} | "
+                     f"{'yes' if c['determined'] else 'no: ' + (c.get('note') or '')} |")
+        L.append("")
+    sn = rep.get("snooping")
+    if sn and sn["enabled"]:
+        rej = sn["rejections"]
+        L += [f"**Data snooping** (alpha {sn['alpha']:g}): "
+              + (f"{len(rej)} blunder{'s' if len(rej) != 1 else ''} rejected: "
+                 + "; ".join(r["reason"] for r in rej) + "." if rej else
+                 "no marker observation or GCP coordinate beyond its critical value."), ""]
+    elif sn:
+        L += ["**Data snooping** off (--no-snooping): the control was not tested for blunders.",
+              ""]
+    return L
+
+
 def report_markdown(rep: dict, figures: dict) -> str:
     """report.md from report.json's dict and the figures written ({key: file name})."""
     L = [f"# {rep['title']}", ""]
+    L += _accuracy_lines(rep)
     L += ["| quantity | value |", "|---|---|",
           f"| images registered | {rep['images_registered']} of {rep['images_total']} |",
           f"| tie points | {rep['num_points']} |",
@@ -248,12 +339,19 @@ def report_markdown(rep: dict, figures: dict) -> str:
         L += ["## Ground control and check points", "",
               f"Coordinates: estimated minus surveyed, m. GCP image observations weighted with "
               f"sigma {rep['marker_sigma_px']:.1f} px.", "",
-              "| point | role | dX m | dY m | dZ m | reprojection px | images |", "|---|---|---|---|---|---|---|"]
+              "| point | status | dX m | dY m | dZ m | reprojection px | images | redundancy | "
+              "max abs w | reason |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rep["control"]:
-            role = r["role"] + (" (no datum)" if r.get("no_datum") else "")
+            role = r.get("status", r["role"]) + (" (no datum)" if r.get("no_datum") else "")
+            rej = r.get("markers_rejected") or []
+            reason = r.get("reason") or (f"marker{'s' if len(rej) > 1 else ''} in "
+                                         f"{', '.join(rej)} rejected" if rej else "")
             L.append(f"| {r['name']} | {role} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
-                     f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['n_images']} |")
-        L.append("")
+                     f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['n_images']} | "
+                     f"{_f(r.get('redundancy'), '{:.2f}')} | {_f(r.get('w'), '{:.1f}')} | {reason} |")
+        L += ["", "dZ is n/a for points without a surveyed height (2-D control). A rejected "
+              "point's residuals come from its remaining rays after the adjustment; it holds "
+              "nothing of the block.", ""]
         if rep["leave_one_out"]:
             L += ["Leave-one-out: each GCP in turn a check point, adjusted on the others.", "",
                   "| left out | dX m | dY m | dZ m | reprojection px | datum | adjustment |",
@@ -338,7 +436,7 @@ def write_block_figures(block, outcome, rep: dict, out: Path) -> dict:
                         control_names=[r["name"] for r in ctrl] if ctrl else None)
     figs["overlap"] = "overlap.png"
     if ctrl and any(r["dz_m"] is not None for r in ctrl):
-        bp.plot_control_residuals([r["name"] for r in ctrl], [r["role"] for r in ctrl], cxy,
+        bp.plot_control_residuals([r["name"] for r in ctrl], [r.get("status", r["role"]) for r in ctrl], cxy,
                                   np.array([[r["dx_m"], r["dy_m"], r["dz_m"]] for r in ctrl]),
                                   out / "control_residuals.png")
         figs["control"] = "control_residuals.png"

@@ -34,6 +34,7 @@ class LoadedBlock:
     initial_intrinsics: np.ndarray
     exif_prior: dict | None = None
     positions: dict | None = None
+    gcp_accuracy: str = "estimate"  # "estimate" (variance components) or "file"
 
 
 def read_positions(path, frame=None):
@@ -81,10 +82,17 @@ def read_positions(path, frame=None):
 
 def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
                position_sigma=(5.0, 10.0), marker_sigma_px=None, calibration=None,
-               calibration_mode=None, exif_prior=None, images_total=None, progress=None):
+               calibration_mode=None, exif_prior=None, images_total=None, progress=None,
+               gcp_accuracy=None):
     """Read and prepare a block (module docstring). positions: a file path (read_positions) or a
     dict(names, lat, lon, h) of EXIF GPS; position_sigma: (xy, z) m where the file gives none.
-    Returns LoadedBlock. Raises ValueError (one line) for bad input."""
+    gcp_accuracy: "estimate" (the GCP sigmas are variance components), "file" (the file's or
+    gcp_sigma's) or None: "file" where the file states accuracies or gcp_sigma is given, else
+    "estimate". Returns LoadedBlock. Raises ValueError (one line) for bad input."""
+    from .estimation import ACCURACY
+
+    if gcp_accuracy is not None and gcp_accuracy not in ACCURACY:
+        raise ValueError(f"--gcp-accuracy {gcp_accuracy!r}: use one of {', '.join(ACCURACY)}")
     from ..io.colmap import read_colmap
     from ..io.gcp import read_control_file
     from .adjust import prepare_block
@@ -122,6 +130,9 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
             img = match_images(problem.image_names or (), control.obs_image_name)
             control = dataclasses.replace(control, obs_pixels=control_pixels(problem, control, img),
                                           pixels_normalized=False)
+        if gcp_accuracy is None:
+            gcp_accuracy = ("file" if gcp_sigma is not None or getattr(control, "sigma_given", True)
+                            else "estimate")
         frame = _frame_for(control)
         crs = control.crs
         control = dataclasses.replace(control, xyz=frame.to_local(np.asarray(control.xyz, np.float64)))
@@ -143,7 +154,8 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
                          gcp_sigma=gcp_sigma)
     return LoadedBlock(prep=prep, frame=frame, diagnosis=diag, model_dir=model_dir, crs=crs,
                        notes=notes, images_total=total, initial_intrinsics=init_intr,
-                       exif_prior=exif_prior, positions=pos_info)
+                       exif_prior=exif_prior, positions=pos_info,
+                       gcp_accuracy=gcp_accuracy or "estimate")
 
 
 def _frame_for(control):
@@ -252,11 +264,15 @@ def _attach_positions(problem, positions, frame, sigma, notes):
 
 
 def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False, options=None,
-                 progress=None):
-    """Adjust the block once with the file's roles, and leave-one-out when asked.
-    Returns dict(run, loo_rows, loo_rmse, times)."""
+                 progress=None, snooping=True, alpha=0.001, camera_model=None):
+    """Adjust the block with the file's roles: variance components and data snooping
+    (jaxcal.block.estimation; `snooping`, `alpha`), the camera-model tests and, with
+    camera_model="auto", the smallest sufficient model (jaxcal.block.camera_model), then
+    leave-one-out when asked, with the estimated weights and rejections.
+    Returns dict(run, estimation, camera_model, loo_rows, loo_rmse, times)."""
     from ..camera import get_model
-    from .adjust import block_options, leave_one_out, run_block
+    from .adjust import block_options, leave_one_out
+    from .estimation import adjust_estimated
 
     progress = progress or (lambda msg: None)
     prep = block.prep
@@ -269,14 +285,37 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
         prior = (prep.problem.intrinsic_prior_mean, prep.problem.intrinsic_prior_cov)
     options = options or block_options()
     times = {}
-    n_gcp = sum(1 for r in prep.default_roles.values() if r == "gcp")
+    n_gcp = sum(1 for r in prep.default_roles.values() if r in ("gcp", "2d"))
     progress(f"adjusting: {prep.problem.num_images} images, {prep.num_tie_points} tie points, "
              f"{len(prep.names)} control points ({n_gcp} GCPs), {get_model(prep.problem.model).name} "
              f"intrinsics {refine_intrinsics if refine_intrinsics else 'held'}")
     t0 = time.perf_counter()
-    run = run_block(prep, refine_intrinsics=refine_intrinsics, options=options, intrinsic_prior=prior)
+
+    def adjust(prep_):
+        return adjust_estimated(prep_, accuracy=block.gcp_accuracy if prep_.names else "file",
+                                snooping=snooping and bool(prep_.names), alpha=alpha,
+                                options=options, progress=progress,
+                                refine_intrinsics=refine_intrinsics, intrinsic_prior=prior)
+
+    cam = None
+    if camera_model is not None and refine_intrinsics != ():
+        from .camera_model import test_camera_models
+
+        if prior is not None and camera_model != prep.problem.model:
+            raise ValueError(f"--camera-model {camera_model} with a pre-calibration prior: the "
+                             f"prior is in {prep.problem.model}'s parameters; use the "
+                             f"calibration's model or --calibration-mode fixed")
+        cam = test_camera_models(prep, adjust, camera_model=camera_model, progress=progress)
+        est = cam.pop("estimation")
+        prep = cam.pop("prep")
+        block.prep = prep
+        block.initial_intrinsics = np.asarray(cam.pop("initial_intrinsics"), np.float64)
+    else:
+        est = adjust(prep)
+    run = est.run
     times["adjustment"] = time.perf_counter() - t0
-    progress(f"{run.result.summary.brief()} ({times['adjustment']:.1f} s)")
+    progress(f"{run.result.summary.brief()} ({times['adjustment']:.1f} s, {len(est.steps)} "
+             f"solves, {sum(est.steps)} LM steps)")
     loo_rows, loo_rmse = [], None
     if check_loo:
         has_pos = prep.problem.position_prior_sigma is not None
@@ -287,11 +326,13 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
         else:
             t0 = time.perf_counter()
             loo_rows, loo_rmse, _ = leave_one_out(
-                prep, progress=progress, refine_intrinsics=refine_intrinsics,
+                prep, progress=progress, refine_intrinsics=refine_intrinsics, roles=run.roles,
                 options=dataclasses.replace(options, covariance=False), intrinsic_prior=prior,
-                start=run.result.problem)
+                start=run.result.problem, sigma_factors=est.sigma_factors,
+                excluded_obs=est.excluded_obs)
             times["leave_one_out"] = time.perf_counter() - t0
-    return dict(run=run, loo_rows=loo_rows, loo_rmse=loo_rmse, times=times)
+    return dict(run=run, estimation=est, camera_model=cam, loo_rows=loo_rows, loo_rmse=loo_rmse,
+                times=times)
 
 
 def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: str,
@@ -353,7 +394,8 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
                         calibration=None, calibration_mode=None, refine_intrinsics=None,
                         loss="cauchy", loss_scale_px=2.0, max_steps=None, overwrite=False,
                         title="jaxcal adjust: block report", extra=None, exif=None,
-                        images_total=None, progress=None) -> dict:
+                        images_total=None, progress=None, gcp_accuracy=None, snooping=True,
+                        snooping_alpha=0.001, camera_model=None) -> dict:
     """`jaxcal adjust MODEL_DIR --gcp FILE ...`: load, adjust (and leave-one-out), write the
     outputs into `out_dir` built aside and swapped in whole. Returns the report dict."""
     from .._fileio import OutputFolder
@@ -363,7 +405,7 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
     block = load_block(model_dir, gcp=gcp, check=check, gcp_sigma=gcp_sigma, positions=positions,
                        position_sigma=position_sigma, marker_sigma_px=marker_sigma_px,
                        calibration=calibration, calibration_mode=calibration_mode,
-                       images_total=images_total, progress=progress)
+                       images_total=images_total, progress=progress, gcp_accuracy=gcp_accuracy)
     if calibration_mode == "fixed":
         refine_intrinsics = ()
     from .adjust import block_options
@@ -371,7 +413,8 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
     options = block_options(loss=loss, loss_scale_px=loss_scale_px,
                             **({} if max_steps is None else {"max_steps": max_steps}))
     outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,
-                           options=options, progress=progress)
+                           options=options, progress=progress, snooping=snooping,
+                           alpha=snooping_alpha, camera_model=camera_model)
     with folder as tmp:
         rep = write_block_outputs(block, outcome, tmp, title=title, extra=extra, exif=exif)
     return rep

@@ -55,3 +55,45 @@ def add_board_options(p, *, pattern_default: str | None = "chessboard",
                    help="square side / circle spacing (m)")
     p.add_argument("--marker", type=float, default=None, help="ChArUco marker side (m)")
     p.add_argument("--dictionary", default="DICT_6X6_250", help="ArUco dictionary (ChArUco)")
+
+
+def add_control_statistics(g, *, camera_model: bool = True) -> None:
+    """--gcp-accuracy, --snooping-alpha, --no-snooping (and --camera-model) on a command that
+    adjusts a block with ground control (jaxcal.block.estimation, jaxcal.block.camera_model)."""
+    g.add_argument("--gcp-accuracy", choices=("estimate", "file"), default=None,
+                   help="GCP coordinate sigmas: estimate them as variance components, or keep "
+                        "the file's / --gcp-sigma's (default: file where the control file "
+                        "states accuracies or --gcp-sigma is given, else estimate)")
+    g.add_argument("--snooping-alpha", type=_alpha, default=0.001, metavar="A",
+                   help="significance of the data-snooping test of each marker observation and "
+                        "GCP coordinate (default 0.001)")
+    g.add_argument("--no-snooping", action="store_true",
+                   help="do not test the control for blunders (every marker and coordinate kept)")
+    if camera_model:
+        g.add_argument("--camera-model", default=None, metavar="auto|NAME",
+                       help="auto: test the additional parameters (k2, k3, p1, p2, b1, b2) and "
+                            "adjust with the smallest sufficient model; NAME: adjust with that "
+                            "model (default: the block's own)")
+
+
+def _alpha(s: str) -> float:
+    import argparse
+
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability, got {s!r}") from None
+    if not (0.0 < v < 0.5):
+        raise argparse.ArgumentTypeError(f"expected a significance level in (0, 0.5), got {s!r}")
+    return v
+
+
+def check_camera_model(name) -> None:
+    """CLIError unless `name` is None, "auto" or a registered camera model."""
+    if name is None or name == "auto":
+        return
+    from ..camera import list_models
+
+    known = [m.name for m in list_models()]
+    if name not in known:
+        raise CLIError(f"--camera-model {name!r}: use auto or one of {', '.join(known)}.")

@@ -13,7 +13,8 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import OVERWRITE_HELP, CLIError, output_folder
+from ._common import (OVERWRITE_HELP, CLIError, add_control_statistics, check_camera_model,
+                      output_folder)
 
 LOSS_CHOICES = ("trivial", "huber", "cauchy", "soft_l1")
 
@@ -61,6 +62,7 @@ def register(sub) -> None:
                         "optional first line 'CRS EPSG:xxxx' (default EPSG:4326: lat lon h)")
     g.add_argument("--position-sigma", type=_positive_float, nargs=2, default=(5.0, 10.0), metavar=("XY", "Z"),
                    help="camera-position sigmas in m where the file gives none (default 5 10)")
+    add_control_statistics(g)
     p.set_defaults(func=run)
 
 
@@ -93,6 +95,9 @@ def run(args) -> int:
         return _run_block(args)
     if args.check or args.check_loo or args.gcp_sigma or args.marker_sigma:
         raise CLIError("--check, --check-loo, --gcp-sigma and --marker-sigma need --gcp FILE.")
+    if args.gcp_accuracy or args.no_snooping or args.camera_model:
+        raise CLIError("--gcp-accuracy, --no-snooping and --camera-model need --gcp FILE or "
+                       "--positions FILE (a COLMAP model with control).")
     from ..adjust import adjust_file
 
     path = Path(args.problem)
@@ -128,6 +133,7 @@ def _run_block(args) -> int:
     if (args.calibration is None) != (args.calibration_mode is None):
         raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
     check = tuple(n.strip() for n in args.check.split(",") if n.strip())
+    check_camera_model(args.camera_model)
     if (check or args.check_loo or args.gcp_sigma or args.marker_sigma) and not args.gcp:
         raise CLIError("--check, --check-loo, --gcp-sigma and --marker-sigma need --gcp FILE.")
     try:
@@ -139,6 +145,8 @@ def _run_block(args) -> int:
             loss=args.loss if args.loss != "trivial" else "cauchy",
             loss_scale_px=args.loss_scale if args.loss != "trivial" else 2.0,
             max_steps=args.max_iterations, overwrite=args.overwrite,  # None: the block default
+            gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
+            snooping_alpha=args.snooping_alpha, camera_model=args.camera_model,
             progress=lambda msg: print(f"jaxcal adjust: {msg}", flush=True))
     except ValueError as e:  # FormatError included: one line naming file:line
         raise CLIError(str(e)) from None

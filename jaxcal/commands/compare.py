@@ -7,7 +7,7 @@ height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.block.
 from __future__ import annotations
 
 
-from ._common import CLIError
+from ._common import CLIError, add_control_statistics, check_camera_model
 
 
 def register(sub) -> None:
@@ -20,16 +20,20 @@ def register(sub) -> None:
                    "(default: leave-one-out over the GCPs)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (never merged)")
+    add_control_statistics(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..block.compare import compare_block
 
+    check_camera_model(args.camera_model)
     try:
         out = compare_block(args.block, args.out, gcp=args.gcp, calibration=args.calibration,
                             check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
-                            overwrite=args.overwrite,
+                            overwrite=args.overwrite, gcp_accuracy=args.gcp_accuracy,
+                            snooping=not args.no_snooping, snooping_alpha=args.snooping_alpha,
+                            camera_model=args.camera_model,
                             progress=lambda m: print(f"jaxcal compare: {m}", flush=True))
     except ValueError as e:
         raise CLIError(str(e)) from None

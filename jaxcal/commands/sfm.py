@@ -8,7 +8,7 @@ from __future__ import annotations
 
 
 from .._fileio import atomic_write_json
-from ._common import OVERWRITE_HELP, CLIError, output_folder
+from ._common import OVERWRITE_HELP, CLIError, add_control_statistics, output_folder
 
 
 def register(sub) -> None:
@@ -20,8 +20,10 @@ def register(sub) -> None:
     p.add_argument("--max-size", type=int, default=1600, metavar="PX",
                    help="longest image side used for SIFT (default 1600; -1 = full size)")
     p.add_argument("--max-features", type=int, default=4096, metavar="N", help="SIFT features per image (default 4096)")
-    p.add_argument("--camera-model", default="SIMPLE_RADIAL", metavar="MODEL",
-                   help="COLMAP camera model for the shared camera (default SIMPLE_RADIAL)")
+    p.add_argument("--camera-model", default="SIMPLE_RADIAL", metavar="auto|MODEL",
+                   help="COLMAP camera model for the shared camera (default SIMPLE_RADIAL); auto: "
+                        "SfM with SIMPLE_RADIAL, then the adjustment tests the additional "
+                        "parameters and uses the smallest sufficient model")
     p.add_argument("--matcher", choices=("auto", "exhaustive", "spatial", "sequential"), default="auto",
                    help="pair selection (default auto: exhaustive for small sets, spatial with GPS)")
     p.add_argument("--exhaustive-max", type=int, default=40, metavar="N",
@@ -39,6 +41,7 @@ def register(sub) -> None:
     p.add_argument("--gcp-sigma", type=float, nargs=2, metavar=("XY", "Z"), help="GCP sigmas in m (replace the file's)")
     p.add_argument("--calibration", metavar="calib.json", help="a pre-calibration (jaxcal calibration.json)")
     p.add_argument("--calibration-mode", choices=("fixed", "prior"), help="hold the pre-calibration or use it as a prior")
+    add_control_statistics(p, camera_model=False)
     p.add_argument("--verbose", action="store_true", help="show COLMAP's log")
     p.set_defaults(func=run)
 
@@ -89,7 +92,7 @@ def _check_numbers(args) -> None:
     import pycolmap
 
     known = [n for n in pycolmap.CameraModelId.__members__ if n != "INVALID"]
-    if args.camera_model not in known:
+    if args.camera_model not in known + ["auto"]:
         raise CLIError(f"--camera-model {args.camera_model!r} is not a COLMAP camera model; use one of "
                        f"{', '.join(known)}.")
 
@@ -106,8 +109,12 @@ def _relocated(obj, old: str, new: str):
 def _sfm(args, out):
     from ..sfm import sfm
 
+    auto = args.camera_model == "auto"
     return sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
-               camera_model=args.camera_model, matcher=args.matcher,
+               camera_model="SIMPLE_RADIAL" if auto else args.camera_model,
+               adjust_camera_model="auto" if auto else None,
+               gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
+               snooping_alpha=args.snooping_alpha, matcher=args.matcher,
                exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
                gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
                gcp=args.gcp, check=tuple(n.strip() for n in args.check.split(",") if n.strip()),

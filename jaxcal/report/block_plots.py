@@ -329,24 +329,39 @@ def _plan_residuals(ax, xy, d, what):
 
 def plot_control_residuals(names, roles, xy, dxyz, path) -> Path:
     """Control points in plan: horizontal residual arrows (scaled, key in mm or m), dZ as
-    marker colour (symmetric, m); GCPs triangles, check points circles, names labelled."""
+    marker colour (symmetric, m); GCPs triangles, 2-D GCPs (no surveyed height, no dZ) grey
+    squares, check points circles, points rejected by data snooping red crosses (their
+    residual from their remaining rays, never a fitted one); names labelled."""
     plt = _plt()
     from matplotlib.lines import Line2D
 
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     d = np.asarray(dxyz, np.float64).reshape(-1, 3)
-    chk = np.array([_is_check(r) for r in roles], bool).reshape(-1)
-    if not (len(names) == len(chk) == len(xy)):
+    roles = [str(r).strip().lower() for r in roles]
+    kind = np.array(["check" if _is_check(r) else r if r in ("2d", "rejected") else "gcp"
+                     for r in roles])
+    if not (len(names) == len(kind) == len(xy)):
         raise ValueError(f"plot_control_residuals(names, roles, xy) need equal lengths, got "
-                         f"{len(names)}, {len(chk)}, {len(xy)}.")
+                         f"{len(names)}, {len(kind)}, {len(xy)}.")
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    longest, dz_max, lim = _plan_residuals(ax, xy, d, "plot_control_residuals")
+    shown = np.where(np.isfinite(d), d, 0.0)
+    shown[kind == "rejected"] = 0.0  # a blunder's metres would dwarf every other arrow
+    longest, dz_max, lim = _plan_residuals(ax, xy, shown, "plot_control_residuals")
     sc, handles = None, []
-    for sel, marker, label in ((~chk, "^", "GCPs"), (chk, "o", "check points")):
+    for k, marker, label in (("gcp", "^", "GCPs"), ("check", "o", "check points")):
+        sel = kind == k
         if sel.any():
-            sc = ax.scatter(xy[sel, 0], xy[sel, 1], c=d[sel, 2], cmap="RdBu_r", vmin=-lim,
+            sc = ax.scatter(xy[sel, 0], xy[sel, 1], c=shown[sel, 2], cmap="RdBu_r", vmin=-lim,
                             vmax=lim, marker=marker, s=90, edgecolors="k", zorder=4)
             handles.append(Line2D([], [], marker=marker, ls="none", mfc="0.85", mec="k", ms=8,
+                                  label=f"{label} ({int(sel.sum())})"))
+    for k, marker, col, label in (("2d", "s", "0.6", "2-D GCPs, no dZ"),
+                                  ("rejected", "X", "red", "rejected (blunder)")):
+        sel = kind == k
+        if sel.any():
+            ax.scatter(xy[sel, 0], xy[sel, 1], color=col, marker=marker, s=110,
+                       edgecolors="k", zorder=5)
+            handles.append(Line2D([], [], marker=marker, ls="none", mfc=col, mec="k", ms=8,
                                   label=f"{label} ({int(sel.sum())})"))
     if sc is not None:
         fig.colorbar(sc, ax=ax, shrink=0.85, label="dZ residual, estimated - surveyed (m)")
@@ -358,8 +373,9 @@ def plot_control_residuals(names, roles, xy, dxyz, path) -> Path:
     else:
         ax.text(0.5, 0.5, "no control points", ha="center", va="center", transform=ax.transAxes)
     ax.set_title(f"Control-point residuals (estimated - surveyed), {len(xy)} points\n"
-                 f"longest horizontal {_len_txt(longest)}, |dZ| up to {_len_txt(dz_max)}",
-                 fontsize=9)
+                 f"longest horizontal {_len_txt(longest)}, |dZ| up to {_len_txt(dz_max)}"
+                 + (" (rejected points not drawn as arrows)" if (kind == "rejected").any()
+                    else ""), fontsize=9)
     return _save(fig, path)
 
 

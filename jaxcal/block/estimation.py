@@ -1,0 +1,407 @@
+"""A block adjusted the geodesists' way: variance components, then data snooping on the control.
+
+`adjust_estimated(prep, ...)` runs the block (jaxcal.block.adjust.run_block) and then
+
+1. estimates the a-posteriori sigma of each observation group (tie observations, markers, GCP
+   coordinates XY and Z, camera positions XY and Z, intrinsic priors) by Foerstner's
+   variance-component estimator with the groups' redundancy numbers
+   (jaxcal.block.statistics), re-solving with the new weights until the components settle.
+   A group whose redundancy is below statistics.MIN_REDUNDANCY keeps its a-priori sigma, and
+   `accuracy="file"` keeps the control file's (or --gcp-sigma's) GCP sigmas;
+2. tests every marker observation and every GCP coordinate by Baarda's data snooping: the
+   largest normalised residual beyond the critical value (significance `alpha`) is rejected,
+   one at a time, and the block re-solved (from the last solution, with the same compiled
+   solver) and re-estimated. A rejected marker observation leaves the adjustment; a rejected
+   coordinate, or a point whose every marker observation was rejected, makes the point
+   "rejected": it never counts as a GCP again.
+
+The robust loss stays on the tie observations only (run_block: the markers are outside it),
+so a blunder in the control is found and named instead of silently down-weighted. The a-priori
+GCP sigma of an estimated run starts from how well the GCPs' rays fit their coordinates by a
+similarity, so the first solve already weights them realistically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .adjust import block_options, run_block
+from .statistics import (GROUP_TEXT, MIN_REDUNDANCY, block_statistics, critical_value,
+                         normalised_residuals)
+
+ACCURACY = ("estimate", "file")
+VCE_TOLERANCE = 0.02  # relative change of every sigma at which the components have settled
+MAX_VCE_ITERATIONS = 10
+
+
+@dataclasses.dataclass
+class VarianceComponent:
+    """One observation group: a-priori and estimated sigma (the group's unit: px or m, or prior
+    sigmas for intrinsic priors), its redundancy and rows, and whether it was estimated
+    (determined: redundancy >= MIN_REDUNDANCY and the group not held)."""
+
+    group: str
+    sigma_prior: float
+    sigma_estimated: float
+    redundancy: float
+    determined: bool
+    rows: int
+    note: str | None = None
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class Rejection:
+    """A blunder removed by data snooping. kind: "marker" (one image observation) or "gcp"
+    (a surveyed coordinate); w: its normalised residual and critical value; residual_px
+    (markers) or residual_m (coordinates); reason: the sentence for the report."""
+
+    kind: str
+    point: str
+    image: str | None
+    axis: str | None
+    w: float
+    critical: float
+    residual_px: float | None
+    residual_m: float | None
+    reason: str
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class EstimatedRun:
+    """The final run and how it was reached: sigma_factors (group -> factor on the a-priori
+    sigmas), components, rejections (in order), excluded_obs (marker observation indices),
+    per-point test results (name -> dict(w, redundancy, rows)), marker rows (one dict per
+    marker observation), the LM steps of each solve, notes."""
+
+    run: object
+    sigma_factors: dict
+    components: list
+    rejections: list
+    excluded_obs: tuple
+    point_tests: dict
+    markers: list
+    steps: list
+    alpha: float
+    snooping: bool
+    accuracy: str
+    notes: list
+
+
+def _a_priori(prep, p0) -> dict:
+    """The groups' a-priori sigmas (medians of their rows)."""
+    out = {"tie": float(np.median(prep.base_obs_sigma[:prep.num_tie_obs])),
+           "marker": float(prep.marker_sigma_px)}
+    if len(prep.names):
+        out["gcp_xy"] = float(np.median(prep.sigma[:, :2]))
+        z = prep.sigma[~prep.is_2d, 2] if len(prep.is_2d) else prep.sigma[:, 2]
+        out["gcp_z"] = float(np.median(z)) if z.size else float("nan")
+    if p0.position_prior_sigma is not None:
+        ps = np.asarray(p0.position_prior_sigma, np.float64)
+        ok = np.all(np.isfinite(ps), axis=1)
+        if ok.any():
+            out["position_xy"] = float(np.median(ps[ok, :2]))
+            out["position_z"] = float(np.median(ps[ok, 2]))
+    out["intrinsic_prior"] = 1.0
+    return out
+
+
+def initial_gcp_factors(prep, roles) -> dict:
+    """Factors on the GCP sigmas from how well the GCPs' rays (triangulated from the block as
+    read) fit their coordinates by a similarity: the per-axis RMS of that fit over the
+    a-priori sigma, where it is larger (>= 4 3-D GCPs; otherwise none)."""
+    from ..geometry.similarity import umeyama
+
+    use = [j for j, n in enumerate(prep.names) if roles.get(n) == "gcp"]
+    if len(use) < 4:
+        return {}
+    X = np.asarray(prep.initial.points)[prep.point_index[use]]
+    s, R, t = umeyama(X, prep.xyz[use])
+    d = s * X @ R.T + t - prep.xyz[use]
+    # the fit's redundancy is 3n - 7 of 3n coordinates
+    scale = np.sqrt(3 * len(use) / max(3 * len(use) - 7, 1))
+    rms_xy = float(np.sqrt(np.mean(d[:, :2] ** 2))) * scale
+    rms_z = float(np.sqrt(np.mean(d[:, 2] ** 2))) * scale
+    sxy = float(np.median(prep.sigma[use, :2]))
+    sz = float(np.median(prep.sigma[use, 2]))
+    return {"gcp_xy": max(1.0, rms_xy / sxy), "gcp_z": max(1.0, rms_z / sz)}
+
+
+def _components(stats, prep, roles, plane: bool) -> dict:
+    """{group: (omega, redundancy, rows)} with rows that are no group's (2-D points' plane
+    pseudo-observations) left out."""
+    g = stats.groups.get("gcp")
+    if g is not None:
+        r = g.r.copy()
+        for j, n in enumerate(prep.names):
+            if roles.get(n) == "2d":
+                r[j, 2] = np.nan
+        stats.groups["gcp"] = dataclasses.replace(g, r=r)
+    return stats.components()
+
+
+def _estimated(group, accuracy) -> bool:
+    return not (accuracy == "file" and group in ("gcp_xy", "gcp_z"))
+
+
+def _marker_obs(prep, roles, excluded):
+    keep = []
+    for j, n in enumerate(prep.names):
+        if roles.get(n) in ("gcp", "2d"):
+            keep.extend(int(o) for o in prep.obs_index[j] if int(o) not in excluded)
+    return np.asarray(sorted(keep), np.int64)
+
+
+def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: bool = True,
+                     alpha: float = 0.001, options=None, start=None, progress=None,
+                     max_rejections: int | None = None, **run_kw) -> EstimatedRun:
+    """Adjust `prep` with variance-component estimation and data snooping (module docstring).
+    accuracy: "estimate" or "file" (GCP sigmas held); alpha: significance of each test;
+    run_kw: run_block's refine_intrinsics, intrinsics, intrinsic_prior. Returns EstimatedRun."""
+    if accuracy not in ACCURACY:
+        raise ValueError(f"accuracy={accuracy!r} must be one of {ACCURACY}")
+    if not (0.0 < alpha < 0.5):
+        raise ValueError(f"--snooping-alpha must be in (0, 0.5), got {alpha}")
+    progress = progress or (lambda msg: None)
+    options = options or block_options()
+    roles = dict(prep.default_roles if roles is None else roles)
+    factors = initial_gcp_factors(prep, roles) if accuracy == "estimate" else {}
+    prior = _a_priori(prep, prep.initial)
+    excluded: set[int] = set()
+    rejections: list[Rejection] = []
+    steps = []
+    notes = []
+    n_marker = sum(len(k) for k in prep.obs_index)
+    max_rejections = (max(1, n_marker // 2) if max_rejections is None else max_rejections)
+
+    def solve(start_state):
+        run = run_block(prep, roles, options=options, start=start_state, sigma_factors=factors,
+                        excluded_obs=tuple(sorted(excluded)), **run_kw)
+        steps.append(int(run.result.summary.iterations))
+        return run
+
+    run = solve(start)
+    if run.result._cov is None:
+        notes.append("no posterior covariance (the block exceeds the dense covariance limit): "
+                     "variance components and data snooping were skipped; the a-priori "
+                     "sigmas were used")
+        return EstimatedRun(run, factors, [], [], (), {}, [], steps, alpha, snooping, accuracy,
+                            notes)
+    while True:
+        comps, stats = {}, None
+        for it in range(MAX_VCE_ITERATIONS):
+            stats = block_statistics(run.result, prep, _marker_obs(prep, roles, excluded),
+                                     options.loss, options.loss_scale_px)
+            comps = _components(stats, prep, roles, run.plane_datum)
+            change = 0.0
+            new = dict(factors)
+            for g, (om, red, rows) in comps.items():
+                if rows == 0 or red < MIN_REDUNDANCY or not _estimated(g, accuracy):
+                    continue
+                f = float(np.sqrt(max(om, 1e-24) / red))
+                new[g] = new.get(g, 1.0) * f
+                change = max(change, abs(f - 1.0))
+            if change < VCE_TOLERANCE:
+                break
+            factors = new
+            run = solve(run.result.problem)
+            progress(f"variance components, iteration {it + 1}: "
+                     + ", ".join(f"{g} {prior.get(g, 1.0) * factors.get(g, 1.0):.3g}"
+                                 for g in comps if comps[g][2]))
+        if not snooping or len(rejections) >= max_rejections:
+            break
+        cand = _worst(stats, comps, prep, roles, accuracy, alpha, run)
+        if cand is None:
+            break
+        rej, obs_idx = cand
+        if not _keeps_datum(prep, roles, rej, run):
+            notes.append(f"{rej.point}: {rej.reason}; not rejected, because without it the "
+                         f"block would have no datum")
+            break
+        rejections.append(rej)
+        progress(f"data snooping: rejected {rej.reason}")
+        if rej.kind == "marker":
+            excluded.add(int(obs_idx))
+            j = prep.names.index(rej.point)
+            if all(int(o) in excluded for o in prep.obs_index[j]):
+                roles[rej.point] = "rejected"
+        else:
+            roles[rej.point] = "rejected"
+        run = solve(run.result.problem)
+    if len(rejections) >= max_rejections and snooping:
+        notes.append(f"data snooping stopped after {len(rejections)} rejections (the limit, half "
+                     f"the marker observations): the control is unreliable throughout")
+    components = _component_table(comps, factors, prior, accuracy, run.plane_datum)
+    point_tests, markers = _point_tests(stats, comps, prep, roles, accuracy, excluded, run)
+    return EstimatedRun(run=run, sigma_factors=factors, components=components,
+                        rejections=rejections, excluded_obs=tuple(sorted(excluded)),
+                        point_tests=point_tests, markers=markers, steps=steps, alpha=alpha,
+                        snooping=snooping, accuracy=accuracy, notes=notes)
+
+
+def _tests(stats, comps, accuracy):
+    """[(group, w (n, c), dof, owner rows)] for the marker and GCP-coordinate groups."""
+    out = []
+    g = stats.groups.get("marker")
+    if g is not None and "marker" in comps:
+        om, red, _ = comps["marker"]
+        est = red >= MIN_REDUNDANCY
+        w, dof = normalised_residuals(g.e, g.r, om, red, est)
+        out.append(("marker", w, dof, g))
+    g = stats.groups.get("gcp")
+    if g is not None:
+        for name, cols in (("gcp_xy", [0, 1]), ("gcp_z", [2])):
+            if name not in comps or comps[name][2] == 0:
+                continue
+            om, red, _ = comps[name]
+            est = red >= MIN_REDUNDANCY and _estimated(name, accuracy)
+            w, dof = normalised_residuals(g.e[:, cols], g.r[:, cols], om, red, est)
+            full = np.full(g.e.shape, np.nan)
+            full[:, cols] = w
+            out.append((name, full, dof, g))
+    return out
+
+
+def _worst(stats, comps, prep, roles, accuracy, alpha, run):
+    """(Rejection, marker observation index or None) of the test furthest beyond its
+    critical value, or None when every test passes."""
+    best = None
+    p = run.result.problem
+    for name, w, dof, g in _tests(stats, comps, accuracy):
+        k = critical_value(alpha, dof)
+        a = np.where(np.isfinite(w), np.abs(w), 0.0)
+        if not a.size or a.max() <= k:
+            continue
+        i, c = np.unravel_index(int(np.argmax(a)), a.shape)
+        ratio = a[i, c] / k
+        if best is not None and ratio <= best[0]:
+            continue
+        if name == "marker":
+            o = int(g.owner[i])
+            j = int(np.flatnonzero([o in set(ix.tolist()) for ix in prep.obs_index])[0])
+            sig = float(np.asarray(p.obs_sigma_px)[o])
+            v = g.e[i] * sig
+            img = (p.image_names[int(p.obs_image[o])] if p.image_names else str(int(p.obs_image[o])))
+            rej = Rejection("marker", prep.names[j], img, "uv"[c], float(w[i, c]), k,
+                            float(np.hypot(*v)), None,
+                            f"marker of {prep.names[j]} in {img}: |w| = {a[i, c]:.1f} > {k:.2f} "
+                            f"(alpha {alpha:g}), residual {np.hypot(*v):.1f} px: a mis-clicked "
+                            f"or mislabelled target")
+            best = (ratio, rej, o)
+        else:
+            j = int(g.owner[i])
+            gs = np.asarray(p.gcp_sigma, np.float64)[j, c]
+            v = float(g.e[i, c] * gs)
+            ax = "XYZ"[c]
+            rej = Rejection("gcp", prep.names[j], None, ax, float(w[i, c]), k, None, v,
+                            f"{ax} coordinate of {prep.names[j]}: |w| = {a[i, c]:.1f} > {k:.2f} "
+                            f"(alpha {alpha:g}), residual {v:+.3f} m: the surveyed coordinate "
+                            f"disagrees with the point's rays (a wrong coordinate or a "
+                            f"mislabelled target)")
+            best = (ratio, rej, None)
+    return None if best is None else (best[1], best[2])
+
+
+def _keeps_datum(prep, roles, rej, run) -> bool:
+    """Whether the block keeps a datum after the rejection (>= 3 GCPs, or camera positions)."""
+    p = run.result.problem
+    if p.position_prior_sigma is not None and np.sum(
+            np.all(np.isfinite(np.asarray(p.position_prior_sigma)), 1)) >= 3:
+        return True
+    if rej.kind == "marker":
+        j = prep.names.index(rej.point)
+        return True if len(prep.obs_index[j]) > 1 else _count(prep, roles, rej.point) >= 3
+    return _count(prep, roles, rej.point) >= 3
+
+
+def _count(prep, roles, without):
+    return sum(1 for n in prep.names if roles.get(n) in ("gcp", "2d") and n != without)
+
+
+def _component_table(comps, factors, prior, accuracy, plane) -> list:
+    out = []
+    for g, (om, red, rows) in comps.items():
+        if rows == 0:
+            continue
+        s0 = prior.get(g, 1.0)
+        held = not _estimated(g, accuracy)
+        det = red >= MIN_REDUNDANCY and not held
+        note = ("held at the file's sigma (--gcp-accuracy file)" if held else
+                None if det else f"redundancy {red:.1f} < {MIN_REDUNDANCY:g}: not determined, "
+                                 f"the a-priori sigma is kept")
+        out.append(VarianceComponent(group=g, sigma_prior=s0,
+                                     sigma_estimated=s0 * factors.get(g, 1.0),
+                                     redundancy=red, determined=det, rows=rows, note=note))
+    return out
+
+
+def _point_tests(stats, comps, prep, roles, accuracy, excluded, run):
+    """Per control point: the largest |w| of its rows, its rows' redundancy; and one row per
+    marker observation (image, residual px, w, redundancy, status)."""
+    p = run.result.problem
+    per = {n: {"w": None, "redundancy": 0.0, "rows": 0} for n in prep.names}
+    tests = _tests(stats, comps, accuracy)
+    where = {}
+    for j, ix in enumerate(prep.obs_index):
+        for o in ix:
+            where[int(o)] = j
+    markers = []
+    for name, w, dof, g in tests:
+        for i in range(len(g.owner)):
+            j = where[int(g.owner[i])] if name == "marker" else int(g.owner[i])
+            cols = [0, 1] if name in ("marker", "gcp_xy") else [2]
+            wi = w[i, cols]
+            ri = g.r[i, cols]
+            if not np.any(np.isfinite(ri)):
+                continue
+            d = per[prep.names[j]]
+            d["redundancy"] += float(np.nansum(ri))
+            d["rows"] += int(np.isfinite(ri).sum())
+            if np.any(np.isfinite(wi)):
+                m = float(np.nanmax(np.abs(wi)))
+                d["w"] = m if d["w"] is None else max(d["w"], m)
+    # marker rows, rejected ones included (their residual at the final state)
+    from ..ba.result import project_all
+
+    uv, _ = project_all(p)
+    mg = stats.groups.get("marker")
+    mw = {}
+    if mg is not None:
+        wm = next(t[1] for t in tests if t[0] == "marker")
+        for i, o in enumerate(mg.owner):
+            mw[int(o)] = (float(np.nanmax(np.abs(wm[i]))) if np.any(np.isfinite(wm[i])) else None,
+                          float(np.nansum(mg.r[i])))
+    for j, ix in enumerate(prep.obs_index):
+        for o in ix:
+            o = int(o)
+            d = uv[o] - np.asarray(p.obs_pixels)[o]
+            img = p.image_names[int(p.obs_image[o])] if p.image_names else str(int(p.obs_image[o]))
+            w, r = mw.get(o, (None, None))
+            status = ("rejected" if o in excluded else
+                      roles.get(prep.names[j], "gcp"))
+            markers.append(dict(point=prep.names[j], image=img, du_px=float(d[0]),
+                                dv_px=float(d[1]), residual_px=float(np.hypot(*d)), w=w,
+                                redundancy=r, status=status))
+    return per, markers
+
+
+def describe(est: EstimatedRun) -> list:
+    """Report sentences on the estimated accuracies, each computed from the table beside it."""
+    out = []
+    for c in est.components:
+        unit = "px" if c.group in ("tie", "marker") else "" if c.group == "intrinsic_prior" else "m"
+        text = GROUP_TEXT.get(c.group, c.group)
+        if c.determined:
+            ratio = c.sigma_estimated / c.sigma_prior if c.sigma_prior else float("nan")
+            out.append(f"{text}: estimated sigma {c.sigma_estimated:.3g} {unit} (a priori "
+                       f"{c.sigma_prior:.3g} {unit}, {ratio:.2f}x; redundancy {c.redundancy:.1f})")
+        else:
+            out.append(f"{text}: sigma {c.sigma_prior:.3g} {unit} a priori ({c.note})")
+    return out
