@@ -10,8 +10,15 @@ reprojection error over the GCPs) is chosen. A non-identity convention is applie
 is at least `min_gain` times better than the pixels as given, and said so. GCPs whose rays still
 do not meet (RMS above `reject_px` and `reject_factor` x the median) are rejected, with the
 figure. With >= 3 GCPs the triangulated points are compared with the surveyed ones after a
-similarity (Umeyama): a GCP far off that fit (a wrong coordinate, a mislabelled target) is
-flagged. All findings come back as `ControlDiagnosis` (JSON-able, with one-line warnings).
+similarity (Umeyama; `similarity_fit`, which uses only X Y of 2-D points): a GCP far off that
+fit (a wrong coordinate, a mislabelled target) is flagged. Whole-file mistakes get one line
+each: a single GCP (no datum), every observation in one image (nothing can be triangulated),
+heights in feet in a metre CRS (the surveyed height spread is 3.28x the block's once the scale
+comes from X Y alone; >= 4 3-D GCPs with relief). All findings come back as `ControlDiagnosis`
+(JSON-able, with one-line warnings).
+
+Before the diagnosis, `detect_2d_control` takes control whose heights are all equal (all 0 in
+many ODM files) as 2-D control, and `check_roles` checks the names a caller makes check points.
 """
 
 from __future__ import annotations
@@ -22,6 +29,11 @@ import os
 import numpy as np
 
 from ..geometry.similarity import umeyama
+from ..io.crs import _horizontal, _linear_unit, parse_crs
+from ..io.gcp import ZERO_HEIGHTS_WARNING
+
+#: feet per metre (international foot 0.3048 m; the US survey foot differs by 2 ppm)
+FEET_PER_M = 1.0 / 0.3048
 
 # candidate pixel conventions: (name, scale, rotation); rotation "cw" means the pixels were
 # measured on an image displayed rotated 90 deg clockwise (EXIF orientation 6), "ccw" EXIF 8
@@ -35,8 +47,9 @@ class ControlDiagnosis:
     """What was found in a control file against one block, and what was done about it.
 
     pixel_convention: the chosen candidate's name; candidates: {name: median RMS px};
-    per_point: one dict per control point (name, role, observations, used_observations,
-    absent_images, ray_rms_px, helmert_residual_m, status); skipped: [(point, image, line)] of
+    per_point: one dict per control point (name, role, is_2d, observations, used_observations,
+    absent_images, ray_rms_px, helmert_residual_m (X Y distance only for a 2-D point), status);
+    skipped: [(point, image, line)] of
     observations naming absent images; warnings: one-line strings.
     """
 
@@ -107,8 +120,9 @@ def triangulate_control(problem, img_idx, pixels, point_idx, num_points):
 def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: float = 20.0,
                      reject_factor: float = 5.0, helmert_factor: float = 5.0):
     """Check `control` (jaxcal.io.gcp.ControlPoints, coordinates in the block's local frame)
-    against `problem` (module docstring). Returns (control with the chosen pixel convention
-    applied, ControlDiagnosis)."""
+    against `problem` (module docstring). 2-D points (`control.is_2d`) enter the similarity fit
+    with X Y only, and their helmert_residual_m is an X Y distance. Returns (control with the
+    chosen pixel convention applied, ControlDiagnosis)."""
     names = list(control.names)
     lines = getattr(control, "obs_line", None)
     img_idx = match_images(problem.image_names or (), control.obs_image_name)
@@ -126,6 +140,7 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
         if problem.camera_sizes is not None else None
     n = len(names)
     gcp = ~np.asarray(control.is_check, bool)
+    flat = _is_2d(control)
     views = np.bincount(control.obs_point[k_ok], minlength=n)
     img_views = np.array([len(set(img_idx[k_ok][control.obs_point[k_ok] == g])) for g in range(n)])
 
@@ -184,12 +199,20 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
     ok = np.array([s == "ok" for s in status])
     helmert = np.full(n, np.nan)
     use = np.flatnonzero(ok & gcp)
+    surveyed = np.asarray(control.xyz, np.float64)
+    sigma = np.asarray(control.sigma, np.float64)
     if len(use) >= 3:
-        s, R, t = umeyama(X[use], np.asarray(control.xyz)[use])
-        d = np.linalg.norm(s * X[ok] @ R.T + t - np.asarray(control.xyz)[ok], axis=1)
-        helmert[ok] = d
+        s, R, t = similarity_fit(X[use], surveyed[use], flat[use])
+        d = s * X[ok] @ R.T + t - surveyed[ok]
+        d[flat[ok], 2] = 0.0
+        helmert[ok] = np.linalg.norm(d, axis=1)
         med_h = float(np.median(helmert[use]))
-        sig_med = float(np.median(np.asarray(control.sigma)[use]))
+        sig_use = sigma[use]
+        sig_med = float(np.median(sig_use[np.isfinite(sig_use)]))
+        use3 = use[~flat[use]]
+        if len(use3) >= 3:
+            warnings += _feet_heights(X[use3], surveyed[use3], [names[g] for g in use3],
+                                      getattr(control, "crs", None))
         if med_h > 10 * sig_med:
             warnings.append(f"the GCPs' rays fit their surveyed coordinates by a similarity only to "
                             f"{med_h:.2f} m (median over {len(use)} GCPs) while their sigma is "
@@ -197,13 +220,26 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
                             f"at that level, and the adjustment bends the block to fit them; trust "
                             f"the check-point figures, not the GCP residuals")
         for g in np.flatnonzero(ok):
-            if len(use) >= 4 and helmert[g] > helmert_factor * max(med_h, 3 * float(np.max(control.sigma[g]))):
+            sig_g = sigma[g][np.isfinite(sigma[g])]
+            if len(use) >= 4 and helmert[g] > helmert_factor * max(med_h, 3 * float(np.max(sig_g))):
                 warnings.append(f"control point {names[g]}: {helmert[g]:.2f} m from the similarity fit of "
                                 f"the other GCPs' rays (median {med_h:.2f} m): a wrong coordinate or a "
                                 f"mislabelled target? kept; check it")
+    one_image = len(k_ok) > 0 and len(np.unique(img_idx[k_ok])) == 1
+    if one_image:
+        warnings.append(f"all {len(k_ok)} control observations are in one image "
+                        f"({control.obs_image_name[k_ok[0]]}): the points cannot be triangulated (each "
+                        f"needs >= 2 images), so none is usable; measure them in at least one more image")
     for g in range(n):
+        if one_image and status[g].startswith("seen in 1 image"):
+            continue  # said once above for the whole file
         if status[g].startswith("rejected") or (status[g] != "ok" and views[g]):
             warnings.append(f"control point {names[g]}: {status[g]}; not used")
+    if int(gcp.sum()) == 1:
+        g = int(np.flatnonzero(gcp)[0])
+        warnings.append(f"the control file has one GCP only ({names[g]}): a datum needs >= 3 GCPs (3-D) "
+                        f"or camera positions; without camera positions the block is adjusted as a free "
+                        f"network and {names[g]} is only a tie point")
     if np.isfinite(med) and med > 5.0:
         warnings.append(f"GCP rays meet only to {med:.1f} px (median RMS over GCPs): the GCP image "
                         f"measurements are rough; their observations are weighted by that figure")
@@ -212,7 +248,7 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
         absent = sorted({control.obs_image_name[k] for k in np.flatnonzero(~found)
                          if control.obs_point[k] == g})
         per_point.append(dict(name=names[g], role="check" if not gcp[g] else "gcp",
-                              observations=int(np.sum(control.obs_point == g)),
+                              is_2d=bool(flat[g]), observations=int(np.sum(control.obs_point == g)),
                               used_observations=int(views[g]), images=int(img_views[g]),
                               absent_images=absent, ray_rms_px=float(rms[g]),
                               helmert_residual_m=float(helmert[g]), status=status[g]))
@@ -220,6 +256,154 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
                             skipped=skipped, warnings=warnings,
                             usable=[names[g] for g in np.flatnonzero(ok)])
     return fixed, diag
+
+
+def _is_2d(control) -> np.ndarray:
+    """control.is_2d as a bool array (all False for objects without it)."""
+    f = getattr(control, "is_2d", None)
+    return np.zeros(len(control.names), bool) if f is None else np.asarray(f, bool).reshape(-1)
+
+
+def similarity_fit(src, dst, is_2d=None, *, iterations: int = 200):
+    """The similarity dst ~ s R src + t fitted on all three axes of 3-D points and on X Y only
+    of 2-D points (`is_2d`, whose dst heights are placeholders).
+
+    Without 2-D points this is `umeyama`. Otherwise the 2-D points' target heights start at the
+    3-D points' median height (at their own heights when all are 2-D; equal in a 2-D file, so a
+    levelled start) and are replaced by the fit's own heights until they move less than 1e-9 of
+    the horizontal extent; each such step lowers the misfit (X Y of the 2-D points, all axes of
+    the others), so it converges, linearly, to that least-squares fit.
+
+    Args:
+        src, dst: (n, 3) corresponding points, n >= 3.
+        is_2d: (n,) bool or None.
+    Returns:
+        (s, R, t) as `umeyama`.
+    """
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    flat = np.zeros(len(src), bool) if is_2d is None else np.asarray(is_2d, bool)
+    target = dst.copy()
+    if flat.any() and not flat.all():
+        target[flat, 2] = np.median(dst[~flat, 2])
+    s, R, t = umeyama(src, target)
+    if not flat.any():
+        return s, R, t
+    tol = 1e-9 * max(1.0, float(np.ptp(dst[:, :2], axis=0).max()))
+    for _ in range(iterations):
+        z = (s * src[flat] @ R.T + t)[:, 2]
+        if np.max(np.abs(z - target[flat, 2])) <= tol:
+            break
+        target[flat, 2] = z
+        s, R, t = umeyama(src, target)
+    return s, R, t
+
+
+def _metre_crs(crs_text) -> bool:
+    """Whether `crs_text` is projected in metres (and, when compound, its heights in metres)."""
+    if crs_text is None:
+        return False
+    try:
+        crs = parse_crs(crs_text)
+    except ValueError:
+        return False
+    h = _horizontal(crs)
+    if not h.is_projected or abs(_linear_unit(h) - 1.0) > 1e-12:
+        return False
+    for sub in (crs.sub_crs_list if crs.is_compound else ()):
+        if sub.is_vertical and abs(sub.axis_info[0].unit_conversion_factor - 1.0) > 1e-12:
+            return False
+    return True
+
+
+def _off_plane(xy, z) -> np.ndarray:
+    """z minus its least-squares plane over xy (n, 2)."""
+    A = np.c_[xy, np.ones(len(xy))]
+    return z - A @ np.linalg.lstsq(A, z, rcond=None)[0]
+
+
+def _feet_heights(X, surveyed, names, crs_text, *, tol: float = 0.05, min_std_m: float = 1.0) -> list:
+    """[warning] when the surveyed heights look like feet in a metre CRS, else [].
+
+    A 3-D similarity with foot heights takes a scale between the horizontal 1 and the vertical
+    3.28, so the scale comes from an X Y-only fit (`similarity_fit` with every point 2-D) and the
+    block's heights in that fit are compared with the surveyed ones. That fit's tilt is poorly
+    determined (X Y see it only through the relief) and a tilt adds a plane to the heights, so
+    both spreads are taken about their best-fit planes over the surveyed X Y; a pure slope is
+    therefore no evidence, and >= 4 points are needed. Flagged: a spread ratio within `tol` of
+    FEET_PER_M, heights that follow the block's (correlation >= 0.9, so scatter is not taken for a
+    unit) and a surveyed spread above `min_std_m` (a flat block has none to compare)."""
+    if len(X) < 4 or not _metre_crs(crs_text):
+        return []
+    dz_surveyed = _off_plane(surveyed[:, :2], surveyed[:, 2])
+    if float(np.std(dz_surveyed)) <= min_std_m:
+        return []
+    s, R, t = similarity_fit(X, surveyed, np.ones(len(X), bool))
+    dz_block = _off_plane(surveyed[:, :2], (s * X @ R.T + t)[:, 2])
+    if float(np.std(dz_block)) <= 0.0:
+        return []
+    ratio = float(np.std(dz_surveyed) / np.std(dz_block))
+    corr = float(np.corrcoef(dz_surveyed, dz_block)[0, 1])
+    if abs(ratio / FEET_PER_M - 1.0) > tol or not corr >= 0.9:
+        return []
+    shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
+    return [f"control heights look like feet in a metre CRS (height spread {ratio:.2f}x the block's, "
+            f"{len(names)} GCPs: {shown}): convert them to metres (x 0.3048) or give the CRS that "
+            f"the heights are in"]
+
+
+def detect_2d_control(control, *, tol_m: float = 1e-6):
+    """Take control with all-equal heights as 2-D control (heights not surveyed).
+
+    When >= 2 non-check points are not yet 2-D and their heights are all equal (np.ptp <= `tol_m`,
+    e.g. all exactly 0, a common placeholder in ODM files), every point becomes 2-D, check
+    points too (their heights are equally unsurveyed): `is_2d` all True, so their vertical sigma
+    is inf. Points marked 2-D by the file stay so either way. read_odm_gcp_list's all-zero
+    warning is dropped from `control.warnings` when this replaces it.
+
+    Args:
+        control: jaxcal.io.gcp.ControlPoints.
+        tol_m: the largest height range (in the control's units) that counts as equal.
+    Returns:
+        (control, warnings): the updated control (unchanged when the heights differ) and [] or
+        one line for the caller to report (it is not added to control.warnings).
+    """
+    flat = _is_2d(control)
+    cand = np.flatnonzero(~np.asarray(control.is_check, bool) & ~flat)
+    z = np.asarray(control.xyz, np.float64)[cand, 2]
+    if len(cand) < 2 or float(np.ptp(z)) > tol_m:
+        return control, []
+    n = len(control.names)
+    kept = tuple(w for w in control.warnings if ZERO_HEIGHTS_WARNING not in w)
+    out = dataclasses.replace(control, is_2d=np.ones(n, bool), warnings=kept)
+    return out, [f"control heights are all {float(z[0]):.3f} m ({n} points): taken as 2-D control "
+                 f"(heights not surveyed); their vertical sigma is infinite and no Z check figure "
+                 f"is computed"]
+
+
+def check_roles(control, check_names) -> list:
+    """Check the names a caller makes check points (``--check``) against `control`'s roles.
+
+    A 2-D point may be a check point, but only its X Y are checked: it is allowed, with a warning.
+
+    Args:
+        control: jaxcal.io.gcp.ControlPoints.
+        check_names: names to be check points.
+    Returns:
+        One warning line per 2-D check point (its Z is not checked).
+    Raises:
+        ValueError: a name that is no point of `control`, with the points it has.
+    """
+    names = list(control.names)
+    src = getattr(control, "source", "") or "the control points"
+    want = list(dict.fromkeys(check_names))
+    unknown = [c for c in want if c not in names]
+    if unknown:
+        raise ValueError(f"--check {','.join(unknown)}: no such point in {src} (points: "
+                         f"{', '.join(names[:20])}{' ...' if len(names) > 20 else ''}); give the names "
+                         f"as the control file spells them")
+    flat = _is_2d(control)
+    return [f"--check {c}: {c} is 2-D control (no surveyed height) in {src}: it can be a check point "
+            f"only in X and Y; its Z is not checked" for c in want if flat[names.index(c)]]
 
 
 def _fmt(v) -> str:

@@ -2,16 +2,20 @@
 
 jaxcal text format (one item per line; ``#`` starts a comment; whitespace separated)::
 
-    # name  X           Y            Z       sigma_xy [sigma_z] [gcp|check]
+    # name  X           Y            Z       sigma_xy [sigma_z] [gcp|check|2d]
     GCP01   441024.157  4564001.875  345.169  0.02     0.03
     CHK01   440934.593  4564245.829  350.639  0.02     0.03     check
+    GCP02   441102.310  4564120.447  0        0.02              2d
     # name  image           u       v          (observation, pixels)
     GCP01   IMG_1356.jpg    2648.0  2147.0
     CHK01   IMG_1382.jpg    1681.0  1484.0
 
 * A point line has a name, X Y Z (metres or the CRS's units) and sigma (m): one value for all
-  three axes or sigma_xy then sigma_z, optionally followed by ``gcp`` (default) or ``check``.
-  A check point never enters the adjustment; it is triangulated afterwards and compared.
+  three axes or sigma_xy then sigma_z, optionally followed by its role: ``gcp`` (default),
+  ``check`` or ``2d``. A check point never enters the adjustment; it is triangulated afterwards
+  and compared. A ``2d`` point is horizontal control: its X Y are used, its height is not
+  surveyed (Z may be written as 0; its vertical sigma becomes infinite). Any other word in the
+  role's place is a FormatError naming the line.
 * An observation line has exactly four tokens: point name, image name (as in the COLMAP model;
   matched on the full name, else on the file name, else on the name without extension), u v px.
 * Pixels: `read_gcp_file(..., pixel_origin="colmap")` (default) means the centre of the top-left
@@ -60,6 +64,13 @@ from ._errors import FormatError
 from .crs import LocalFrame, _horizontal, _linear_unit, parse_crs
 
 
+#: role words of the jaxcal text format (module docstring)
+ROLES = ("gcp", "check", "2d")
+
+#: start of read_odm_gcp_list's warning about all-zero heights (jaxcal.block.control replaces it)
+ZERO_HEIGHTS_WARNING = "GCP heights are exactly 0"
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ControlPoints:
     """Surveyed points and their image observations.
@@ -71,6 +82,10 @@ class ControlPoints:
     1-based source line of each observation (0 when the format has no lines).
     crs: the coordinate-system text as written (None when the file names none; `crs_obj` is the
     parsed pyproj.CRS); source: the file read; warnings: one line per oddity and what was done.
+    sigma_given: whether the file itself states the coordinate accuracies (False when `sigma`
+    is a reader's default or the caller's value, e.g. ODM gcp_list.txt). is_2d (n,) bool: True
+    for horizontal control whose height is not surveyed (None on construction means none);
+    such a point's vertical sigma is always inf, so no adjustment or fit uses its Z.
     """
 
     names: tuple[str, ...]
@@ -85,11 +100,24 @@ class ControlPoints:
     source: str = ""
     warnings: tuple[str, ...] = ()
     pixels_normalized: bool = False
+    sigma_given: bool = True
+    is_2d: np.ndarray | None = None
 
     def __post_init__(self):
         if self.obs_line is None:
             object.__setattr__(self, "obs_line", np.zeros(len(self.obs_point), np.int64))
         object.__setattr__(self, "obs_line", np.asarray(self.obs_line, np.int64))
+        n = len(self.names)
+        is_2d = np.zeros(n, bool) if self.is_2d is None else np.asarray(self.is_2d, bool).reshape(-1)
+        if is_2d.shape != (n,):
+            raise ValueError(f"ControlPoints(is_2d=...) must have one entry per point ({n}), got "
+                             f"shape {np.shape(self.is_2d)}.")
+        object.__setattr__(self, "is_2d", is_2d)
+        if is_2d.any():
+            # the invariant that lets every consumer ignore an unsurveyed height by its weight
+            sigma = np.array(self.sigma, np.float64)
+            sigma[is_2d, 2] = np.inf
+            object.__setattr__(self, "sigma", sigma)
 
     @functools.cached_property
     def crs_obj(self):
@@ -109,7 +137,8 @@ class ControlPoints:
         return dataclasses.replace(self, is_check=chk)
 
     def with_sigma(self, sigma_xy_m: float, sigma_z_m: float | None = None) -> "ControlPoints":
-        """A copy with every point's sigma (m) replaced (sigma_z defaults to sigma_xy)."""
+        """A copy with every point's sigma (m) replaced (sigma_z defaults to sigma_xy; 2-D points
+        keep an infinite sigma_z)."""
         sz = sigma_xy_m if sigma_z_m is None else sigma_z_m
         if not (sigma_xy_m > 0 and sz > 0):
             raise ValueError(f"with_sigma(sigma_xy_m={sigma_xy_m}, sigma_z_m={sigma_z_m}) must be > 0.")
@@ -128,7 +157,7 @@ class ControlPoints:
         ok = keep[self.obs_point] if len(self.obs_point) else np.zeros(0, bool)
         return dataclasses.replace(
             self, names=tuple(n for n, k in zip(self.names, keep) if k), xyz=self.xyz[keep],
-            sigma=self.sigma[keep], is_check=self.is_check[keep],
+            sigma=self.sigma[keep], is_check=self.is_check[keep], is_2d=self.is_2d[keep],
             obs_point=new_index[self.obs_point[ok]].astype(np.int64),
             obs_image_name=tuple(n for n, k in zip(self.obs_image_name, ok) if k),
             obs_pixels=self.obs_pixels[ok], obs_line=self.obs_line[ok])
@@ -144,6 +173,14 @@ def _num(path, ln, tok, what):
     return v
 
 
+def _is_number(tok: str) -> bool:
+    try:
+        float(tok)
+    except ValueError:
+        return False
+    return True
+
+
 def _fmt(v: float) -> str:
     """70 -> '70.0', 340594.082 -> '340594.082' (mm resolution, no trailing zeros)."""
     s = f"{v:.6f}".rstrip("0")
@@ -156,7 +193,7 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
     if not path.is_file():
         raise FormatError(path, None, "GCP file does not exist")
     shift = _pixel_shift(pixel_origin)
-    names, xyz, sigma, check, crs = [], [], [], [], None
+    names, xyz, sigma, check, flat, crs = [], [], [], [], [], None
     obs = []
     for ln, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
@@ -172,11 +209,15 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
                         _num(path, ln, tok[3], "v (px)") + shift))
             continue
         kind = "gcp"
-        if tok[-1].lower() in ("gcp", "check"):
+        if tok[-1].lower() in ROLES:
             kind = tok[-1].lower()
             tok = tok[:-1]
+        elif (len(tok) == 7 or (len(tok) == 6 and tok[-1][:1].isalpha())) and not _is_number(tok[-1]):
+            raise FormatError(path, ln, f"point {tok[0]!r}: unknown role {tok[-1]!r}; the word after "
+                              f"the sigmas must be one of {', '.join(ROLES)} (or nothing: gcp)",
+                              token=tok[-1])
         if len(tok) not in (5, 6):
-            raise FormatError(path, ln, "expected 'name X Y Z sigma [sigma_z] [gcp|check]' (5-7 "
+            raise FormatError(path, ln, "expected 'name X Y Z sigma [sigma_z] [gcp|check|2d]' (5-7 "
                               "tokens) or an observation 'name image u v' (4 tokens)", token=raw.strip())
         if tok[0] in names:
             raise FormatError(path, ln, f"point {tok[0]!r} is defined twice")
@@ -189,6 +230,7 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
         xyz.append(vals[:3])
         sigma.append((s_xy, s_xy, s_z))
         check.append(kind == "check")
+        flat.append(kind == "2d")
     idx = {n: i for i, n in enumerate(names)}
     obs_point, obs_img, obs_px, obs_ln = [], [], [], []
     for ln, name, image, u, v in obs:
@@ -205,7 +247,8 @@ def read_gcp_file(path: str | os.PathLike, *, pixel_origin: str = "colmap") -> C
                          np.asarray(sigma, np.float64).reshape(-1, 3), np.asarray(check, bool),
                          np.asarray(obs_point, np.int64), tuple(obs_img),
                          np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
-                         obs_line=np.asarray(obs_ln, np.int64), source=str(path))
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path),
+                         sigma_given=True, is_2d=np.asarray(flat, bool))
 
 
 def _pixel_shift(pixel_origin: str) -> float:
@@ -330,13 +373,15 @@ def read_odm_gcp_list(path: str | os.PathLike, *, sigma_m: float = 0.05, sigma_z
             warnings.append(w)
     xyz = np.asarray(xyz, np.float64)
     if np.all(xyz[:, 2] == 0.0):
-        warnings.append(f"all {len(names)} GCP heights are exactly 0: they look unsurveyed (2-D "
-                        f"points); give them a large vertical sigma, e.g. --gcp-sigma 0.05 1000 "
+        warnings.append(f"all {len(names)} {ZERO_HEIGHTS_WARNING}: they look unsurveyed (2-D "
+                        f"points); jaxcal.block.control.detect_2d_control takes them as 2-D control, "
+                        f"or give them a large vertical sigma, e.g. --gcp-sigma 0.05 1000 "
                         f"(ControlPoints.with_sigma(0.05, 1000.0))")
     return ControlPoints(tuple(names), xyz, _sigma_rows(len(names), sigma_m, sigma_z_m),
                          np.zeros(len(names), bool), np.asarray(obs_point, np.int64), tuple(obs_img),
                          np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
-                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings))
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings),
+                         sigma_given=False)
 
 
 def _opensfm_pixels(proj, w, h):
@@ -365,7 +410,8 @@ def read_opensfm_gcp(path: str | os.PathLike, *, image_sizes: dict | None = None
     observations become pixels (COLMAP origin); an image missing from it drops its observations
     with a warning. Without it they stay normalized (`pixels_normalized`) and `attach_control`
     converts them with the problem's camera sizes. Points without a position are skipped with a
-    warning; a point without altitude gets z = 0 and sigma_z = 1e4 m."""
+    warning; a point without altitude gets z = 0 and is 2-D (`ControlPoints.is_2d`). The file
+    states no accuracies: sigma `sigma_m` (`sigma_z_m` vertically), sigma_given False."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "ground_control_points.json does not exist")
@@ -383,7 +429,7 @@ def read_opensfm_gcp(path: str | os.PathLike, *, image_sizes: dict | None = None
     n_obs = sum(len(p.get("observations", []) or []) for p in points if isinstance(p, dict))
     if len(shot_lines) != n_obs:
         shot_lines = [0] * n_obs
-    names, xyz, sigma, warnings = [], [], [], []
+    names, xyz, sigma, flat, warnings = [], [], [], [], []
     obs_point, obs_img, obs_px, obs_ln = [], [], [], []
     k = -1
     for j, p in enumerate(points):
@@ -401,9 +447,10 @@ def read_opensfm_gcp(path: str | os.PathLike, *, image_sizes: dict | None = None
         lat = _num(path, first_ln or None, pos["latitude"], f"point {pid!r} latitude")
         lon = _num(path, first_ln or None, pos["longitude"], f"point {pid!r} longitude")
         sz = sigma_m if sigma_z_m is None else sigma_z_m
-        if pos.get("altitude") is None:
-            alt, sz = 0.0, 1e4
-            warnings.append(f"point {pid!r} has no altitude: z = 0 with sigma_z = 1e4 m (2-D point)")
+        flat.append(pos.get("altitude") is None)
+        if flat[-1]:
+            alt = 0.0
+            warnings.append(f"point {pid!r} has no altitude: taken as a 2-D point (z = 0, not used)")
         else:
             alt = _num(path, first_ln or None, pos["altitude"], f"point {pid!r} altitude")
         g = len(names)
@@ -438,7 +485,8 @@ def read_opensfm_gcp(path: str | os.PathLike, *, image_sizes: dict | None = None
                          np.zeros(len(names), bool), np.asarray(obs_point, np.int64), tuple(obs_img),
                          np.asarray(obs_px, np.float64).reshape(-1, 2), "EPSG:4326",
                          obs_line=np.asarray(obs_ln, np.int64), source=str(path),
-                         warnings=tuple(warnings), pixels_normalized=image_sizes is None)
+                         warnings=tuple(warnings), pixels_normalized=image_sizes is None,
+                         sigma_given=False, is_2d=np.asarray(flat, bool))
 
 
 def _xml_tree(path):
@@ -472,7 +520,9 @@ def read_metashape_markers(path: str | os.PathLike, *, sigma_m: float = 0.05, si
                            include_unpinned: bool = False) -> ControlPoints:
     """Read a Metashape markers XML (module docstring): markers with a reference position become
     points (reference enabled="false" -> check point), pinned locations become observations
-    (camera id -> camera label). Markers without a reference are skipped with a warning."""
+    (camera id -> camera label). Markers without a reference are skipped with a warning; a
+    reference without z is a 2-D point (`ControlPoints.is_2d`). Marker accuracies are not read:
+    sigma `sigma_m` (`sigma_z_m` vertically), sigma_given False."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, None, "Metashape XML does not exist")
@@ -490,7 +540,7 @@ def read_metashape_markers(path: str | os.PathLike, *, sigma_m: float = 0.05, si
             crs = text
     cameras = {c[1].get("id"): c[1].get("label") for cs in _kids(chunk, "cameras")
                for c in _kids(cs, "camera")}
-    names, xyz, sigma, check, warnings, index = [], [], [], [], [], {}
+    names, xyz, sigma, check, flat, warnings, index = [], [], [], [], [], [], {}
     sz_default = sigma_m if sigma_z_m is None else sigma_z_m
     for ms in _kids(chunk, "markers"):
         for m in _kids(ms, "marker"):
@@ -502,11 +552,13 @@ def read_metashape_markers(path: str | os.PathLike, *, sigma_m: float = 0.05, si
             r = refs[0]
             vals = [_num(path, r[2], r[1].get(a, "0"), f"marker {label!r} {a}") for a in ("x", "y", "z")]
             if "z" not in r[1]:
-                warnings.append(f"line {r[2]}: marker {label!r} has no z: z = 0 with sigma_z = 1e4 m")
+                warnings.append(f"line {r[2]}: marker {label!r} has no z: taken as a 2-D point "
+                                f"(z = 0, not used)")
             index[mid] = len(names)
             names.append(label)
             xyz.append(vals)
-            sigma.append((sigma_m, sigma_m, sz_default if "z" in r[1] else 1e4))
+            sigma.append((sigma_m, sigma_m, sz_default))
+            flat.append("z" not in r[1])
             check.append(r[1].get("enabled", "true").lower() == "false")
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -543,7 +595,8 @@ def read_metashape_markers(path: str | os.PathLike, *, sigma_m: float = 0.05, si
     return ControlPoints(tuple(names), np.asarray(xyz, np.float64), np.asarray(sigma, np.float64),
                          np.asarray(check, bool), np.asarray(obs_point, np.int64), tuple(obs_img),
                          np.asarray(obs_px, np.float64).reshape(-1, 2), crs,
-                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings))
+                         obs_line=np.asarray(obs_ln, np.int64), source=str(path), warnings=tuple(warnings),
+                         sigma_given=False, is_2d=np.asarray(flat, bool))
 
 
 def read_control_file(path: str | os.PathLike, **kwargs) -> ControlPoints:
@@ -699,7 +752,8 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
     poses and intrinsics and appended as a new point with its observations. With `georeference`
     (needs >= 3 such GCPs) the whole problem is first moved by the similarity (Umeyama) that takes
     the triangulated GCPs onto their surveyed coordinates, so that a controlled solve starts near
-    the datum.
+    the datum (fitted on the 3-D GCPs when >= 3 are used; 2-D GCPs' heights are placeholders and
+    their gcp_sigma is inf vertically).
 
     Coordinates become local metres. With `frame` (a `jaxcal.io.crs.LocalFrame`), or when the
     control CRS is geographic or not in metres (then `control.local_frame()`), they are converted
@@ -758,7 +812,10 @@ def attach_control(problem, control: ControlPoints, *, georeference: bool = True
         if len(used) < 3:
             raise ValueError(f"attach_control(georeference=True) needs >= 3 GCPs seen in two images, "
                              f"got {len(used)} ({[control.names[g] for g in used]}).")
-        s, R, t = umeyama(np.array([tri[g] for g in used]), xyz_local[used])
+        # a 2-D GCP's height is a placeholder: fit on the 3-D GCPs when they can fix a datum
+        fit = [g for g in used if not control.is_2d[g]]
+        fit = fit if len(fit) >= 3 else used
+        s, R, t = umeyama(np.array([tri[g] for g in fit]), xyz_local[fit])
         problem = transform_problem(problem, s, R, t)
         tri = {g: s * R @ x + t for g, x in tri.items()}
 

@@ -42,12 +42,71 @@ def test_text_format_reads_points_sigmas_kinds_and_observations(tmp_path):
     ("G1 1 2 3 0.1\nG1 1 2 3 0.1\n", r"gcp.txt:2: point 'G1' is defined twice"),
     ("G1 1 2 3 0 \n", r"gcp.txt:1: point 'G1': sigma must be > 0"),
     ("G1 1 2 3 0.1 4 5 6\n", r"gcp.txt:1: expected 'name X Y Z sigma"),
+    ("G1 1 2 3 0.1\nG2 1 2 3 0.1 chek\n", r"gcp.txt:2: point 'G2': unknown role 'chek'; the word "
+                                          r"after the sigmas must be one of gcp, check, 2d \(or nothing: gcp\) \(got 'chek'\)"),
+    ("G1 1 2 3 0.1 0.2 3D\n", r"gcp.txt:1: point 'G1': unknown role '3D'"),
 ])
 def test_text_format_errors_name_line_and_token(tmp_path, text, match):
     f = tmp_path / "gcp.txt"
     f.write_text(text)
     with pytest.raises(FormatError, match=match):
         read_gcp_file(f)
+
+
+def test_text_format_2d_role_is_horizontal_control_with_infinite_vertical_sigma(tmp_path):
+    f = tmp_path / "gcp.txt"
+    f.write_text("G1 10 20 30 0.02 0.03\nH1 11 21 0 0.02 2d\nH2 12 22 0 0.02 0.04 2D\nC1 13 23 33 0.05 check\n"
+                 "G1 a.jpg 1 2\nH1 a.jpg 3 4\n")
+    cp = read_gcp_file(f)
+    assert cp.sigma_given
+    np.testing.assert_array_equal(cp.is_2d, [False, True, True, False])
+    np.testing.assert_array_equal(cp.is_check, [False, False, False, True])
+    np.testing.assert_array_equal(cp.sigma, [[0.02, 0.02, 0.03], [0.02, 0.02, np.inf],
+                                             [0.02, 0.02, np.inf], [0.05, 0.05, 0.05]])
+    # the flag follows subsets, and replacing the sigmas keeps a 2-D point's height unweighted
+    s = cp.subset(["H2", "G1"]).with_sigma(0.01, 0.02)
+    np.testing.assert_array_equal(s.is_2d, [False, True])
+    np.testing.assert_array_equal(s.sigma, [[0.01, 0.01, 0.02], [0.01, 0.01, np.inf]])
+
+
+def test_control_points_defaults_keep_old_constructor_calls_and_check_is_2d():
+    args = (("A", "B"), np.zeros((2, 3)), np.full((2, 3), 0.1), np.zeros(2, bool), np.zeros(0, np.int64),
+            (), np.zeros((0, 2)))
+    cp = ControlPoints(*args)
+    assert cp.sigma_given and cp.is_2d.dtype == bool
+    np.testing.assert_array_equal(cp.is_2d, [False, False])
+    with pytest.raises(ValueError, match=r"ControlPoints\(is_2d=...\) must have one entry per point \(2\)"):
+        ControlPoints(*args, is_2d=[True])
+
+
+def test_attach_control_georeferences_on_the_3d_gcps_and_ignores_a_2d_height():
+    rng = np.random.default_rng(1)
+    p = _toy_problem(rng)
+    R = np.asarray(so3.exp(np.array([0.0, 0.0, 0.7])))
+    s, t = 3.0, np.array([441000.0, 4564000.0, 300.0])
+    gcp_model = np.array([[-2.0, -2, 0.5], [2, -2, -0.3], [2, 2, 0.2], [-2, 2, 0.0], [0, 0, 0.4]])
+    gcp_world = s * gcp_model @ R.T + t
+    surveyed = gcp_world.copy()
+    surveyed[4, 2] = 0.0  # G4 is 2-D: its height is a placeholder
+    cp = ControlPoints(tuple(f"G{g}" for g in range(5)), surveyed, np.full((5, 3), 0.02),
+                       np.zeros(5, bool), *_all_views(p, gcp_model), is_2d=[False] * 4 + [True])
+    q = attach_control(p, cp)
+    # the similarity is the 3-D GCPs' one (exact data): a fit that used G4's height would tilt it
+    np.testing.assert_allclose(q.points[:30] + q.origin, s * p.points @ R.T + t, atol=1e-6)
+    np.testing.assert_array_equal(q.gcp_sigma[4], [0.02, 0.02, np.inf])
+    np.testing.assert_array_equal(q.gcp_sigma[:4], 0.02)
+
+
+def _all_views(p, model_xyz):
+    """(obs_point, obs_image_name, obs_pixels) of points `model_xyz` in every _toy_problem image."""
+    obs_pt, obs_img, obs_px = [], [], []
+    for g in range(len(model_xyz)):
+        for i in range(p.num_images):
+            uv, _ = img_from_cam("SIMPLE_PINHOLE", p.intrinsics[0], model_xyz[g] + p.translation[i])
+            obs_pt.append(g)
+            obs_img.append(f"img{i}.jpg")
+            obs_px.append(np.asarray(uv))
+    return np.array(obs_pt), tuple(obs_img), np.array(obs_px)
 
 
 @needs_odm
@@ -264,6 +323,22 @@ def test_odm_all_zero_heights_warn_and_suggest_a_large_vertical_sigma(tmp_path):
     cp = read_odm_gcp_list(f)
     assert len(cp.warnings) == 1 and "all 2 GCP heights are exactly 0" in cp.warnings[0]
     assert "--gcp-sigma" in cp.warnings[0]
+    # the 0.05 m is a placeholder, and so is a caller's value: the file states no accuracy
+    assert not cp.sigma_given and not read_odm_gcp_list(f, sigma_m=0.02).sigma_given
+    np.testing.assert_array_equal(cp.is_2d, [False, False])  # 2-D detection is the block's step
+
+
+def test_opensfm_point_without_altitude_is_2d_and_states_no_accuracy(tmp_path):
+    f = tmp_path / "ground_control_points.json"
+    f.write_text('{"points": [{"id": "a", "position": {"latitude": 52.5, "longitude": 13.4, "altitude": 30},\n'
+                 '  "observations": [{"shot_id": "01.jpg", "projection": [0.1, 0.2]}]},\n'
+                 ' {"id": "b", "position": {"latitude": 52.5001, "longitude": 13.4},\n'
+                 '  "observations": [{"shot_id": "01.jpg", "projection": [0.0, 0.1]}]}]}\n')
+    cp = read_opensfm_gcp(f, sigma_m=0.03)
+    assert not cp.sigma_given
+    np.testing.assert_array_equal(cp.is_2d, [False, True])
+    np.testing.assert_array_equal(cp.sigma, [[0.03, 0.03, 0.03], [0.03, 0.03, np.inf]])
+    assert any("point 'b' has no altitude: taken as a 2-D point" in w for w in cp.warnings)
 
 
 BERLIN_SIZE = (3264, 2448)  # iPhone 4S, opensfm_berlin/PROVENANCE.md
@@ -344,6 +419,8 @@ def test_metashape_markers_hand_written_file(tmp_path):
     f.write_text(METASHAPE.format(wkt=pyproj.CRS.from_epsg(2180).to_wkt()))
     cp = read_control_file(f)
     assert cp.names == ("point 1", "CHK") and cp.crs_obj.to_epsg() == 2180
+    assert not cp.sigma_given  # no marker accuracy is read: the sigmas are the reader's default
+    np.testing.assert_array_equal(cp.is_2d, [False, False])
     np.testing.assert_array_equal(cp.is_check, [False, True])
     np.testing.assert_array_equal(cp.xyz[1], [340644.813, 548180.885, 70.0])
     assert cp.obs_image_name == ("DSC00001", "DSC00002")
