@@ -132,6 +132,7 @@ def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None
         roles = {n: ("check" if (n in check or control.is_check[g]) else
                      "2d" if is_2d[j] else "gcp")
                  for j, (n, g) in enumerate(zip(names, usable))}
+        sigma[is_2d, 2] = np.inf  # no surveyed height, whatever --gcp-sigma says
         o_px, o_img, o_pt = [problem.obs_pixels], [problem.obs_image], [problem.obs_point]
         start = n_obs0
         for j, k in enumerate(ks):
@@ -188,7 +189,8 @@ def _datum_start(prep: PreparedBlock, problem, roles):
     flat = [j for j, n in enumerate(prep.names) if roles.get(n) == "2d"]
     has_pos = (problem.position_prior_sigma is not None
                and np.sum(np.all(np.isfinite(problem.position_prior_sigma), 1)) >= 3)
-    both = f"{len(gcps)} GCPs" + (f" + {len(flat)} 2-D GCPs (X, Y)" if flat else "")
+    both = " + ".join(([f"{len(gcps)} GCPs"] if gcps or not flat else [])
+                      + ([f"{len(flat)} 2-D GCPs (X, Y)"] if flat else []))
     if len(gcps) >= 3:
         s, R, t = umeyama(problem.points[prep.point_index[gcps]], prep.xyz[gcps])
         moved = transform_problem(problem, s, R, t)

@@ -34,6 +34,10 @@ from .statistics import (GROUP_TEXT, MIN_REDUNDANCY, block_statistics, critical_
 ACCURACY = ("estimate", "file")
 VCE_TOLERANCE = 0.02  # relative change of every sigma at which the components have settled
 MAX_VCE_ITERATIONS = 10
+# The smallest sigma a group may be estimated at: an error-free group (simulated control)
+# would otherwise drive its estimate, and with it its weight, towards zero over the iterations.
+SIGMA_FLOOR = {"tie": 0.02, "marker": 0.02, "gcp_xy": 1e-3, "gcp_z": 1e-3, "position_xy": 1e-3,
+               "position_z": 1e-3, "intrinsic_prior": 0.01}
 
 
 @dataclasses.dataclass
@@ -93,6 +97,7 @@ class EstimatedRun:
     snooping: bool
     accuracy: str
     notes: list
+    critical: dict = dataclasses.field(default_factory=dict)  # group -> critical |w|
 
 
 def _a_priori(prep, p0) -> dict:
@@ -173,6 +178,8 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
     options = options or block_options()
     roles = dict(prep.default_roles if roles is None else roles)
     factors = initial_gcp_factors(prep, roles) if accuracy == "estimate" else {}
+    start_factors = dict(factors)
+    undetermined: set[str] = set()  # too weak to estimate at the start: keeps its start sigma
     prior = _a_priori(prep, prep.initial)
     excluded: set[int] = set()
     rejections: list[Rejection] = []
@@ -194,56 +201,74 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
                      "sigmas were used")
         return EstimatedRun(run, factors, [], [], (), {}, [], steps, alpha, snooping, accuracy,
                             notes)
+    vce_it = 0
+    held_back = False  # a rejection that would cost the datum ends the snooping
     while True:
-        comps, stats = {}, None
-        for it in range(MAX_VCE_ITERATIONS):
-            stats = block_statistics(run.result, prep, _marker_obs(prep, roles, excluded),
-                                     options.loss, options.loss_scale_px)
-            comps = _components(stats, prep, roles, run.plane_datum)
-            change = 0.0
-            new = dict(factors)
-            for g, (om, red, rows) in comps.items():
-                if rows == 0 or red < MIN_REDUNDANCY or not _estimated(g, accuracy):
+        stats = block_statistics(run.result, prep, _marker_obs(prep, roles, excluded),
+                                 options.loss, options.loss_scale_px)
+        comps = _components(stats, prep, roles, run.plane_datum)
+        # a group whose redundancy falls below MIN_REDUNDANCY (at the start, or as its weight
+        # grows: two groups that only their sum determines, like a few GCPs' markers and
+        # coordinates, trade their variance until one collapses) goes back to its start
+        # sigma and is not estimated again: no oscillation, no collapse
+        undetermined |= {g for g, (_, red, rows) in comps.items()
+                         if rows and red < MIN_REDUNDANCY and _estimated(g, accuracy)}
+        # the worst blunder first (after one update of the components, so that a group's
+        # sigma is not judged at an a-priori value far from the data): one at a time
+        if (snooping and not held_back and len(rejections) < max_rejections
+                and (vce_it > 0 or accuracy == "file")):
+            cand = _worst(stats, comps, prep, roles, accuracy, alpha, run)
+            if cand is not None:
+                rej, obs_idx = cand
+                if not _keeps_datum(prep, roles, rej, run):
+                    notes.append(f"{rej.point}: {rej.reason}; not rejected, because without it "
+                                 f"the block would have no datum")
+                    held_back = True
+                else:
+                    rejections.append(rej)
+                    progress(f"data snooping: rejected {rej.reason}")
+                    if rej.kind == "marker":
+                        excluded.add(int(obs_idx))
+                        j = prep.names.index(rej.point)
+                        if all(int(o) in excluded for o in prep.obs_index[j]):
+                            roles[rej.point] = "rejected"
+                    else:
+                        roles[rej.point] = "rejected"
+                    run = solve(run.result.problem)
                     continue
-                f = float(np.sqrt(max(om, 1e-24) / red))
-                new[g] = new.get(g, 1.0) * f
-                change = max(change, abs(f - 1.0))
-            if change < VCE_TOLERANCE:
-                break
-            factors = new
-            run = solve(run.result.problem)
-            progress(f"variance components, iteration {it + 1}: "
-                     + ", ".join(f"{g} {prior.get(g, 1.0) * factors.get(g, 1.0):.3g}"
-                                 for g in comps if comps[g][2]))
-        if not snooping or len(rejections) >= max_rejections:
+        change = 0.0
+        new = dict(factors)
+        for g, (om, red, rows) in comps.items():
+            if rows == 0 or not _estimated(g, accuracy):
+                continue
+            if g in undetermined:
+                target = start_factors.get(g, 1.0)
+            else:
+                floor = SIGMA_FLOOR.get(g, 0.0) / max(prior.get(g, 1.0), 1e-300)
+                target = max(factors.get(g, 1.0) * float(np.sqrt(max(om, 0.0) / red)), floor)
+            change = max(change, abs(target / factors.get(g, 1.0) - 1.0))
+            new[g] = target
+        if change < VCE_TOLERANCE or vce_it >= MAX_VCE_ITERATIONS:
+            if change >= VCE_TOLERANCE:
+                notes.append(f"the variance components had not settled after "
+                             f"{MAX_VCE_ITERATIONS} iterations (last change {100 * change:.0f} %)")
             break
-        cand = _worst(stats, comps, prep, roles, accuracy, alpha, run)
-        if cand is None:
-            break
-        rej, obs_idx = cand
-        if not _keeps_datum(prep, roles, rej, run):
-            notes.append(f"{rej.point}: {rej.reason}; not rejected, because without it the "
-                         f"block would have no datum")
-            break
-        rejections.append(rej)
-        progress(f"data snooping: rejected {rej.reason}")
-        if rej.kind == "marker":
-            excluded.add(int(obs_idx))
-            j = prep.names.index(rej.point)
-            if all(int(o) in excluded for o in prep.obs_index[j]):
-                roles[rej.point] = "rejected"
-        else:
-            roles[rej.point] = "rejected"
+        factors = new
+        vce_it += 1
         run = solve(run.result.problem)
+        progress(f"variance components, iteration {vce_it}: "
+                 + ", ".join(f"{g} {prior.get(g, 1.0) * factors.get(g, 1.0):.3g}"
+                             for g in comps if comps[g][2]))
     if len(rejections) >= max_rejections and snooping:
         notes.append(f"data snooping stopped after {len(rejections)} rejections (the limit, half "
                      f"the marker observations): the control is unreliable throughout")
-    components = _component_table(comps, factors, prior, accuracy, run.plane_datum)
+    components = _component_table(comps, factors, prior, accuracy, undetermined, start_factors)
     point_tests, markers = _point_tests(stats, comps, prep, roles, accuracy, excluded, run)
+    critical = {name: critical_value(alpha, dof) for name, _, dof, _ in _tests(stats, comps, accuracy)}
     return EstimatedRun(run=run, sigma_factors=factors, components=components,
                         rejections=rejections, excluded_obs=tuple(sorted(excluded)),
                         point_tests=point_tests, markers=markers, steps=steps, alpha=alpha,
-                        snooping=snooping, accuracy=accuracy, notes=notes)
+                        snooping=snooping, accuracy=accuracy, notes=notes, critical=critical)
 
 
 def _tests(stats, comps, accuracy):
@@ -325,19 +350,32 @@ def _count(prep, roles, without):
     return sum(1 for n in prep.names if roles.get(n) in ("gcp", "2d") and n != without)
 
 
-def _component_table(comps, factors, prior, accuracy, plane) -> list:
+def _component_table(comps, factors, prior, accuracy, undetermined, start_factors) -> list:
+    """One VarianceComponent per group with rows; sigma_estimated is the sigma the final run
+    used (for a group not estimated: its a-priori sigma, or the start value from the GCPs'
+    similarity fit, said so)."""
     out = []
     for g, (om, red, rows) in comps.items():
         if rows == 0:
             continue
         s0 = prior.get(g, 1.0)
         held = not _estimated(g, accuracy)
-        det = red >= MIN_REDUNDANCY and not held
-        note = ("held at the file's sigma (--gcp-accuracy file)" if held else
-                None if det else f"redundancy {red:.1f} < {MIN_REDUNDANCY:g}: not determined, "
-                                 f"the a-priori sigma is kept")
-        out.append(VarianceComponent(group=g, sigma_prior=s0,
-                                     sigma_estimated=s0 * factors.get(g, 1.0),
+        det = not held and g not in undetermined
+        f0 = start_factors.get(g, 1.0)
+        used = s0 * factors.get(g, 1.0)
+        if held:
+            note = "held at the file's sigma (--gcp-accuracy file)"
+        elif det:
+            floor = SIGMA_FLOOR.get(g, 0.0)
+            note = (f"at its floor {floor:g}: the group fits better than that, to its precision"
+                    if used <= floor * (1 + 1e-9) else None)
+        elif f0 != 1.0:
+            note = (f"redundancy below {MIN_REDUNDANCY:g}: not determined; kept at {used:.3g}, "
+                    f"how well the GCPs' rays fit their coordinates by a similarity")
+        else:
+            note = (f"redundancy below {MIN_REDUNDANCY:g}: not determined; the a-priori sigma "
+                    f"is kept")
+        out.append(VarianceComponent(group=g, sigma_prior=s0, sigma_estimated=used,
                                      redundancy=red, determined=det, rows=rows, note=note))
     return out
 
@@ -367,10 +405,21 @@ def _point_tests(stats, comps, prep, roles, accuracy, excluded, run):
             if np.any(np.isfinite(wi)):
                 m = float(np.nanmax(np.abs(wi)))
                 d["w"] = m if d["w"] is None else max(d["w"], m)
-    # marker rows, rejected ones included (their residual at the final state)
+    # marker rows, rejected ones included; a held point (check, rejected) is first
+    # triangulated from its kept observations, as the control table does
     from ..ba.result import project_all
+    from .control import triangulate_control
 
-    uv, _ = project_all(p)
+    X = np.array(p.points, np.float64, copy=True)
+    for j, n in enumerate(prep.names):
+        if roles.get(n) in ("check", "rejected"):
+            ks = np.asarray([o for o in prep.obs_index[j] if int(o) not in excluded], np.int64)
+            if len(ks) >= 2:
+                Xj, _, _ = triangulate_control(p, np.asarray(p.obs_image)[ks],
+                                               np.asarray(p.obs_pixels)[ks],
+                                               np.zeros(len(ks), np.int64), 1)
+                X[prep.point_index[j]] = Xj[0]
+    uv, _ = project_all(p.replace(points=X))
     mg = stats.groups.get("marker")
     mw = {}
     if mg is not None:

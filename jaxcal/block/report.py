@@ -170,6 +170,12 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
                 + list(run.notes) + list(est.notes if est is not None else []))
     if est is not None:
         warnings += [f"data snooping rejected the {r.reason}" for r in est.rejections]
+        if est.accuracy == "estimate":  # the diagnosis spoke of the file's sigma
+            cut = " while their sigma is "
+            warnings = [w.split(cut)[0] + ": the file's sigmas are not realistic; the GCP "
+                        "coordinate sigmas were estimated from the data instead (see the "
+                        "accuracies above)" if cut in w and w.startswith("the GCPs' rays fit")
+                        else w for w in warnings]
     cam = _camera_model_section(outcome, res)
     warnings += list(cam.get("warnings") or [])
     if s.termination != "converged":
@@ -248,6 +254,7 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
         "gcp_accuracy": getattr(block, "gcp_accuracy", None),
         "snooping": (None if est is None else
                      {"enabled": est.snooping, "alpha": est.alpha,
+                      "critical_w": est.critical,
                       "rejections": [r.to_json() for r in est.rejections]}),
         "camera_model": cam,
         "lm_steps_per_solve": list(est.steps) if est is not None else [int(s.iterations)],
@@ -310,7 +317,10 @@ def _accuracy_lines(rep: dict) -> list:
         L += [f"**Data snooping** (alpha {sn['alpha']:g}): "
               + (f"{len(rej)} blunder{'s' if len(rej) != 1 else ''} rejected: "
                  + "; ".join(r["reason"] for r in rej) + "." if rej else
-                 "no marker observation or GCP coordinate beyond its critical value."), ""]
+                 "no marker observation or GCP coordinate beyond its critical value.")
+              + (" Critical |w| at the final weights: " + ", ".join(
+                  f"{g} {k:.2f}" for g, k in (sn.get("critical_w") or {}).items()) + "."
+                 if sn.get("critical_w") else ""), ""]
     elif sn:
         L += ["**Data snooping** off (--no-snooping): the control was not tested for blunders.",
               ""]

@@ -96,7 +96,7 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
     from ..io.colmap import read_colmap
     from ..io.gcp import read_control_file
     from .adjust import prepare_block
-    from .control import diagnose_control
+    from .control import check_roles, detect_2d_control, diagnose_control
 
     progress = progress or (lambda msg: None)
     model_dir = Path(model_dir)
@@ -119,10 +119,10 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
     if gcp is not None:
         control = read_control_file(gcp)
         check = tuple(check or ())
-        unknown = [n for n in check if n not in control.names]
-        if unknown:
-            raise ValueError(f"--check {','.join(unknown)}: no such point in {gcp} (points: "
-                             f"{', '.join(control.names)})")
+        for w in check_roles(control, check):  # ValueError for a name not in the file
+            notes.append(w)
+        control, flat = detect_2d_control(control)
+        notes.extend(flat)
         if control.pixels_normalized:  # OpenSfM: normalized coordinates -> the block's pixels
             from ..io.gcp import control_pixels
             from .control import match_images

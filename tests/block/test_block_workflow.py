@@ -239,3 +239,68 @@ def test_pre_calibration_fixed_is_held_and_a_wrong_size_is_refused(block, tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "2048x1536" in err[0]
     assert not (tmp_path / "b").exists()
+
+
+STATUS = ("status", "w", "redundancy", "reason")
+
+
+@pytest.mark.colmap
+def test_a_mis_clicked_marker_is_rejected_and_the_report_says_so(block, tmp_path):
+    """One marker 40 px off (a target clicked beside itself): data snooping rejects that
+    observation, names it, and no control point keeps an image residual above 5x the
+    estimated marker sigma without being reported rejected."""
+    lines = _odm(block, tmp_path / "g.txt").read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.endswith(" G2"))
+    tok = lines[k].split()
+    tok[3] = repr(float(tok[3]) + 40.0)
+    lines[k] = " ".join(tok)
+    gcp = tmp_path / "blunder.txt"
+    gcp.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "o"
+    assert cli(["adjust", str(block[0]), "--gcp", str(gcp), "--check", "G5", "--out", str(out),
+                "--quiet"]) == 0
+    rep = _report(out)
+    assert all(all(key in r for key in ROW + STATUS) for r in rep["control"])
+    rej = rep["snooping"]["rejections"]
+    assert [(r["kind"], r["point"], r["image"]) for r in rej] == [("marker", "G2", tok[5])]
+    g2 = next(r for r in rep["control"] if r["name"] == "G2")
+    assert g2["status"] == "gcp" and g2["markers_rejected"] == [tok[5]]
+    vc = {c["group"]: c for c in rep["variance_components"]}
+    assert set(vc) >= {"tie", "marker", "gcp_xy", "gcp_z"}
+    assert all(set(c) >= {"group", "sigma_prior", "sigma_estimated", "redundancy", "determined"}
+               for c in rep["variance_components"])
+    # the synthesised pixels have 0.3 px noise: the marker sigma comes out near it, not the 1 px
+    # the rays' meeting (with the blunder) suggested
+    assert 0.2 < vc["marker"]["sigma_estimated"] < 0.45
+    ms = vc["marker"]["sigma_estimated"]
+    for r in rep["control"]:
+        for m in r["markers"]:
+            assert m["residual_px"] <= 5 * ms or m["status"] == "rejected", (r["name"], m)
+    assert rep["camera_model"]["used"] == "SIMPLE_RADIAL"
+    assert [c["name"] for c in rep["camera_model"]["candidates"]] == ["SIMPLE_RADIAL"]
+    md = (out / "report.md").read_text()
+    assert md.splitlines()[2].startswith("**Datum:** 5 GCPs")
+    assert "1 blunder rejected: marker of G2" in md
+    chk = next(r for r in rep["control"] if r["name"] == "G5")
+    assert np.hypot(chk["dx_m"], chk["dy_m"]) < 0.02 and abs(chk["dz_m"]) < 0.03
+
+
+@pytest.mark.colmap
+def test_all_zero_heights_are_2d_control_with_a_named_plane_datum(block, tmp_path):
+    lines = _odm(block, tmp_path / "g.txt").read_text().splitlines()
+    flat = [lines[0]] + [" ".join(ln.split()[:2] + ["0"] + ln.split()[3:]) for ln in lines[1:]]
+    gcp = tmp_path / "flat.txt"
+    gcp.write_text("\n".join(flat) + "\n")
+    out = tmp_path / "o"
+    assert cli(["adjust", str(block[0]), "--gcp", str(gcp), "--check", "G5", "--out", str(out),
+                "--quiet"]) == 0
+    rep = _report(out)
+    assert "best-fitting plane" in rep["datum"] and "2-D GCPs" in rep["datum"]
+    assert any("taken as 2-D control" in w for w in rep["warnings"])
+    assert {r["status"] for r in rep["control"]} == {"2d", "check"}
+    assert all(r["dz_m"] is None for r in rep["control"])
+    assert rep["check_rmse_m"]["z"] is None and rep["check_rmse_m"]["x"] is not None
+    assert "gcp_z" not in {c["group"] for c in rep["variance_components"]}
+    # the horizontal check still hits its truth: the plane datum does not bend the block
+    chk = next(r for r in rep["control"] if r["name"] == "G5")
+    assert np.hypot(chk["dx_m"], chk["dy_m"]) < 0.05
