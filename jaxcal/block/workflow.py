@@ -291,11 +291,12 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
              f"intrinsics {refine_intrinsics if refine_intrinsics else 'held'}")
     t0 = time.perf_counter()
 
-    def adjust(prep_):
+    def adjust(prep_, **kw):  # kw: a candidate model's refine_intrinsics (camera_model)
         return adjust_estimated(prep_, accuracy=block.gcp_accuracy if prep_.names else "file",
                                 snooping=snooping and bool(prep_.names), alpha=alpha,
                                 options=options, progress=progress,
-                                refine_intrinsics=refine_intrinsics, intrinsic_prior=prior)
+                                **{"refine_intrinsics": refine_intrinsics, "intrinsic_prior": prior,
+                                   **kw})
 
     cam = None
     if camera_model is not None and refine_intrinsics != ():
