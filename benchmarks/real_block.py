@@ -8,8 +8,9 @@ says so and exits 2 when it is missing. Without --model it first runs `jaxcal sf
 model:
 - COLMAP's bundle adjuster (pycolmap / Ceres, 2 threads, settings of benchmarks/colmap.py);
 - jaxcal's adjustment of the same model with the same settings (benchmarks/colmap.run_jaxcal);
-- the product's job: jaxcal's block adjustment with the GCPs (Cauchy 2 px, all intrinsics,
-  covariance), cold (compile included) and warm;
+- the product's job: jaxcal's block adjustment with the GCPs (Cauchy 2 px on the tie points,
+  all intrinsics, covariance, variance components and data snooping), cold (compile included)
+  and warm, with the LM steps of each of its solves;
 - `compare` (every strategy with leave-one-out over the GCPs), wall time and compile count.
 Results: benchmarks/results/real-block-<date>.json and a Markdown table on stdout.
 """
@@ -72,7 +73,11 @@ def main(argv=None) -> int:
         "warm_wall_s": min(w["times"]["adjustment"] for w in warm),
         "solve_s": min(w["run"].result.summary.solve_time_s for w in warm),
         "covariance_s": min(w["run"].result.summary.covariance_time_s for w in warm),
-        "iterations": s.iterations, "termination": s.termination, "compiles": ba.num_compiled() - n0}
+        "iterations": s.iterations, "termination": s.termination, "compiles": ba.num_compiled() - n0,
+        "lm_steps_per_solve": list(cold["estimation"].steps),
+        "max_lm_steps_per_solve": max(cold["estimation"].steps),
+        "variance_components": [c.to_json() for c in cold["estimation"].components],
+        "rejections": [r.reason for r in cold["estimation"].rejections]}
     t0 = time.perf_counter()
     n0 = ba.num_compiled()
     cmp = compare_block(model, tmp / "compare", gcp=gcp)
@@ -85,7 +90,8 @@ def main(argv=None) -> int:
         "| run | time s | iterations | ratio to COLMAP BA |", "|---|---|---|---|",
         f"| COLMAP bundle adjuster (Ceres, 2 threads) | {c['solve_s']:.2f} | {c['iterations']} | 1.00 |",
         f"| jaxcal, same settings (solve) | {j['solve_s']:.2f} | {j['iterations']} | {j['solve_s'] / c['solve_s']:.2f} |",
-        f"| jaxcal block with GCPs, warm (incl. covariance, report numbers) | {b['warm_wall_s']:.2f} | {b['iterations']} | "
+        f"| jaxcal block with GCPs, warm (incl. covariance, report numbers) | {b['warm_wall_s']:.2f} | "
+        f"{sum(b['lm_steps_per_solve'])} in {len(b['lm_steps_per_solve'])} solves (max {b['max_lm_steps_per_solve']}) | "
         f"{b['warm_wall_s'] / c['solve_s']:.2f} |",
         f"| jaxcal block with GCPs, cold (compile {b['compile_s']:.1f} s) | {b['cold_wall_s']:.2f} | | "
         f"{b['cold_wall_s'] / c['solve_s']:.2f} |",

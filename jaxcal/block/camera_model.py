@@ -364,7 +364,11 @@ def _converted(prep, model: str, start=None, memo=None):
     if start is None:
         initial = to_model(prep.initial, base)
     else:
-        initial = to_model(prep.initial, _convert_intrinsics(start, model)[0], start)
+        try:
+            intr = _convert_intrinsics(start, model)[0]
+        except ValueError:  # a refit can fail where the start's distortion folds over the
+            intr = base     # image: its poses and points still start the run, the block's
+        initial = to_model(prep.initial, intr, start)  # intrinsics as read the camera
     if prep.problem is prep.initial and start is None:
         problem = initial
     elif (prep.problem.model == prep.initial.model
