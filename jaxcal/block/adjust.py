@@ -51,12 +51,20 @@ FACTOR_GROUPS = ("tie", "marker", "gcp_xy", "gcp_z", "position_xy", "position_z"
 ROLES = ("gcp", "2d", "check", "rejected")
 
 
+# The tie points' robust loss: Huber at 3 sigma keeps Gaussian residuals at their full weight
+# (a redescending loss such as Cauchy down-weights every residual, which under-weights the tie
+# group against the others and biases their variance components) and bounds the gross ones.
+BLOCK_LOSS = ("huber", 3.0)
+
+
 def block_options(**kw):
-    """SolveOptions of block runs: Cauchy loss 2 px, ftol BLOCK_FTOL, BLOCK_MAX_STEPS."""
+    """SolveOptions of block runs: the tie points' BLOCK_LOSS (scale in sigmas), ftol
+    BLOCK_FTOL, BLOCK_MAX_STEPS; `kw` (None values ignored) override them."""
     from .. import ba
 
-    return ba.SolveOptions(**{"loss": "cauchy", "loss_scale_px": 2.0, "ftol": BLOCK_FTOL,
-                              "max_steps": BLOCK_MAX_STEPS, **kw})
+    kw = {k: v for k, v in kw.items() if v is not None}
+    return ba.SolveOptions(**{"loss": BLOCK_LOSS[0], "loss_scale_px": BLOCK_LOSS[1],
+                              "ftol": BLOCK_FTOL, "max_steps": BLOCK_MAX_STEPS, **kw})
 
 
 @dataclasses.dataclass

@@ -2,7 +2,7 @@
 
 Self-calibration adds parameters to the camera model only where the block determines them and
 they are significant (Ackermann 1980, selection, determinability and significance of additional
-parameters). `test_camera_models(prep, adjust, camera_model="auto")`:
+parameters). `select_camera_model(prep, adjust, camera_model="auto")`:
 
 1. adjusts the block once in the largest photogrammetric set, BROWN (c, xp, yp, K1, K2, K3, P1,
    P2, B1, B2; jaxcal.camera.brown), and tests every additional parameter by t = value / sigma
@@ -59,7 +59,7 @@ PATTERN_MIN_OBS = 10
 PATTERN_CLIP = 5.0
 
 
-def test_camera_models(prep, adjust, *, camera_model: str = "auto", alpha: float = 0.05,
+def select_camera_model(prep, adjust, *, camera_model: str = "auto", alpha: float = 0.05,
                        progress=None) -> dict:
     """Choose, or impose, the camera model of a block by testing its additional parameters.
 
@@ -96,9 +96,9 @@ def test_camera_models(prep, adjust, *, camera_model: str = "auto", alpha: float
     from ..io.colmap import COLMAP_MODEL_NAMES
 
     if not (0.0 < alpha < 0.5):
-        raise ValueError(f"test_camera_models(alpha={alpha}) must be in (0, 0.5).")
+        raise ValueError(f"select_camera_model(alpha={alpha}) must be in (0, 0.5).")
     if prep.problem.camera_sizes is None:
-        raise ValueError("test_camera_models(prep=...): prep.problem.camera_sizes is None; the "
+        raise ValueError("select_camera_model(prep=...): prep.problem.camera_sizes is None; the "
                          "image width and height (px) are needed to convert camera models.")
     progress = progress or (lambda msg: None)
     warnings: list[str] = []
@@ -109,7 +109,7 @@ def test_camera_models(prep, adjust, *, camera_model: str = "auto", alpha: float
             warnings.append(f"{camera_model} is not a COLMAP model: write_colmap cannot write "
                             f"the result")
         if not _can_adjust(camera_model, adjust):
-            raise ValueError(f"test_camera_models(camera_model={camera_model!r}): the model holds "
+            raise ValueError(f"select_camera_model(camera_model={camera_model!r}): the model holds "
                              f"{list(HELD[camera_model])} at zero, but adjust() takes no "
                              f"refine_intrinsics keyword to hold them.")
         cand, est, p = _adjust_model(prep, camera_model, adjust, None, alpha, progress, memo)
@@ -121,7 +121,7 @@ def test_camera_models(prep, adjust, *, camera_model: str = "auto", alpha: float
                                                            memo)
         ladder = _ladder(adjust, warnings)
         if not ladder:
-            raise ValueError(f"test_camera_models(camera_model='auto'): none of {list(LADDER)} can "
+            raise ValueError(f"select_camera_model(camera_model='auto'): none of {list(LADDER)} can "
                              f"be adjusted and written ({'; '.join(warnings)}).")
         significant = {n for n, r in tested.items() if r["significant"]}
         representable = set().union(*(_additional(m) for m in ladder))

@@ -29,7 +29,7 @@ import numpy as np
 
 from .adjust import block_options, run_block
 from .statistics import (GROUP_TEXT, MIN_REDUNDANCY, block_statistics, critical_value,
-                         normalised_residuals)
+                         critical_value_2d, normalised_markers, normalised_residuals)
 
 ACCURACY = ("estimate", "file")
 VCE_TOLERANCE = 0.02  # relative change of every sigma at which the components have settled
@@ -179,7 +179,8 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
     roles = dict(prep.default_roles if roles is None else roles)
     factors = initial_gcp_factors(prep, roles) if accuracy == "estimate" else {}
     start_factors = dict(factors)
-    undetermined: set[str] = set()  # too weak to estimate at the start: keeps its start sigma
+    undetermined: set[str] = set()  # too weak to estimate: keeps its start sigma
+    low: dict[str, int] = {}  # passes in a row with a group's redundancy below the minimum
     prior = _a_priori(prep, prep.initial)
     excluded: set[int] = set()
     rejections: list[Rejection] = []
@@ -207,12 +208,17 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
         stats = block_statistics(run.result, prep, _marker_obs(prep, roles, excluded),
                                  options.loss, options.loss_scale_px)
         comps = _components(stats, prep, roles, run.plane_datum)
-        # a group whose redundancy falls below MIN_REDUNDANCY (at the start, or as its weight
-        # grows: two groups that only their sum determines, like a few GCPs' markers and
-        # coordinates, trade their variance until one collapses) goes back to its start
-        # sigma and is not estimated again: no oscillation, no collapse
-        undetermined |= {g for g, (_, red, rows) in comps.items()
-                         if rows and red < MIN_REDUNDANCY and _estimated(g, accuracy)}
+        # a group whose redundancy is below MIN_REDUNDANCY at the start weights, or falls
+        # below it in two passes running (two groups that only their sum determines, like a
+        # few GCPs' markers and coordinates, trade their variance until one collapses; a
+        # single dip is an iteration overshooting), goes back to its start sigma and is not
+        # estimated again: no oscillation, no collapse
+        for g, (_, red, rows) in comps.items():
+            if not rows or not _estimated(g, accuracy):
+                continue
+            low[g] = low.get(g, 0) + 1 if red < MIN_REDUNDANCY else 0
+            if low[g] >= 2 or (low[g] and vce_it == 0 and not rejections):
+                undetermined.add(g)
         # the worst blunder first (after one update of the components, so that a group's
         # sigma is not judged at an a-priori value far from the data): one at a time
         if (snooping and not held_back and len(rejections) < max_rejections
@@ -262,24 +268,51 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
     if len(rejections) >= max_rejections and snooping:
         notes.append(f"data snooping stopped after {len(rejections)} rejections (the limit, half "
                      f"the marker observations): the control is unreliable throughout")
+    _rescale_covariance(run.result, comps)
     components = _component_table(comps, factors, prior, accuracy, undetermined, start_factors)
-    point_tests, markers = _point_tests(stats, comps, prep, roles, accuracy, excluded, run)
-    critical = {name: critical_value(alpha, dof) for name, _, dof, _ in _tests(stats, comps, accuracy)}
+    point_tests, markers = _point_tests(stats, comps, prep, roles, accuracy, excluded, run, alpha)
+    critical = {name: k for name, _, k, _ in _tests(stats, comps, accuracy, alpha)}
     return EstimatedRun(run=run, sigma_factors=factors, components=components,
                         rejections=rejections, excluded_obs=tuple(sorted(excluded)),
                         point_tests=point_tests, markers=markers, steps=steps, alpha=alpha,
                         snooping=snooping, accuracy=accuracy, notes=notes, critical=critical)
 
 
-def _tests(stats, comps, accuracy):
-    """[(group, w (n, c), dof, owner rows)] for the marker and GCP-coordinate groups."""
+def _rescale_covariance(result, comps) -> None:
+    """The variance factor of the final run's covariance from the groups' square sums (the tie
+    group's robust one over the loss's consistency factor, so it is unbiased for Gaussian
+    residuals) instead of the solver's robust cost, which under-counts the ties and makes every
+    sigma too small and every t too large. With the components settled it is close to 1. The
+    intrinsic report's sigmas and t values follow; correlations do not change."""
+    om = sum(c[0] for c in comps.values() if c[2])
+    red = sum(c[1] for c in comps.values() if c[2])
+    if result._cov is None or red <= 0:
+        return
+    s2 = om / red
+    old = float(result._cov["sigma0_sq"])
+    if not (np.isfinite(s2) and s2 > 0 and old > 0):
+        return
+    k = float(np.sqrt(s2 / old))
+    result._cov["sigma0_sq"] = s2
+    result.summary.sigma0 = float(np.sqrt(s2))
+    for g in result.intrinsics_report or []:
+        g["sigma"] = np.asarray(g["sigma"], np.float64) * k
+        g["t_stat"] = np.asarray(g["t_stat"], np.float64) / k
+        g["warnings"] = ([w for w in g["warnings"] if " insignificant: |t| = " not in w]
+                         + [f"{n} insignificant: |t| = {abs(t):.2f} < 2"
+                            for n, t in zip(g["names"], g["t_stat"]) if abs(t) < 2.0])
+
+
+def _tests(stats, comps, accuracy, alpha):
+    """[(group, w (n, c), critical value, RowGroup)] for the marker group (one 2-D test per
+    observation: c = 1) and the GCP-coordinate groups (one test per axis: c = 3, NaN on the
+    other group's axes)."""
     out = []
     g = stats.groups.get("marker")
-    if g is not None and "marker" in comps:
+    if g is not None and "marker" in comps and len(g.owner):
         om, red, _ = comps["marker"]
-        est = red >= MIN_REDUNDANCY
-        w, dof = normalised_residuals(g.e, g.r, om, red, est)
-        out.append(("marker", w, dof, g))
+        w, dof = normalised_markers(g, om, red, red >= MIN_REDUNDANCY)
+        out.append(("marker", w[:, None], critical_value_2d(alpha, dof), g))
     g = stats.groups.get("gcp")
     if g is not None:
         for name, cols in (("gcp_xy", [0, 1]), ("gcp_z", [2])):
@@ -290,7 +323,7 @@ def _tests(stats, comps, accuracy):
             w, dof = normalised_residuals(g.e[:, cols], g.r[:, cols], om, red, est)
             full = np.full(g.e.shape, np.nan)
             full[:, cols] = w
-            out.append((name, full, dof, g))
+            out.append((name, full, critical_value(alpha, dof), g))
     return out
 
 
@@ -299,8 +332,7 @@ def _worst(stats, comps, prep, roles, accuracy, alpha, run):
     critical value, or None when every test passes."""
     best = None
     p = run.result.problem
-    for name, w, dof, g in _tests(stats, comps, accuracy):
-        k = critical_value(alpha, dof)
+    for name, w, k, g in _tests(stats, comps, accuracy, alpha):
         a = np.where(np.isfinite(w), np.abs(w), 0.0)
         if not a.size or a.max() <= k:
             continue
@@ -314,9 +346,9 @@ def _worst(stats, comps, prep, roles, accuracy, alpha, run):
             sig = float(np.asarray(p.obs_sigma_px)[o])
             v = g.e[i] * sig
             img = (p.image_names[int(p.obs_image[o])] if p.image_names else str(int(p.obs_image[o])))
-            rej = Rejection("marker", prep.names[j], img, "uv"[c], float(w[i, c]), k,
+            rej = Rejection("marker", prep.names[j], img, None, float(w[i, c]), k,
                             float(np.hypot(*v)), None,
-                            f"marker of {prep.names[j]} in {img}: |w| = {a[i, c]:.1f} > {k:.2f} "
+                            f"marker of {prep.names[j]} in {img}: w = {a[i, c]:.1f} > {k:.2f} "
                             f"(alpha {alpha:g}), residual {np.hypot(*v):.1f} px: a mis-clicked "
                             f"or mislabelled target")
             best = (ratio, rej, o)
@@ -380,22 +412,24 @@ def _component_table(comps, factors, prior, accuracy, undetermined, start_factor
     return out
 
 
-def _point_tests(stats, comps, prep, roles, accuracy, excluded, run):
-    """Per control point: the largest |w| of its rows, its rows' redundancy; and one row per
-    marker observation (image, residual px, w, redundancy, status)."""
+def _point_tests(stats, comps, prep, roles, accuracy, excluded, run, alpha):
+    """Per control point: the largest |w| of its tests, the largest |w| over its test's critical
+    value, its rows' redundancy; and one row per marker observation (image, residual px, w,
+    redundancy, status)."""
     p = run.result.problem
-    per = {n: {"w": None, "redundancy": 0.0, "rows": 0} for n in prep.names}
-    tests = _tests(stats, comps, accuracy)
+    per = {n: {"w": None, "w_over_critical": None, "redundancy": 0.0, "rows": 0}
+           for n in prep.names}
+    tests = _tests(stats, comps, accuracy, alpha)
     where = {}
     for j, ix in enumerate(prep.obs_index):
         for o in ix:
             where[int(o)] = j
     markers = []
-    for name, w, dof, g in tests:
+    for name, w, k, g in tests:
         for i in range(len(g.owner)):
             j = where[int(g.owner[i])] if name == "marker" else int(g.owner[i])
             cols = [0, 1] if name in ("marker", "gcp_xy") else [2]
-            wi = w[i, cols]
+            wi = w[i] if name == "marker" else w[i, cols]
             ri = g.r[i, cols]
             if not np.any(np.isfinite(ri)):
                 continue
@@ -405,6 +439,9 @@ def _point_tests(stats, comps, prep, roles, accuracy, excluded, run):
             if np.any(np.isfinite(wi)):
                 m = float(np.nanmax(np.abs(wi)))
                 d["w"] = m if d["w"] is None else max(d["w"], m)
+                q = m / k
+                d["w_over_critical"] = q if d["w_over_critical"] is None else max(
+                    d["w_over_critical"], q)
     # marker rows, rejected ones included; a held point (check, rejected) is first
     # triangulated from its kept observations, as the control table does
     from ..ba.result import project_all
@@ -423,10 +460,10 @@ def _point_tests(stats, comps, prep, roles, accuracy, excluded, run):
     mg = stats.groups.get("marker")
     mw = {}
     if mg is not None:
-        wm = next(t[1] for t in tests if t[0] == "marker")
+        wm = next((t[1] for t in tests if t[0] == "marker"), None)
         for i, o in enumerate(mg.owner):
-            mw[int(o)] = (float(np.nanmax(np.abs(wm[i]))) if np.any(np.isfinite(wm[i])) else None,
-                          float(np.nansum(mg.r[i])))
+            ok = wm is not None and np.isfinite(wm[i, 0])
+            mw[int(o)] = (float(wm[i, 0]) if ok else None, float(np.nansum(mg.r[i])))
     for j, ix in enumerate(prep.obs_index):
         for o in ix:
             o = int(o)

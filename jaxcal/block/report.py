@@ -110,7 +110,7 @@ def _control_rows(run, est):
         elif r["name"] in why:  # single marker observations rejected, the point kept
             reason = None
         markers = [m for m in (est.markers if est is not None else []) if m["point"] == r["name"]]
-        rows.append(dict(r, status=status, w=t.get("w"),
+        rows.append(dict(r, status=status, w=t.get("w"), w_over_critical=t.get("w_over_critical"),
                          redundancy=(t.get("redundancy") if t.get("rows") else None),
                          reason=reason, markers=markers,
                          markers_rejected=[m["image"] for m in markers if m["status"] == "rejected"]))
@@ -217,7 +217,8 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
                                    if k != "tie_reprojection") + ").")
         elif s.termination == "converged":
             explain = (f"{head}, although the control terms hold only {100 * pri / tot:.1f} % of the final "
-                       f"cost: the adjustment minimises the robust (Cauchy) cost, which down-weights "
+                       f"cost: the adjustment minimises the robust ({res._plan.options.loss if res._plan else 'robust'}) "
+                       f"cost, which down-weights "
                        f"large residuals, not the plain RMS, and it refines intrinsics the model as read "
                        f"may have held; its cost fell from {s.initial_cost:.6g} to {s.final_cost:.6g}.")
     pos = None
@@ -350,7 +351,7 @@ def report_markdown(rep: dict, figures: dict) -> str:
               f"Coordinates: estimated minus surveyed, m. GCP image observations weighted with "
               f"sigma {rep['marker_sigma_px']:.1f} px.", "",
               "| point | status | dX m | dY m | dZ m | reprojection px | images | redundancy | "
-              "max abs w | reason |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "max w / critical | reason |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rep["control"]:
             role = r.get("status", r["role"]) + (" (no datum)" if r.get("no_datum") else "")
             rej = r.get("markers_rejected") or []
@@ -358,7 +359,7 @@ def report_markdown(rep: dict, figures: dict) -> str:
                                          f"{', '.join(rej)} rejected" if rej else "")
             L.append(f"| {r['name']} | {role} | {_f(r['dx_m'], '{:+.3f}')} | {_f(r['dy_m'], '{:+.3f}')} | "
                      f"{_f(r['dz_m'], '{:+.3f}')} | {_f(r['reproj_px'], '{:.1f}')} | {r['n_images']} | "
-                     f"{_f(r.get('redundancy'), '{:.2f}')} | {_f(r.get('w'), '{:.1f}')} | {reason} |")
+                     f"{_f(r.get('redundancy'), '{:.2f}')} | {_f(r.get('w_over_critical'), '{:.2f}')} | {reason} |")
         L += ["", "dZ is n/a for points without a surveyed height (2-D control). A rejected "
               "point's residuals come from its remaining rays after the adjustment; it holds "
               "nothing of the block.", ""]

@@ -48,6 +48,7 @@ class RowGroup:
     e: np.ndarray
     r: np.ndarray
     owner: np.ndarray
+    qvv: np.ndarray | None = None  # (n, 2, 2) whitened Q_vv blocks of 2-D observations
 
 
 @dataclasses.dataclass
@@ -191,9 +192,11 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
     red_other = 0.0
 
     marker_obs = np.asarray(marker_obs, np.int64)
+    marker_obs = marker_obs[np.isfinite(sig[marker_obs])]  # left-out rows are no rows
     if marker_obs.size:
         e, Jc, Jp = _marker_rows(p, plan, marker_obs, 1.0 / sig[marker_obs])
         r = np.full((len(marker_obs), 2), np.nan)
+        qvv = np.zeros((len(marker_obs), 2, 2))
         for i, o in enumerate(marker_obs):
             pt = int(p.obs_point[o])
             u = np.zeros((inv.n_c + 1, 2))
@@ -205,7 +208,8 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
             else:
                 h = inv.quad(u)
             r[i] = 1.0 - np.diag(h)
-        groups["marker"] = RowGroup(e=e, r=np.clip(r, 0.0, 1.0), owner=marker_obs)
+            qvv[i] = np.eye(2) - h
+        groups["marker"] = RowGroup(e=e, r=np.clip(r, 0.0, 1.0), owner=marker_obs, qvv=qvv)
         red_other += float(np.nansum(groups["marker"].r))
 
     if p.gcp_point is not None and len(p.gcp_point):
@@ -328,6 +332,41 @@ def normalised_residuals(e, r, omega, redundancy, estimated: bool):
     f = np.broadcast_to(np.maximum(f, 0.1), e.shape)
     w[ok] = e[ok] / np.sqrt(r[ok] * f[ok])
     return w, float(max(redundancy - 1.0, 1.0))
+
+
+def normalised_markers(g: RowGroup, omega, redundancy, estimated: bool):
+    """One test per 2-D marker observation: w = sqrt(e^T Q_vv^-1 e / f), the root of its
+    residual's quadratic form (chi-square with 2 degrees of freedom when f = 1, the sigma
+    known), with f the others' variance factor when the group's sigma was estimated (as
+    `normalised_residuals`: removing the observation takes exactly e^T Q_vv^-1 e from the
+    square sum and tr(Q_vv) from the redundancy). NaN where the observation is uncontrolled.
+    Returns (w (n,), degrees of freedom or inf)."""
+    n = len(g.owner)
+    w = np.full(n, np.nan)
+    dof = np.inf if not estimated else float(max(redundancy - 2.0, 1.0))
+    for i in range(n):
+        q = g.qvv[i]
+        if not (np.all(np.isfinite(g.r[i])) and np.min(np.linalg.eigvalsh(q)) >= MIN_ROW_REDUNDANCY):
+            continue
+        t = float(g.e[i] @ np.linalg.solve(q, g.e[i]))
+        f = 1.0
+        if estimated:
+            rest = redundancy - float(np.trace(q))
+            f = (omega - t) / max(rest, 1.0) if rest >= MIN_REDUNDANCY else 1.0
+            f = max(f, 0.1)
+        w[i] = np.sqrt(max(t, 0.0) / f)
+    return w, dof
+
+
+def critical_value_2d(alpha: float, dof: float) -> float:
+    """Critical value of `normalised_markers`' w at significance alpha: the root of the
+    chi-square (2 degrees of freedom) quantile for known sigma, of 2 F(2, dof) when the
+    group's sigma was estimated."""
+    from scipy import stats
+
+    if not np.isfinite(dof):
+        return float(np.sqrt(stats.chi2.ppf(1.0 - alpha, 2)))
+    return float(np.sqrt(2.0 * stats.f.ppf(1.0 - alpha, 2, max(dof, 1.0))))
 
 
 def critical_value(alpha: float, dof: float) -> float:

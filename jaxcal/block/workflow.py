@@ -300,13 +300,13 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
 
     cam = None
     if camera_model is not None and refine_intrinsics != ():
-        from .camera_model import test_camera_models
+        from .camera_model import select_camera_model
 
         if prior is not None and camera_model != prep.problem.model:
             raise ValueError(f"--camera-model {camera_model} with a pre-calibration prior: the "
                              f"prior is in {prep.problem.model}'s parameters; use the "
                              f"calibration's model or --calibration-mode fixed")
-        cam = test_camera_models(prep, adjust, camera_model=camera_model, progress=progress)
+        cam = select_camera_model(prep, adjust, camera_model=camera_model, progress=progress)
         est = cam.pop("estimation")
         prep = cam.pop("prep")
         block.prep = prep
@@ -393,7 +393,7 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
 def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=False, gcp_sigma=None,
                         positions=None, position_sigma=(5.0, 10.0), marker_sigma_px=None,
                         calibration=None, calibration_mode=None, refine_intrinsics=None,
-                        loss="cauchy", loss_scale_px=2.0, max_steps=None, overwrite=False,
+                        loss=None, loss_scale_px=None, max_steps=None, overwrite=False,
                         title="jaxcal adjust: block report", extra=None, exif=None,
                         images_total=None, progress=None, gcp_accuracy=None, snooping=True,
                         snooping_alpha=0.001, camera_model=None) -> dict:
@@ -411,8 +411,7 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
         refine_intrinsics = ()
     from .adjust import block_options
 
-    options = block_options(loss=loss, loss_scale_px=loss_scale_px,
-                            **({} if max_steps is None else {"max_steps": max_steps}))
+    options = block_options(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps)
     outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,
                            options=options, progress=progress, snooping=snooping,
                            alpha=snooping_alpha, camera_model=camera_model)

@@ -30,7 +30,9 @@ def register(sub) -> None:
     p.add_argument("--max-iterations", type=_positive_int, default=None, metavar="N",
                    help="maximum LM iterations (default 100; 500 with --gcp/--positions, whose runs "
                         "stop at a relative cost decrease of 1e-10)")
-    p.add_argument("--loss", choices=LOSS_CHOICES, default="trivial", help="robust loss (default trivial)")
+    p.add_argument("--loss", choices=LOSS_CHOICES, default="trivial",
+                   help="robust loss (default trivial; with --gcp/--positions the tie points get "
+                        "Huber at 3 sigma unless a loss is given, and the markers none)")
     p.add_argument("--loss-scale", type=_positive_float, default=1.0, metavar="PX",
                    help="robust loss scale in pixels (default 1)")
     p.add_argument("--linear-solver", choices=("auto", "cholesky", "pcg"), default="auto",
@@ -142,8 +144,8 @@ def _run_block(args) -> int:
             gcp_sigma=args.gcp_sigma, positions=args.positions, position_sigma=tuple(args.position_sigma),
             marker_sigma_px=args.marker_sigma, calibration=args.calibration,
             calibration_mode=args.calibration_mode,
-            loss=args.loss if args.loss != "trivial" else "cauchy",
-            loss_scale_px=args.loss_scale if args.loss != "trivial" else 2.0,
+            loss=args.loss if args.loss != "trivial" else None,  # None: the block default
+            loss_scale_px=args.loss_scale if args.loss != "trivial" else None,
             max_steps=args.max_iterations, overwrite=args.overwrite,  # None: the block default
             gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
             snooping_alpha=args.snooping_alpha, camera_model=args.camera_model,

@@ -33,3 +33,17 @@ def test_boruszyn_sfm_with_gcps_and_leave_one_out(tmp_path):
     assert any("heights 70.0" in w for w in rep["warnings"])
     assert len(rep["leave_one_out"]) == 4 and rep["check_rmse_source"] == "leave-one-out"
     assert all(v is not None for v in rep["check_rmse_m"].values())
+    # no control point keeps an image residual above 5x its marker sigma unless it is
+    # reported rejected (the robust loss no longer hides a marker: it is tested)
+    ms = next(c["sigma_estimated"] for c in rep["variance_components"] if c["group"] == "marker")
+    for r in rep["control"]:
+        assert r["status"] in ("gcp", "2d", "check", "rejected")
+        for m in r["markers"]:
+            assert m["residual_px"] <= 5 * ms or m["status"] == "rejected", (r["name"], m)
+    # the file's 5 cm are placeholders (ODM carries no accuracy): the GCP sigmas are estimated
+    # or, where the four GCPs cannot determine them, taken from their rays' similarity fit
+    assert rep["gcp_accuracy"] == "estimate"
+    gz = {c["group"]: c for c in rep["variance_components"]}
+    assert gz["gcp_xy"]["sigma_estimated"] > 0.5 and gz["gcp_z"]["sigma_estimated"] > 0.5
+    md = (out / "report.md").read_text().splitlines()
+    assert md[2].startswith("**Datum:** 4 GCPs")

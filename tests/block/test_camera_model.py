@@ -63,12 +63,12 @@ def blocks():
 
 @pytest.fixture(scope="module")
 def auto_with_k2(blocks):
-    return cm.test_camera_models(blocks["with_k2"][0], adjust)
+    return cm.select_camera_model(blocks["with_k2"][0], adjust)
 
 
 @pytest.fixture(scope="module")
 def auto_without_k2(blocks):
-    return cm.test_camera_models(blocks["without_k2"][0], adjust)
+    return cm.select_camera_model(blocks["without_k2"][0], adjust)
 
 
 def _estimate(res, name):
@@ -132,7 +132,7 @@ def test_auto_returns_the_used_model_consistently(auto_without_k2, blocks):
 
 def test_an_imposed_model_is_converted_and_adjusted_once(blocks):
     prep, truth = blocks["without_k2"]
-    res = cm.test_camera_models(prep, adjust, camera_model="SIMPLE_RADIAL")
+    res = cm.select_camera_model(prep, adjust, camera_model="SIMPLE_RADIAL")
     assert res["used"] == "SIMPLE_RADIAL" and len(res["candidates"]) == 1
     assert res["test_model"] is None
     assert res["prep"].problem.intrinsics.shape == (1, 4)
@@ -144,7 +144,7 @@ def test_an_imposed_model_is_converted_and_adjusted_once(blocks):
 
 def test_an_unknown_model_is_refused(blocks):
     with pytest.raises(ValueError, match="Unknown camera model"):
-        cm.test_camera_models(blocks["without_k2"][0], adjust, camera_model="OPENCVV")
+        cm.select_camera_model(blocks["without_k2"][0], adjust, camera_model="OPENCVV")
 
 
 def test_brown_conversion_reproduces_opencv_exactly():
