@@ -193,7 +193,8 @@ def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, d
     # gathers / scatter-adds of the gradient run 2-3x faster unbatched on a CPU (measured on
     # the 210-image benchmark block: 6.1 ms a step per trial vs 8.5 ms vmapped)
     leaves, treedef = jax.tree_util.tree_flatten(data)
-    axes = jax.tree_util.tree_leaves(in_axes, is_leaf=lambda x: x is None)
+    # the axes at data's leaves (a None field of data, e.g. no robust flags, is no leaf)
+    axes = treedef.flatten_up_to(in_axes)
     varying = [a for a, ax in zip(leaves, axes) if ax is not None]
 
     def per_trial(vary):
@@ -239,7 +240,7 @@ def solve_batch(core, data: ProblemData, in_axes: ProblemData, *, reference: int
     iteration did not converge; the reference trial counts as shared), plus
     reference_steps (the reference's LM steps) and num_fallback."""
     st = core.structure
-    leaves_ax = jax.tree_util.tree_leaves(in_axes, is_leaf=lambda x: x is None)
+    leaves_ax = jax.tree_util.tree_structure(data).flatten_up_to(in_axes)
     n = None
     for a, ax in zip(jax.tree_util.tree_leaves(data), leaves_ax):
         if ax is not None:
