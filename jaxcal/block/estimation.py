@@ -349,7 +349,7 @@ def _worst(stats, comps, prep, roles, accuracy, alpha, run):
             rej = Rejection("marker", prep.names[j], img, None, float(w[i, c]), k,
                             float(np.hypot(*v)), None,
                             f"marker of {prep.names[j]} in {img}: w = {a[i, c]:.1f} > {k:.2f} "
-                            f"(alpha {alpha:g}), residual {np.hypot(*v):.1f} px: a mis-clicked "
+                            f"(alpha {alpha:g}), adjustment residual {np.hypot(*v):.1f} px: a mis-clicked "
                             f"or mislabelled target")
             best = (ratio, rej, o)
         else:
@@ -359,7 +359,7 @@ def _worst(stats, comps, prep, roles, accuracy, alpha, run):
             ax = "XYZ"[c]
             rej = Rejection("gcp", prep.names[j], None, ax, float(w[i, c]), k, None, v,
                             f"{ax} coordinate of {prep.names[j]}: |w| = {a[i, c]:.1f} > {k:.2f} "
-                            f"(alpha {alpha:g}), residual {v:+.3f} m: the surveyed coordinate "
+                            f"(alpha {alpha:g}), adjustment residual {v:+.3f} m: the surveyed coordinate "
                             f"disagrees with the point's rays (a wrong coordinate or a "
                             f"mislabelled target)")
             best = (ratio, rej, None)

@@ -374,8 +374,8 @@ def plot_control_residuals(names, roles, xy, dxyz, path) -> Path:
         ax.text(0.5, 0.5, "no control points", ha="center", va="center", transform=ax.transAxes)
     ax.set_title(f"Control-point residuals (estimated - surveyed), {len(xy)} points\n"
                  f"longest horizontal {_len_txt(longest)}, |dZ| up to {_len_txt(dz_max)}"
-                 + (" (rejected points not drawn as arrows)" if (kind == "rejected").any()
-                    else ""), fontsize=9)
+                 + ("\nrejected points: no arrow (their blunder would dwarf the others)"
+                    if (kind == "rejected").any() else ""), fontsize=9)
     return _save(fig, path)
 
 
