@@ -139,7 +139,7 @@ def initial_gcp_factors(prep, roles) -> dict:
     return {"gcp_xy": max(1.0, rms_xy / sxy), "gcp_z": max(1.0, rms_z / sz)}
 
 
-def _components(stats, prep, roles, plane: bool) -> dict:
+def _components(stats, prep, roles) -> dict:
     """{group: (omega, redundancy, rows)} with rows that are no group's (2-D points' plane
     pseudo-observations) left out."""
     g = stats.groups.get("gcp")
@@ -207,7 +207,7 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
     while True:
         stats = block_statistics(run.result, prep, _marker_obs(prep, roles, excluded),
                                  options.loss, options.loss_scale_px)
-        comps = _components(stats, prep, roles, run.plane_datum)
+        comps = _components(stats, prep, roles)
         # a group whose redundancy is below MIN_REDUNDANCY at the start weights, or falls
         # below it in two passes running (two groups that only their sum determines, like a
         # few GCPs' markers and coordinates, trade their variance until one collapses; a

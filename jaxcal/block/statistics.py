@@ -186,7 +186,6 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
     inv = _Inverse(result)
     p = result.problem
     plan = inv.plan
-    st = plan.structure
     sig = np.asarray(p.obs_sigma_px, np.float64)
     groups = {}
     red_other = 0.0
@@ -248,7 +247,6 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
     omega = float(np.sum(np.asarray(rho(loss, s, float(loss_scale))))) if loss != "trivial" \
         else float(np.sum(s))
     omega /= loss_consistency(loss, float(loss_scale))
-    del st
     return BlockStatistics(groups=groups, total_redundancy=total,
                            tie_redundancy=max(total - red_other, 0.0), tie_omega=omega,
                            tie_rows=int(2 * np.sum(act & valid[:n_tie])))
