@@ -240,7 +240,7 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
                             roles[rej.point] = "rejected"
                     else:
                         roles[rej.point] = "rejected"
-                    run = solve(run.result.problem)
+                    run = solve(_realigned(prep, roles, run.result.problem))
                     continue
         change = 0.0
         new = dict(factors)
@@ -364,6 +364,24 @@ def _worst(stats, comps, prep, roles, accuracy, alpha, run):
                             f"mislabelled target)")
             best = (ratio, rej, None)
     return None if best is None else (best[1], best[2])
+
+
+def _realigned(prep, roles, problem):
+    """`problem` moved by the similarity that takes its remaining 3-D GCPs onto their surveyed
+    coordinates: a rejected coordinate shifts the datum rigidly, a move Levenberg-Marquardt
+    makes only slowly (the whole block at once, damped), so the re-solve starts after it.
+    Unchanged with fewer than 3 such GCPs or with camera positions (they hold the datum too)."""
+    from ..geometry.similarity import umeyama
+    from ..io.gcp import transform_problem
+
+    if problem.position_prior_sigma is not None and np.any(
+            np.all(np.isfinite(np.asarray(problem.position_prior_sigma)), 1)):
+        return problem
+    use = [j for j, n in enumerate(prep.names) if roles.get(n) == "gcp"]
+    if len(use) < 3:
+        return problem
+    s, R, t = umeyama(np.asarray(problem.points)[prep.point_index[use]], prep.xyz[use])
+    return transform_problem(problem, s, R, t)
 
 
 def _keeps_datum(prep, roles, rej, run) -> bool:
