@@ -134,9 +134,7 @@ def prepare_block(problem, control=None, diagnosis=None, *, marker_sigma_px=None
             sigma = np.tile([gcp_sigma[0], gcp_sigma[0], gcp_sigma[1]], (len(usable), 1)).astype(float)
         pidx = np.arange(n_pt0, n_pt0 + len(usable))
         check = set(check)
-        flat = getattr(control, "is_2d", None)
-        is_2d = (np.zeros(len(usable), bool) if flat is None
-                 else np.asarray(flat, bool)[usable].reshape(-1))
+        is_2d = np.asarray(control.is_2d, bool)[usable].reshape(-1)
         roles = {n: ("check" if (n in check or control.is_check[g]) else
                      "2d" if is_2d[j] else "gcp")
                  for j, (n, g) in enumerate(zip(names, usable))}

@@ -105,10 +105,8 @@ def _control_rows(run, est):
         t = (est.point_tests.get(r["name"]) if est is not None else None) or {}
         status = r["role"]
         reason = None
-        if status == "rejected":
+        if status == "rejected":  # (a kept point's rejected markers are listed, not a reason)
             reason = "; ".join(why.get(r["name"], [])) or "rejected"
-        elif r["name"] in why:  # single marker observations rejected, the point kept
-            reason = None
         markers = [m for m in (est.markers if est is not None else []) if m["point"] == r["name"]]
         rows.append(dict(r, status=status, w=t.get("w"), w_over_critical=t.get("w_over_critical"),
                          redundancy=(t.get("redundancy") if t.get("rows") else None),

@@ -131,7 +131,7 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
             control = dataclasses.replace(control, obs_pixels=control_pixels(problem, control, img),
                                           pixels_normalized=False)
         if gcp_accuracy is None:
-            gcp_accuracy = ("file" if gcp_sigma is not None or getattr(control, "sigma_given", True)
+            gcp_accuracy = ("file" if gcp_sigma is not None or control.sigma_given
                             else "estimate")
         frame = _frame_for(control)
         crs = control.crs
