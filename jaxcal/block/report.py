@@ -345,9 +345,13 @@ def report_markdown(rep: dict, figures: dict) -> str:
     if rep["warnings"]:
         L += ["## Warnings", ""] + [f"- {w}" for w in rep["warnings"]] + [""]
     if rep["control"]:
+        vm = next((c for c in rep.get("variance_components") or [] if c["group"] == "marker"),
+                  None)
+        ms = (f"sigma {vm['sigma_estimated']:.2f} px (a priori {vm['sigma_prior']:.2f} px)"
+              if vm else f"sigma {rep['marker_sigma_px']:.1f} px")
         L += ["## Ground control and check points", "",
               f"Coordinates: estimated minus surveyed, m. GCP image observations weighted with "
-              f"sigma {rep['marker_sigma_px']:.1f} px.", "",
+              f"{ms}.", "",
               "| point | status | dX m | dY m | dZ m | reprojection px | images | redundancy | "
               "max w / critical | reason |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rep["control"]:
