@@ -171,13 +171,28 @@ def _camera_blocks(b: TermBlocks, cmask_ext) -> CameraBlocks:
                         residual=b.residual)
 
 
+def prior_linearizations(st: Structure, fr, data: ProblemData) -> tuple:
+    """The prior terms' TermBlocks at frame fr. A prior term's row touches camera-side
+    unknowns or a point, never both: only the reprojection term's camera-point cross blocks
+    (W) are assembled, so a term with both is refused (at trace time, before any step)
+    rather than its cross block silently dropped."""
+    blocks = tuple(t.linearize(st, fr) for t in data.priors)
+    for t, b in zip(data.priors, blocks):
+        if b.cam_jac is not None and b.pt_jac is not None:
+            raise ValueError(f"{type(t).__name__}.linearize gives rows over camera-side and point "
+                             "unknowns, but only the reprojection term's camera-point cross "
+                             "blocks enter the Schur complement: give each row camera-side "
+                             "blocks or a point.")
+    return blocks
+
+
 def term_linearizations(st: Structure, y: Unknowns, data: ProblemData):
     """Every term's rows linearised at y, before any assembly: (the reprojection term's
     TermBlocks, or None where `normal_blocks` linearises it in chunks, and a tuple of the
     prior terms' TermBlocks). `ba.stepped` runs this as its own executable."""
     fr = frame(st, y, data)
     rep = None if st.n_obs >= CHUNKED_MIN_OBS else data.reprojection.linearize(st, fr)
-    return rep, tuple(t.linearize(st, fr) for t in data.priors)
+    return rep, prior_linearizations(st, fr, data)
 
 
 def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
@@ -267,7 +282,7 @@ def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
         if not data.priors:
             return ()
         fr, cmask_ext = frame(st, y, data), K.ext(camera_mask(st, data, pose_mask))
-        blocks = (t.linearize(st, fr) for t in data.priors)
+        blocks = prior_linearizations(st, fr, data)
         return tuple(_camera_blocks(b, cmask_ext) for b in blocks if b.cam_jac is not None)
 
     def f(*shape, dt=dtype):

@@ -6,13 +6,20 @@ A term is an equinox Module holding its data (dynamic leaves) that supplies
   Jacobian blocks: with respect to camera-side unknowns at flat columns `cam_cols` and/or to
   one point per row;
 * `num_conditions() -> scalar`: how many scalar conditions it adds (the redundancy).
+A new term need write neither `residual` nor `linearize`: it declares the unknown blocks of
+its rows (`blocks() -> Blocks`: per-row pose, intrinsic-group and point indices) and one
+row's residual from their values (`row(k, RowValues)`); both methods follow by vmap over the
+rows and `jax.jacfwd` in the blocks' tangent space (see `AbstractTerm`). The built-in terms
+declare theirs too and keep hand-written linearisations for speed; the tests compare the two.
 The solver sums every term's blocks into the normal equations, the reduced camera system,
 the PCG preconditioner, the predicted reduction and the covariance; adding a term kind
 (rig, hand-eye, rotation axis) means writing one class, not editing the solver.
 
 The reprojection term is the one term that couples camera and point unknowns (the point
-blocks are eliminated through it: the Schur complement); prior-like terms touch either
-camera-side unknowns (any columns: several poses and intrinsics may share a row) or points.
+blocks are eliminated through it: the Schur complement); every other term touches either
+camera-side unknowns (any columns: several poses and intrinsics may share a row) or one
+point per row. A term that declares other coupling (camera-point, point-point) is refused
+when it is built, one whose hand-written blocks have it when the solve is built.
 Rotations are solved on increments omega about the start rotation R0: R = exp(omega) R0.
 """
 
@@ -27,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ..camera import get_model
+from ..camera import CameraModel, get_model
 from ..geometry import so3
 from . import residuals as res
 from .data import Frame
@@ -47,16 +54,160 @@ class TermBlocks(eqx.Module):
     pt_support: Float[Array, " n"] | None = None
 
 
-class AbstractTerm(eqx.Module):
-    """A family of residual rows (see module docstring)."""
+class Blocks(eqx.Module):
+    """The unknown blocks each row of a term touches, as per-row index arrays (n,) (int), one
+    array per block of a row: `poses` image indices (6 unknowns each: omega, t on the
+    manifold R = exp(omega) R0), `intrinsics` intrinsic-group indices (the group's solve
+    columns, `Structure.intr_cols`), `points` point indices: at most one, since the Schur
+    complement eliminates each point on its own (see `AbstractTerm.__check_init__`)."""
 
-    @abc.abstractmethod
+    poses: tuple = ()
+    intrinsics: tuple = ()
+    points: tuple = ()
+
+    @property
+    def num_rows(self) -> int:
+        return (self.poses + self.intrinsics + self.points)[0].shape[0]
+
+
+class Pose(eqx.Module):
+    """A pose block's value in one row: cam_from_world rotation R (3, 3), translation t (3,) (m)."""
+
+    R: Float[Array, "3 3"]
+    t: Float[Array, " 3"]
+
+    @property
+    def centre(self) -> Float[Array, " 3"]:
+        """Projection centre C = -R^T t (world, m)."""
+        return -(self.R.T @ self.t)
+
+
+class Intrinsics(eqx.Module):
+    """An intrinsic block's value in one row: the group's camera model, its full parameter
+    vector `params` (model order) and `solved`, the entries at `Structure.intr_cols` (the
+    unknowns of the solve, in that order)."""
+
+    model: CameraModel = eqx.field(static=True)
+    params: Float[Array, " num_params"]
+    solved: Float[Array, " k"]
+
+    def project(self, point_cam):
+        """(pixels (2,), valid) of a camera-frame point (`CameraModel.project`)."""
+        return self.model.project(self.params, point_cam)
+
+
+class RowValues(eqx.Module):
+    """The values one row of a term sees, in the order of its `Blocks`: `poses` (`Pose`s),
+    `intrinsics` (`Intrinsics`) and `point` (world, m; None without a point block)."""
+
+    poses: tuple
+    intrinsics: tuple
+    point: Float[Array, " 3"] | None
+
+
+class AbstractTerm(eqx.Module):
+    """A family of residual rows (see module docstring).
+
+    A term is written as its residual: `blocks()` declares the unknown blocks each row
+    touches and `row(k, values)` gives row k's residual (r,) from their values; `residual` and
+    `linearize` follow (vmap over the rows; the Jacobian by `jax.jacfwd` in the tangent space
+    of the blocks, Ceres's AutoDiffCostFunction). A term may instead, or as well, override
+    `residual` and `linearize` by hand (for speed); then `blocks` and `row` serve as its
+    reference. Coupling is checked when a term is built: a row over two points, or over a
+    camera-side and a point block outside the reprojection term, is refused with the reason.
+    """
+
+    # True only for the reprojection term: the solver assembles its camera-point cross
+    # blocks (W) and eliminates the points through them
+    eliminates_points = False
+
+    def __check_init__(self):
+        _check_blocks(self)
+
+    def blocks(self) -> Blocks | None:
+        """The unknown blocks of each row (`Blocks`); None: the term does not declare them and
+        overrides `residual` and `linearize`."""
+        return None
+
+    def row(self, k, values: RowValues) -> Float[Array, " r"]:
+        """Weighted residual (r,) (or a scalar) of row k at the values of its blocks; k is a
+        traced row index: read per-row data as self.field[k]."""
+        raise NotImplementedError(f"{type(self).__name__}.row(k, values) is not written: a term "
+                                  "declares blocks() and row(), or overrides residual and "
+                                  "linearize.")
+
+    def row_loss(self, k) -> tuple[str, float, Float[Array, ""] | None]:
+        """(loss, scale, flag) of row k: the Ceres robust loss applied to its residual
+        (`residuals.robust_residual`; flag 0 takes the row out of it, None: no flag).
+        Default: no loss."""
+        return "trivial", 1.0, None
+
+    def point_support(self) -> Float[Array, " n"] | None:
+        """Ray equivalents each row gives its point towards being estimable (`TermBlocks`);
+        None: none (the point still needs two rays)."""
+        return None
+
     def residual(self, st, frame: Frame) -> Float[Array, "n r"]:
         """Weighted residual rows at `frame` (their squared norm is twice the cost)."""
+        b = _declared(self)
+        model = get_model(st.model)
+        cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        values = RowValues(
+            poses=tuple(Pose(R=frame.R[i], t=frame.t[i]) for i in b.poses),
+            intrinsics=tuple(Intrinsics(model=model, params=frame.intrinsics[g],
+                                        solved=frame.intrinsics[g][:, cols])
+                             for g in b.intrinsics),
+            point=frame.X[b.points[0]] if b.points else None)
 
-    @abc.abstractmethod
+        def one(k, v):
+            loss, scale, flag = self.row_loss(k)
+            return res.robust_residual(loss, scale, jnp.atleast_1d(self.row(k, v)), flag)
+
+        return jax.vmap(one)(jnp.arange(b.num_rows), values)
+
     def linearize(self, st, frame: Frame) -> TermBlocks:
         """Rows and Jacobian blocks at `frame`."""
+        b = _declared(self)
+        model = get_model(st.model)
+        cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
+        z = jnp.concatenate([jnp.concatenate([frame.rot[i], frame.t[i]], 1) for i in b.poses]
+                            + [frame.intrinsics[g][:, cols] for g in b.intrinsics]
+                            + [frame.X[p] for p in b.points], axis=1)
+        base = (tuple(frame.R0[i] for i in b.poses), tuple(frame.intrinsics[g] for g in b.intrinsics))
+
+        def values(z, base):
+            poses = tuple(Pose(R=so3.exp(z[6 * j:6 * j + 3]) @ r0, t=z[6 * j + 3:6 * j + 6])
+                          for j, r0 in enumerate(base[0]))
+            o, k = 6 * len(poses), cols.shape[0]
+            intr = tuple(Intrinsics(model=model, params=p.at[cols].set(z[o + k * j:o + k * j + k]),
+                                    solved=z[o + k * j:o + k * j + k]) for j, p in enumerate(base[1]))
+            return RowValues(poses=poses, intrinsics=intr, point=z[-3:] if b.points else None)
+
+        def one(k, z, base):
+            def f(z):
+                r = jnp.atleast_1d(self.row(k, values(z, base)))
+                return r, r
+
+            J, r = jax.jacfwd(f, has_aux=True)(z)
+            loss, scale, flag = self.row_loss(k)
+            if loss != "trivial":
+                r, A = res.corrector(loss, scale, r, flag)  # Ceres's corrected r_c, J_c = A J
+                J = A @ J
+            return r, J
+
+        e, J = jax.vmap(one)(jnp.arange(b.num_rows), z, base)
+        n_cam = J.shape[2] - 3 * len(b.points)
+        cam = [pose_cols(st, i.astype(jnp.int32)) for i in b.poses]
+        cam += [intrinsic_cols(st, g.astype(jnp.int32)) for g in b.intrinsics]
+        pt = self.point_support()
+        return TermBlocks(
+            residual=e,
+            cam_jac=J[:, :, :n_cam] if cam else None,
+            cam_cols=jnp.concatenate(cam, axis=1) if cam else None,
+            pt_jac=J[:, :, n_cam:] if b.points else None,
+            pt_idx=b.points[0] if b.points else None,
+            pt_support=(None if not b.points else
+                        jnp.zeros(b.num_rows, e.dtype) if pt is None else pt))
 
     @abc.abstractmethod
     def num_conditions(self) -> Float[Array, ""]:
@@ -67,6 +218,45 @@ class AbstractTerm(eqx.Module):
         unknowns this term's rows determine without any image observation (pose blocks of a
         rig, hand-eye or rotation-axis term). Default: none."""
         return np.zeros(n_img, bool), np.zeros(n_cam, bool)
+
+
+def _declared(term: AbstractTerm) -> Blocks:
+    b = term.blocks()
+    if b is None:
+        raise NotImplementedError(f"{type(term).__name__} declares no blocks(): a term declares "
+                                  "blocks() and row(), or overrides residual and linearize.")
+    return b
+
+
+def _check_blocks(term: AbstractTerm) -> None:
+    """Refuse, when the term is built, blocks the normal equations cannot take (one line:
+    what, and why)."""
+    if type(term).blocks is AbstractTerm.blocks:
+        return
+    name = type(term).__name__
+    b = eqx.filter_eval_shape(lambda t: t.blocks(), term)
+    if b is None:
+        return
+    if not isinstance(b, Blocks):
+        raise TypeError(f"{name}.blocks() must return a jaxcal.ba.terms.Blocks, got "
+                        f"{type(b).__name__}.")
+    idx = b.poses + b.intrinsics + b.points
+    if not idx:
+        raise ValueError(f"{name}.blocks() declares no unknown block: a row must touch a pose, "
+                         "an intrinsic group or a point.")
+    shapes = {tuple(a.shape) for a in idx}
+    if len(shapes) > 1 or len(next(iter(shapes))) != 1 or not all(
+            jnp.issubdtype(a.dtype, jnp.integer) for a in idx):
+        raise ValueError(f"{name}.blocks() must give one integer index array (n,) per block, all "
+                         f"of one length n (the rows); got shapes {sorted(shapes)}.")
+    if len(b.points) > 1:
+        raise ValueError(f"{name} couples {len(b.points)} points in one row, which the Schur "
+                         "complement cannot eliminate point by point (point-point coupling "
+                         "is not assembled): give each row at most one point block.")
+    if b.points and (b.poses or b.intrinsics) and not term.eliminates_points:
+        raise ValueError(f"{name} couples camera-side and point blocks in one row, but only the "
+                         "reprojection term's camera-point cross blocks are assembled into "
+                         "the Schur complement: give each row camera-side blocks or a point.")
 
 
 def pose_cols(st, image_idx) -> Int[Array, "n 6"]:
@@ -96,6 +286,22 @@ class ReprojectionTerm(AbstractTerm):
     loss: str = eqx.field(static=True)
     loss_scale: float = eqx.field(static=True)
 
+    eliminates_points = True
+
+    def blocks(self):
+        return Blocks(poses=(self.obs_img,), intrinsics=(self.obs_grp,), points=(self.obs_pt,))
+
+    def row(self, k, v):
+        pose = v.poses[0]
+        uv, valid = v.intrinsics[0].project(pose.R @ v.point + pose.t)
+        return (uv - self.pixels[k]) * jnp.where(valid, self.weight[k], 0.0)
+
+    def row_loss(self, k):
+        return self.loss, self.loss_scale, None if self.robust is None else self.robust[k]
+
+    def point_support(self):
+        return (self.weight > 0).astype(self.weight.dtype)
+
     def residual(self, st, frame):
         model = get_model(st.model)
         oi, op = self.obs_img, self.obs_pt
@@ -111,9 +317,8 @@ class ReprojectionTerm(AbstractTerm):
         e, Jc, Jp = jax.vmap(kern)(frame.intrinsics[self.obs_grp], frame.R[oi], Jl[oi],
                                    frame.t[oi], frame.X[op], self.pixels, self.weight,
                                    self.robust)
-        support = (self.weight > 0).astype(e.dtype)
         return TermBlocks(residual=e, cam_jac=Jc, cam_cols=self.obs_cols, pt_jac=Jp, pt_idx=op,
-                          pt_support=support)
+                          pt_support=self.point_support())
 
     def num_conditions(self):
         return 2.0 * jnp.sum(self.weight > 0)
@@ -130,6 +335,17 @@ class RigViewReprojection(ReprojectionTerm):
 
     view_frame: Int[Array, " n_view"]
     view_sensor: Int[Array, " n_view"]
+
+    def blocks(self):
+        oi = self.obs_img
+        return Blocks(poses=(self.view_frame[oi], self.view_sensor[oi]),
+                      intrinsics=(self.obs_grp,), points=(self.obs_pt,))
+
+    def row(self, k, v):
+        f, s = v.poses
+        view = Pose(R=s.R @ f.R, t=s.R @ f.t + s.t)
+        return ReprojectionTerm.row(self, k, RowValues(poses=(view,), intrinsics=v.intrinsics,
+                                                       point=v.point))
 
     def _view_poses(self, frame):
         f, s = self.view_frame, self.view_sensor
@@ -161,9 +377,8 @@ class RigViewReprojection(ReprojectionTerm):
         mm = lambda J, A: jnp.einsum("nrj,njk->nrk", J, A[oi])  # noqa: E731
         cam = jnp.concatenate([mm(Jw, A_f), mm(Jt, Rs), mm(Jw, Jl_s) + mm(Jt, B_s), Jt, Jth],
                               axis=2)
-        support = (self.weight > 0).astype(e.dtype)
         return TermBlocks(residual=e, cam_jac=cam, cam_cols=self.obs_cols, pt_jac=Jp, pt_idx=op,
-                          pt_support=support)
+                          pt_support=self.point_support())
 
 
 class PointPrior(AbstractTerm):
@@ -174,14 +389,22 @@ class PointPrior(AbstractTerm):
     xyz: Float[Array, "n_gcp 3"]
     weight: Float[Array, "n_gcp 3"]
 
+    def blocks(self):
+        return Blocks(points=(self.point_idx,))
+
+    def row(self, k, v):
+        return (v.point - self.xyz[k]) * self.weight[k]
+
+    def point_support(self):
+        return 2.0 * jnp.all(self.weight > 0, axis=1).astype(self.weight.dtype)
+
     def residual(self, st, frame):
         return (frame.X[self.point_idx] - self.xyz) * self.weight
 
     def linearize(self, st, frame):
-        w = self.weight
-        return TermBlocks(residual=self.residual(st, frame), pt_jac=jax.vmap(jnp.diag)(w),
-                          pt_idx=self.point_idx,
-                          pt_support=2.0 * jnp.all(w > 0, axis=1).astype(w.dtype))
+        return TermBlocks(residual=self.residual(st, frame),
+                          pt_jac=jax.vmap(jnp.diag)(self.weight), pt_idx=self.point_idx,
+                          pt_support=self.point_support())
 
     def num_conditions(self):
         return jnp.sum(self.weight > 0)
@@ -193,6 +416,12 @@ class CameraPositionPrior(AbstractTerm):
 
     xyz: Float[Array, "n_img 3"]
     weight: Float[Array, "n_img 3"]
+
+    def blocks(self):
+        return Blocks(poses=(jnp.arange(self.xyz.shape[0], dtype=jnp.int32),))
+
+    def row(self, k, v):
+        return res.camera_center_residual(v.poses[0].R, v.poses[0].t, self.xyz[k], self.weight[k])
 
     def residual(self, st, frame):
         return jax.vmap(res.camera_center_residual)(frame.R, frame.t, self.xyz, self.weight)
@@ -224,6 +453,13 @@ class RigCameraPositionPrior(AbstractTerm):
     weight: Float[Array, "n_view 3"]
     view_frame: Int[Array, " n_view"]
     view_sensor: Int[Array, " n_view"]
+
+    def blocks(self):
+        return Blocks(poses=(self.view_frame, self.view_sensor))
+
+    def row(self, k, v):
+        f, s = v.poses
+        return res.camera_center_residual(s.R @ f.R, s.R @ f.t + s.t, self.xyz[k], self.weight[k])
 
     def residual(self, st, frame):
         f, s = self.view_frame, self.view_sensor
@@ -257,6 +493,12 @@ class IntrinsicPrior(AbstractTerm):
 
     mean: Float[Array, "n_cam k"]
     sqrt_info: Float[Array, "n_cam k k"]
+
+    def blocks(self):
+        return Blocks(intrinsics=(jnp.arange(self.mean.shape[0], dtype=jnp.int32),))
+
+    def row(self, k, v):
+        return self.sqrt_info[k] @ (v.intrinsics[0].solved - self.mean[k])
 
     def residual(self, st, frame):
         cols = jnp.asarray(st.intr_cols, dtype=jnp.int32)
