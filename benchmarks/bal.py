@@ -93,9 +93,9 @@ def run_jaxcal(arrays: dict, repeats: int, linear_solver: str = "auto") -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxcal._x64 import cpu_sync_dispatch
+    from jaxcal.runtime.x64 import cpu_sync_dispatch
 
-    # as the jaxcal CLI runs (jaxcal._x64.enable_x64_and_cache), unless --async-dispatch
+    # as the jaxcal CLI runs (jaxcal.runtime.x64.enable_x64_and_cache), unless --async-dispatch
     sync_dispatch = os.environ.get("JAXCAL_BENCH_ASYNC") != "1"
     if sync_dispatch:  # (before the backend starts: nothing has computed yet)
         cpu_sync_dispatch()

@@ -369,7 +369,7 @@ def main(argv=None) -> int:
     import jax
     import jaxlib
 
-    from jaxcal._x64 import cpu_sync_dispatch
+    from jaxcal.runtime.x64 import cpu_sync_dispatch
 
     jax.config.update("jax_enable_x64", True)
     # as the jaxcal CLI dispatches; no persistent compilation cache, so every run compiles

@@ -1,5 +1,5 @@
 """Sharded solve: one simulated UAV block adjusted on 1 device and on N devices
-(`SolveOptions(devices=N)`, jaxcal.ba.sharding) in the same run; times, strong scaling
+(`SolveOptions(devices=N)`, jaxcal.ba.execution.sharded) in the same run; times, strong scaling
 t_1 / t_N and the largest difference of the results.
 
 `python -m benchmarks.sharding [--quick] [--devices N] [--simulate N] [--repeats R] [--out FILE]`
@@ -68,11 +68,11 @@ def main(argv=None) -> int:
         for k in (1, n):
             opts = ba.SolveOptions(devices=k, covariance=False)
             t0 = time.perf_counter()
-            results[k] = ba.solve(problem, make_refine(names), ba.Gauge.controlled(), opts)
+            results[k] = ba.solve(problem, refine=make_refine(names), gauge=ba.Gauge.controlled(), options=opts)
             firsts[k] = time.perf_counter() - t0
             ts = []
             for _ in range(max(1, args.repeats)):
-                r = ba.solve(problem, make_refine(names), ba.Gauge.controlled(), opts)
+                r = ba.solve(problem, refine=make_refine(names), gauge=ba.Gauge.controlled(), options=opts)
                 ts.append(r.summary.solve_time_s)
             times[k] = min(ts)
             print(f"{k} device(s): solve {times[k]:.3f} s (first call {firsts[k]:.1f} s), "

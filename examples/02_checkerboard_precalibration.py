@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="output folder (default: a temporary folder)")
     args = ap.parse_args(argv)
 
-    from jaxcal._x64 import enable_x64_and_cache
+    from jaxcal.runtime.x64 import enable_x64_and_cache
 
     enable_x64_and_cache()
     import cv2

@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="dome_effect_out", help="folder for the heat map PNG")
     args = ap.parse_args(argv)
 
-    from jaxcal._compile import fast_compile
+    from jaxcal.runtime.compile import fast_compile
 
     fast_compile()  # quick XLA compiles: this example is compile-dominated
     import jax

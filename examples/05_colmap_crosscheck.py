@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="output folder (default: a temporary folder)")
     args = ap.parse_args(argv)
 
-    from jaxcal._x64 import enable_x64_and_cache
+    from jaxcal.runtime.x64 import enable_x64_and_cache
 
     enable_x64_and_cache()  # float64 + persistent compilation cache (the solve compiles once)
     import pycolmap

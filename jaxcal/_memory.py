@@ -1,32 +1,7 @@
-"""Process memory housekeeping.
+"""Moved to `jaxcal.runtime.memory`; this name stays importable for existing scripts."""
 
-XLA's compiler allocates many small blocks on the C heap; glibc keeps the freed ones mapped,
-and the solve's large buffers (mmap'ed) never reuse them. Without a trim a 300k-observation
-solve peaked at the compiler's high-water mark plus the solve's buffers (1118 MB vs 823 MB
-with the trim, synthetic-250, 2-core CPU)."""
+import sys
 
-from __future__ import annotations
+from .runtime import memory as _module
 
-import ctypes
-import ctypes.util
-import functools
-
-
-@functools.cache
-def _libc_malloc_trim():
-    name = ctypes.util.find_library("c")
-    if not name:
-        return None
-    try:
-        return ctypes.CDLL(name).malloc_trim
-    except (OSError, AttributeError):  # not glibc (musl, macOS): nothing to do
-        return None
-
-
-def trim_heap() -> bool:
-    """Return freed C-heap memory to the OS (glibc `malloc_trim(0)`); False where unavailable."""
-    fn = _libc_malloc_trim()
-    if fn is None:
-        return False
-    fn(0)
-    return True
+sys.modules[__name__] = _module

@@ -1,9 +1,9 @@
-"""jaxcal._blas: OpenBLAS threads around XLA's CPU solves (set for the block, then restored)."""
+"""jaxcal.runtime.blas: OpenBLAS threads around XLA's CPU solves (set for the block, then restored)."""
 
 import jax.numpy as jnp
 import pytest
 
-from jaxcal._blas import _openblas_libs, blas_threads
+from jaxcal.runtime.blas import _openblas_libs, blas_threads
 
 
 def _counts():

@@ -1,4 +1,4 @@
-"""jaxcal._compile.compile_lowered: the solver's executables are compiled without XLA:CPU's
+"""jaxcal.runtime.compile.compile_lowered: the solver's executables are compiled without XLA:CPU's
 YNNPACK reduce fusions (a kernel of their own per small reduction), unless the user's
 XLA_FLAGS choose the YNN fusion types."""
 

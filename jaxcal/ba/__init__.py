@@ -1,15 +1,18 @@
 """Self-calibrating bundle adjustment: problem -> plan -> solve.
 
     plan = ba.analyze(problem, refine, gauge, options)          # host, once (optional)
+    result = ba.solve(problem, plan=plan)                        # reuses the plan, or:
     result = ba.solve(problem, refine=ba.Refine(...), gauge=ba.Gauge.controlled(),
-                      options=ba.SolveOptions(...), throw=True)
+                      options=ba.SolveOptions(execution="auto", ...), throw=True)
     core = ba.make_core(problem, refine, gauge, options); out = jax.vmap(core, ...)(data)
 
 Modules: problem (BundleProblem), rig_layout (RigLayout: sensor and frame poses of a rig), config (Refine, Gauge, SolveOptions), plan (analyze,
 Structure, Plan), gauge (datum analysis), data (ProblemData, Unknowns), terms (AbstractTerm
 and the reprojection / GCP / camera-position / intrinsic terms), normal (block normal
 equations), linear (the reduced camera system as a lineax operator and its solvers), lm (the
-optimistix solver and Termination), adjustment (solve, make_core), result (Summary, BundleResult).
+optimistix solver and Termination), covariance (the posterior covariance), execution (how the
+compiled solve runs: fused, host-stepped or sharded; the one place that meets
+`jaxcal.runtime`), adjustment (solve, make_core), result (Summary, BundleResult).
 
 The solver modules import optimistix and build the compiled solve; they load on first use of
 one of their names, so `from jaxcal.ba.problem import BundleProblem` (what `io` does) stays

@@ -1,11 +1,10 @@
 """`solve`: the self-calibrating bundle adjustment, and `make_core`: its pure, jit- and
 vmap-able core for Monte Carlo.
 
-Problem -> `plan.analyze` (host, once) -> `problem_data` (dynamic arrays) -> the compiled
-core -> `result.build_result`. The core is the Levenberg-Marquardt solve of `lm`: on one
-device host-stepped (`stepped.run_stepped`, an executable per phase of a step, for the
-compiler's peak memory), sharded over several and in `Core` the one-executable optimistix loop
-(`lm.run_solve`); then the posterior covariance.
+Problem -> `plan.analyze` (host, once; `solve(plan=...)` reuses one) -> `problem_data`
+(dynamic arrays) -> the compiled Levenberg-Marquardt solve of `lm`, run as
+`SolveOptions.execution` says (`execution`: fused, host-stepped or sharded) -> the posterior
+covariance (`covariance`) -> `result.build_result`.
 Cost (Ceres convention): 0.5 * sum rho(|r_k / sigma_k|^2) over reprojection residuals (px)
 plus 0.5 * |prior residual|^2 for every prior term (GCPs, camera positions, intrinsics).
 """
@@ -13,31 +12,26 @@ plus 0.5 * |prior residual|^2 for every prior term (GCPs, camera positions, intr
 from __future__ import annotations
 
 import dataclasses
-import time
 import warnings
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._blas import blas_threads
-from .._x64 import require_x64
-from . import _kernels as K
+from ..runtime.x64 import require_x64
+from . import execution
 from .config import Gauge, Refine, SolveOptions
-from .data import PlanIndex, ProblemData, solution
-from .executables import compiled, executables
-from .linear import ReducedCameraSystem
-from .lm import Termination, run_solve
-from .normal import normal_blocks
-from .plan import Plan, Structure, analyze
+from .covariance import COV_DENSE_MAX
+from .data import PlanIndex, ProblemData
+from .execution.fused import JITTED
+from .lm import Termination
+from .plan import Plan, analyze, check_plan
 from .problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
-from .stepped import run_stepped
 from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,
                     RigCameraPositionPrior, RigViewReprojection)
 
-COV_DENSE_MAX = 6000  # camera-side unknowns up to which the posterior covariance is dense
+num_compiled = execution.num_compiled
 
 __all__ = ["solve", "make_core", "Core", "BundleResult", "Summary", "SolveError",
            "problem_data", "Termination"]
@@ -80,8 +74,8 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     optional (n_obs,) bool; excluded observations get weight 0; terms: further
     `terms.AbstractTerm`s appended to the problem's own prior terms)."""
     # jax.device_put, not jnp.asarray: on the CPU it aliases the (aligned) numpy buffer
-    # instead of copying it, and the plan keeps its index arrays anyway (1000-image UAV grid:
-    # ~190 MB of index and observation arrays no longer held twice during the solve)
+    # instead of copying it, and the plan keeps its index arrays anyway, so the large index
+    # and observation arrays are not held twice during the solve
     f = lambda a: jax.device_put(np.asarray(a, dtype=np.float64))  # noqa: E731
     q, t = np.asarray(problem.quat_wxyz, np.float64), problem.translation
     if problem.rig is not None:  # the pose blocks: sensors, then frames (ba.rig_layout)
@@ -146,78 +140,6 @@ def _check_terms(terms) -> tuple:
 # ---------------------------------------------------------------------- compiled functions
 
 
-def _covariance(st: Structure, y, data: ProblemData, cost):
-    """Posterior covariance sigma0^2 S^-1 of the camera-side unknowns (undamped, through the
-    Schur complement) under the covariance's gauge mask; sigma0 from the redundancy.
-    Rotations are re-based at the solution first (R0 = R, omega = 0), so a pose's omega is
-    the left perturbation of its adjusted rotation, R = exp(omega) R_hat (the tangent Ceres
-    and COLMAP report), not the increment from the start (they differ by J_l(omega))."""
-    from ..geometry import so3
-
-    if y.rot is not None and st.n_img:
-        qn = so3.quat_multiply(so3.quat_from_axis_angle(y.rot), data.quat_wxyz)
-        data = eqx.tree_at(lambda d: d.quat_wxyz, data,
-                           qn / jnp.linalg.norm(qn, axis=-1, keepdims=True))
-        y = eqx.tree_at(lambda u: u.rot, y, jnp.zeros_like(y.rot))
-    b = normal_blocks(st, y, data, data.cov_pose_mask)
-    Vinv = K.inv3(b.V)
-    S = ReducedCameraSystem(blocks=b, Vinv=Vinv, lam=jnp.zeros((), cost.dtype), data=data,
-                            st=st).as_matrix()
-    L = jnp.linalg.cholesky(S)
-    Sinv = jax.scipy.linalg.cho_solve((L, True), jnp.eye(st.n_c, dtype=cost.dtype))
-    Sinv = Sinv * b.cmask[:, None] * b.cmask[None, :]
-    n_res = data.reprojection.num_conditions() + sum(t.num_conditions() for t in data.priors)
-    red = n_res - (jnp.sum(b.cmask) + 3.0 * jnp.sum(b.active))
-    sigma0_sq = 2.0 * cost / jnp.maximum(red, 1.0)
-    ni = 6 * st.n_img
-    return dict(camera_cov_unscaled=Sinv, W=b.W, Vinv=Vinv, active=b.active, cmask=b.cmask,
-                pd=jnp.all(jnp.isfinite(L)), redundancy=red, sigma0=jnp.sqrt(sigma0_sq),
-                intrinsics_cov=sigma0_sq * Sinv[ni:, ni:])
-
-
-def _solve_fn(st: Structure, options: SolveOptions, data: ProblemData):
-    out = run_solve(st, options, data)
-    out.update(solution(st, out["y"], data))
-    return out
-
-
-def _covariance_fn(st: Structure, options: SolveOptions, y, data: ProblemData, cost):
-    return _covariance(st, y, data, cost)
-
-
-def _core_fn(st: Structure, options: SolveOptions, data: ProblemData):
-    out = _solve_fn(st, options, data)
-    if options.covariance and st.n_c:
-        out.update(_covariance(st, out["y"], data, out["final_cost"]))
-    return out
-
-
-_jitted_core = jax.jit(_core_fn, static_argnums=(0, 1))
-_JITTED = {"solve": jax.jit(_solve_fn, static_argnums=(0, 1)),
-           "covariance": jax.jit(_covariance_fn, static_argnums=(0, 1))}
-
-
-def _run_compiled(what: str, st: Structure, options: SolveOptions, *args):
-    """Run the solve or the covariance, compiling once per (structure, options, input
-    shapes); returns (out, compile_s, run_s). The solve on one device is host-stepped
-    (ba.stepped: a few small executables instead of one, for the compiler's peak memory);
-    sharded over several it is the one-executable loop (its phases would hand sharded state
-    from executable to executable)."""
-    if what == "solve" and options.devices == 1:
-        return run_stepped(st, options, *args)
-    exe, compile_s = compiled(what, _JITTED[what], st, options, *args)
-    t0 = time.perf_counter()
-    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
-        out = jax.block_until_ready(exe(*args))
-    return out, compile_s, time.perf_counter() - t0
-
-
-def num_compiled() -> int:
-    """How many solvers `solve` has compiled in this process (one per problem structure and
-    SolveOptions; every fix pattern of a structure shares it)."""
-    return len(executables("stepped")) + len(executables("solve"))
-
-
 def _core_options(options: SolveOptions) -> SolveOptions:
     """The options that shape the compiled core (outlier rejection runs on the host)."""
     return dataclasses.replace(options, outlier_sigma=0.0, outlier_rounds=0)
@@ -260,7 +182,7 @@ class Core:
                 jax.tree_util.tree_unflatten(treedef, axes))
 
     def __call__(self, data: ProblemData) -> dict:
-        return _jitted_core(self.structure, self.options, data)
+        return JITTED["core"](self.structure, self.options, data)
 
 
 def _require_gauge(gauge, where):
@@ -278,18 +200,25 @@ def make_core(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | 
     return Core(analyze(problem, refine, gauge, options, extra_terms=tuple(terms)), terms)
 
 
-def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None = None,
-          options: SolveOptions = SolveOptions(), throw: bool = True,
+def solve(problem: BundleProblem, *, plan: Plan | None = None, refine: Refine | None = None,
+          gauge: Gauge | None = None, options: SolveOptions | None = None, throw: bool = True,
           terms: tuple = ()) -> BundleResult:
     """Self-calibrating bundle adjustment.
 
     Args:
         problem: the data and initial values (see BundleProblem).
-        refine: which parameters are free; fixed ones come back bitwise unchanged. Free/fixed
-            is data: every fix pattern of one problem structure shares one compiled solver.
-        gauge: the datum (required): Gauge.controlled() (GCPs / position priors / fixed
-            points or images), Gauge.first_pose_and_scale(), Gauge.inner(), Gauge.free().
-        options: method, loss, tolerances, linear solver, outlier rejection, covariance.
+        plan: a `Plan` from `analyze(problem, refine, gauge, options, extra_terms=terms)`,
+            reused (the host analysis is skipped); it must have been built for a problem of
+            this structure, and refine / gauge / options are then taken from it (passing
+            different ones is an error).
+        refine: which parameters are free (default `Refine()`); fixed ones come back bitwise
+            unchanged. Free/fixed is data: every fix pattern of one problem structure shares
+            one compiled solver.
+        gauge: the datum (required without a plan): Gauge.controlled() (GCPs / position
+            priors / fixed points or images), Gauge.first_pose_and_scale(), Gauge.inner(),
+            Gauge.free().
+        options: method, loss, tolerances, linear solver, execution, outlier rejection,
+            covariance (default `SolveOptions()`).
         throw: raise SolveError unless the termination is "converged".
         terms: further residual terms (`jaxcal.ba.terms.AbstractTerm`: a rig, hand-eye or
             distance constraint, ...) added to the cost beside the problem's own; the gauge
@@ -297,12 +226,20 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     Returns:
         BundleResult (problem, summary, intrinsics_report, per_image, check_points, report()).
     Raises:
-        ValueError: bad input or undefined datum. SolveError: failed solve with throw=True.
+        ValueError: bad input, undefined datum or a plan of another problem. SolveError: failed
+        solve with throw=True.
     """
     require_x64()
-    _require_gauge(gauge, "solve")
     problem.validate()
-    plan = analyze(problem, refine, gauge, options, extra_terms=tuple(terms))
+    if plan is None:
+        _require_gauge(gauge, "solve")
+        refine = Refine() if refine is None else refine
+        options = SolveOptions() if options is None else options
+        plan = analyze(problem, refine, gauge, options, extra_terms=tuple(terms))
+    else:
+        check_plan(plan, problem, refine, gauge, options, tuple(terms))
+        options = plan.options
+    execution.resolve(options)
     st = plan.structure
     core_opts = _core_options(options)
     if options.covariance and st.n_c > COV_DENSE_MAX:
@@ -319,15 +256,15 @@ def solve(problem: BundleProblem, refine: Refine = Refine(), gauge: Gauge | None
     st_run = st
     for rnd in range(rounds + 1):
         data = problem_data(plan, cur, inlier, terms)
-        if options.devices > 1:
-            from .sharding import shard
+        if execution.resolve(options) == "sharded":
+            from .execution.sharded import shard
 
             st_run, data = shard(st, data, options.devices)
-        out, c_s, s_s = _run_compiled("solve", st_run, core_opts, data)
+        out, c_s, s_s = execution.run("solve", st_run, core_opts, data)
         compile_s += c_s
         solve_s += s_s
         if core_opts.covariance and st.n_c:  # (each round: its sigma0 sets the next threshold)
-            cov, c_s, v_s = _run_compiled("covariance", st_run, core_opts, out["y"], data,
+            cov, c_s, v_s = execution.run("covariance", st_run, core_opts, out["y"], data,
                                           out["final_cost"])
             compile_s += c_s
             cov_s += v_s

@@ -11,6 +11,7 @@ from typing import Literal
 
 LOSSES = ("trivial", "huber", "cauchy", "soft_l1")
 METHODS = ("lm", "gn")
+EXECUTIONS = ("auto", "fused", "stepped", "sharded")
 LINEAR_SOLVERS = ("auto", "cholesky", "dense_cholesky", "banded_cholesky", "sparse_cholesky",
                   "pcg")
 
@@ -108,7 +109,11 @@ class SolveOptions:
     covariance: compute posterior intrinsic covariance at the solution.
     verbose: print one line per iteration (cost, step norm, lambda).
     devices: shard the observations (and points) over the first `devices` devices JAX sees
-        (jaxcal.ba.sharding); 1 = one device.
+        (jaxcal.ba.execution.sharded); 1 = one device.
+    execution: how the compiled solve runs (jaxcal.ba.execution): "fused" (one executable),
+        "stepped" (one executable per phase of a step, driven from the host), "sharded"
+        (over `devices` devices) or "auto" ("sharded" when devices > 1, else "stepped").
+        Every choice reaches the same solution; `Summary.execution` records the one used.
     """
 
     method: Literal["lm", "gn"] = "lm"
@@ -131,6 +136,7 @@ class SolveOptions:
     initial_radius: float = 1e4
     """Initial trust-region radius (Ceres initial_trust_region_radius); lambda = 1/radius."""
     devices: int = 1
+    execution: Literal["auto", "fused", "stepped", "sharded"] = "auto"
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -139,6 +145,8 @@ class SolveOptions:
             raise ValueError(f"SolveOptions(loss={self.loss!r}) must be one of {LOSSES}.")
         if self.linear_solver not in LINEAR_SOLVERS:
             raise ValueError(f"SolveOptions(linear_solver={self.linear_solver!r}) must be one of {LINEAR_SOLVERS}.")
+        if self.execution not in EXECUTIONS:
+            raise ValueError(f"SolveOptions(execution={self.execution!r}) must be one of {EXECUTIONS}.")
         if not (isinstance(self.devices, int) and self.devices >= 1):
             raise ValueError(f"SolveOptions(devices=...) must be an integer >= 1, got {self.devices!r}.")
         if not self.max_steps > 0:

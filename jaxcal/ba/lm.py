@@ -6,7 +6,7 @@ equations once per accepted step in `query`, the damped Schur step for every tri
 the reduced camera system solved by a `lineax` solver), a search (`CeresTrustRegion`, an
 `optx.AbstractSearch` with Ceres's radius schedule, or `optx.LearningRate(1)` for
 Gauss-Newton) and its own typed state. optimistix runs the loop (`optx.least_squares` in
-`run_solve`: `Core`, vmap, sharded solves), max_steps, `throw` and RESULTS, or `ba.stepped`
+`run_solve`: `Core`, vmap, sharded solves), max_steps, `throw` and RESULTS, or `ba.execution.stepped`
 drives the same phases of `step` from the host; the solver adds Ceres's stopping rules
 (relative cost decrease < ftol, gradient max-norm < gtol, minimum radius) and records why it
 stopped as a `Termination` code.
@@ -103,7 +103,7 @@ class SchurDescent(optx.AbstractDescent):
             return jnp.zeros((), jnp.result_type(step_size, float))
         return 1.0 / (self.initial_radius * step_size)
 
-    # A step is three parts, which `ba.stepped` runs as separate executables: eliminate the
+    # A step is three parts, which `ba.execution.stepped` runs as separate executables: eliminate the
     # points, factor the reduced camera system (dense Cholesky only: the other solvers'
     # states hold index arrays, Python sizes or the whole operator, so they factor in
     # `solve`), solve it and back-substitute.
@@ -254,7 +254,7 @@ class SchurLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         return model_reduction(self.descent.st, blocks, self.descent.data, d)
 
     # One step is four phases (evaluate, accept_trial or reject_trial, descend, advance):
-    # `step` composes them in one program (the jitted loop of `run_solve`), `ba.stepped`
+    # `step` composes them in one program (the jitted loop of `run_solve`), `ba.execution.stepped`
     # runs each as its own executable under a host loop.
 
     def evaluate(self, fn, y, args, state: SchurLMState) -> Trial:

@@ -174,7 +174,7 @@ def _camera_blocks(b: TermBlocks, cmask_ext) -> CameraBlocks:
 def term_linearizations(st: Structure, y: Unknowns, data: ProblemData):
     """Every term's rows linearised at y, before any assembly: (the reprojection term's
     TermBlocks, or None where `normal_blocks` linearises it in chunks, and a tuple of the
-    prior terms' TermBlocks). `ba.stepped` runs this as its own executable."""
+    prior terms' TermBlocks). `ba.execution.stepped` runs this as its own executable."""
     fr = frame(st, y, data)
     rep = None if st.n_obs >= CHUNKED_MIN_OBS else data.reprojection.linearize(st, fr)
     return rep, tuple(t.linearize(st, fr) for t in data.priors)

@@ -26,10 +26,10 @@ from .gauge import GaugeMasks, gauge_masks
 
 # linear_solver="auto" without a narrow band: dense Cholesky up to this many camera-side
 # unknowns, the host sparse Cholesky above (see analyze). Schur-Jacobi PCG is never chosen
-# automatically: 111 s vs Cholesky 8 s at 2250 unknowns (synthetic-250), 688 s vs sparse 99 s
-# on the 1000-image UAV grid (2-core CPU).
+# automatically: on the benchmark problems it is slower than a direct factorisation
+# (python -m benchmarks.bal).
 AUTO_DENSE_MAX = 3000
-PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (512 ~10 % faster than 2048)
+PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (chosen in benchmarks/bal.py)
 RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
 
 
@@ -85,6 +85,10 @@ class Plan:
     point_mask: np.ndarray  # (n_pt,) 1 free, 0 held
     gauge: GaugeMasks
     terms: tuple[str, ...]  # prior terms present: "gcp", "position", "intrinsic"
+    refine: Refine | None = None  # what `analyze` was asked for (set by analyze)
+    datum: Gauge | None = None
+    fingerprint: str = ""  # the problem structure it was built for (`problem_fingerprint`)
+    extra_terms: int = 0  # how many user terms it was built for
 
     @property
     def image_free(self) -> np.ndarray:
@@ -143,14 +147,75 @@ def refine_masks(problem, refine: Refine):
 
 def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
             extra_terms: bool | tuple = False) -> Plan:
-    """The Plan of a solve (see module docstring). Raises ValueError for unobserved free
-    parameters and undefined datums, naming the image, group or missing DOF. extra_terms:
-    the user terms that will be added (`solve(terms=...)`; True: some, unknown here); they
-    may couple any camera-side columns, which the band ordering (built from the tracks) does
-    not know, so no band is used; poses and groups their `support` names count as observed
-    (pose blocks of a rig, hand-eye or axis term that no image observation sees)."""
+    """The Plan of a solve (see module docstring), for `solve(problem, plan=...)` to reuse.
+    Raises ValueError for unobserved free parameters and undefined datums, naming the image,
+    group or missing DOF. extra_terms: the user terms that will be added (`solve(terms=...)`;
+    True: some, unknown here); they may couple any camera-side columns, which the band
+    ordering (built from the tracks) does not know, so no band is used; poses and groups
+    their `support` names count as observed (pose blocks of a rig, hand-eye or axis term that
+    no image observation sees)."""
     if getattr(problem, "rig", None) is not None:
-        return _analyze_rig(problem, refine, gauge, options, extra_terms)
+        plan = _analyze_rig(problem, refine, gauge, options, extra_terms)
+    else:
+        plan = _analyze_images(problem, refine, gauge, options, extra_terms)
+    n_terms = len(extra_terms) if isinstance(extra_terms, tuple) else int(bool(extra_terms))
+    return dataclasses.replace(plan, refine=refine, datum=gauge,
+                               fingerprint=problem_fingerprint(problem), extra_terms=n_terms)
+
+
+def problem_fingerprint(problem) -> str:
+    """A hash of what shapes a problem's plan: sizes, camera model, which image and point
+    every observation belongs to, the image groups, the control points and which sigmas are
+    finite (the masks and the datum follow from them). Values that the plan does not read
+    (pixels, start values, the sigmas themselves) are left out, so a plan serves re-solves
+    of one block with new observations, start values or weights."""
+    import hashlib
+
+    h = hashlib.sha1(str((problem.model, problem.num_cameras, problem.num_images,
+                          problem.num_points, problem.num_observations)).encode())
+
+    def add(a):
+        if a is None:
+            h.update(b"-")
+            return
+        a = np.ascontiguousarray(np.asarray(a))
+        h.update(str((a.shape, a.dtype.str)).encode())
+        h.update(a.tobytes())
+
+    add(problem.obs_image)
+    add(problem.obs_point)
+    add(problem.image_camera)
+    add(problem.gcp_point)
+    for sig in (problem.gcp_sigma, problem.position_prior_sigma):
+        add(None if sig is None else np.isfinite(np.asarray(sig, float)))
+    cov = problem.intrinsic_prior_cov
+    add(None if cov is None else np.isfinite(np.diagonal(np.asarray(cov, float), 0, 1, 2)))
+    rig = getattr(problem, "rig", None)
+    add(None if rig is None else rig.view_blocks())
+    return h.hexdigest()
+
+
+def check_plan(plan: Plan, problem, refine, gauge, options, terms: tuple) -> None:
+    """ValueError unless `plan` (from `analyze`) fits `problem` and agrees with the refine,
+    gauge and options passed beside it (None: take the plan's)."""
+    if plan.fingerprint != problem_fingerprint(problem):
+        raise ValueError("solve(plan=...): the plan was analysed for a problem of another "
+                         "structure (observations, images, control or which sigmas are "
+                         "finite differ); call ba.analyze(problem, ...) for this problem.")
+    for name, given, planned in (("refine", refine, plan.refine), ("gauge", gauge, plan.datum),
+                                 ("options", options, plan.options)):
+        if given is not None and given != planned:
+            raise ValueError(f"solve(plan=..., {name}=...): {name} differs from the plan's "
+                             f"({planned!r}); leave it out or analyse again with it.")
+    if len(terms) != plan.extra_terms:
+        raise ValueError(f"solve(plan=..., terms=...): {len(terms)} extra term(s) given, the "
+                         f"plan was analysed for {plan.extra_terms}; pass "
+                         "analyze(..., extra_terms=terms).")
+
+
+def _analyze_images(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
+                    extra_terms) -> Plan:
+    """`analyze` for a problem whose pose blocks are its images."""
     n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
                                  problem.num_observations)
     cols, group_free, intr_mask, image_free, point_free, image_camera, obs_img, obs_pt = (
@@ -213,9 +278,9 @@ def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
                                         always=linear_solver == "banded_cholesky")
     if linear_solver == "auto":
-        # measured (benchmarks/bal.py, 2 cores): banded where the camera graph has a narrow
-        # band (sequences); else dense up to ~3000 unknowns (tie with sparse at 1800) and the
-        # host supernodal Cholesky above (1000-image UAV grid: 99 s vs dense 199 s, PCG 688 s)
+        # from benchmarks/bal.py: banded where the camera graph has a narrow band
+        # (sequences); else dense up to AUTO_DENSE_MAX unknowns and the host supernodal
+        # Cholesky above, where the dense factorisation's cubic cost dominates
         linear_solver = ("banded_cholesky" if band else
                          "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky")
     elif linear_solver in ("cholesky", "banded_cholesky"):
@@ -272,7 +337,7 @@ def _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip
 def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
     """Track pairs padded in the plan to whole scan chunks of the Schur assembly (dump pairs
     (0, 0) into the dump image pair n_ip): else the scan pads, i.e. copies, all three arrays
-    on every trial (66 MB on the 1000-image UAV grid)."""
+    on every trial."""
     pad = (-len(pair_a)) % PAIR_CHUNK
     if not len(pair_a) or not pad:
         return pair_a, pair_b, pair_ip
@@ -419,8 +484,8 @@ def track_pairs(obs_pt, n_pt, obs_img, chunk_pairs=1 << 22):
     The self terms (a, a) are summed per observation instead (`linear.ReducedCameraSystem`).
     Within an image pair the pairs keep the order (point, then position in the track).
     Built in chunks of points (at most ~chunk_pairs candidate pairs at a time) so the
-    all-pairs candidates are never held at once (1000-image UAV grid: 5M pairs, analyze's
-    peak was ~650 MB above the problem's)."""
+    all-pairs candidates are never held at once (on large blocks they would dominate the
+    analysis's peak memory)."""
     ok = np.flatnonzero(obs_pt < n_pt)
     order = ok[np.argsort(obs_pt[ok], kind="stable")]
     pts = obs_pt[order]

@@ -15,6 +15,7 @@ from ..camera import get_model
 from ..geometry import so3
 from .gauge import projection_centres
 from .lm import Termination
+from .execution import resolve as resolve_execution
 from .plan import Plan
 from .problem import BundleProblem
 
@@ -27,7 +28,8 @@ class SolveError(RuntimeError):
 class Summary:
     """Outcome of a solve. Costs are 0.5 * sum of squared weighted (robustified) residuals.
     Times in s: compile_time_s (all compiles of this call), solve_time_s (the solve alone),
-    covariance_time_s (the posterior covariance, 0 when off)."""
+    covariance_time_s (the posterior covariance, 0 when off). execution: how the solve ran
+    (SolveOptions.execution resolved)."""
 
     method: str
     initial_cost: float
@@ -48,6 +50,7 @@ class Summary:
     num_observations: int
     linear_solver: str
     covariance_time_s: float = 0.0
+    execution: str = "stepped"  # how the solve ran: "fused", "stepped" or "sharded"
 
     @property
     def success(self) -> bool:
@@ -273,7 +276,7 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
         num_outliers_rejected=int((~inlier).sum()), num_invalid=int((~valid).sum()),
         num_cameras=cur.num_cameras, num_images=n_img, num_points=cur.num_points,
         num_observations=cur.num_observations, linear_solver=st.linear_solver,
-        covariance_time_s=covariance_s)
+        covariance_time_s=covariance_s, execution=resolve_execution(plan.options))
     check = (check_points(cur) if cur.check_xyz is not None and cur.check_obs_pixels is not None
              and len(cur.check_obs_pixels) else None)
     return BundleResult(problem=cur, summary=summary, intrinsics_report=intr_report,

@@ -49,7 +49,7 @@ def batch_values(core, problems):
 
 def vmapped(core, in_axes):
     """jit(vmap(core)) over the batched keys of `in_axes`, compiled with the options of
-    `solve`'s executables (`jaxcal._compile.compiler_options`)."""
+    `solve`'s executables (`jaxcal.runtime.compile.compiler_options`)."""
     import jax
 
     from .._compile import compiler_options

@@ -6,7 +6,7 @@ blocks, pre-calibrations and check-point triangulators live in module-level cach
 process that runs the task (a Dask worker process, or this one with `serial=True`), so a
 worker compiles once per block structure, not once per task. On Dask, the first task of each
 structure runs before the others of that structure are submitted: its compile lands in the
-persistent compilation cache (jaxcal._x64.enable_x64_and_cache, shared by local workers), so
+persistent compilation cache (jaxcal.runtime.x64.enable_x64_and_cache, shared by local workers), so
 the other workers load the executable instead of compiling it again.
 
 Output folder DIR (streamed: a killed run loses no finished task):

@@ -85,10 +85,10 @@ def test_a_pose_block_seen_only_by_a_term():
 def test_held_pose_dofs_come_back_unchanged():
     _, start = make_block(seed=4, n_img=6, n_pt=40, noise_px=0.3, n_gcp=5)
     opts = ba.SolveOptions(ftol=1e-12, covariance=False)
-    res = ba.solve(start, ba.Refine(fixed_pose_dofs=((2, 5), (3, 3))), gauge=ba.Gauge.controlled(),
+    res = ba.solve(start, refine=ba.Refine(fixed_pose_dofs=((2, 5), (3, 3))), gauge=ba.Gauge.controlled(),
                    options=opts)
     t = res.problem.translation
     assert t[2, 2] == start.translation[2, 2] and t[3, 0] == start.translation[3, 0]
     assert abs(t[2, 0] - start.translation[2, 0]) > 1e-6  # the other DOFs moved
     with pytest.raises(ValueError, match="fixed_pose_dofs"):
-        ba.solve(start, ba.Refine(fixed_pose_dofs=((2, 6),)), gauge=ba.Gauge.controlled())
+        ba.solve(start, refine=ba.Refine(fixed_pose_dofs=((2, 6),)), gauge=ba.Gauge.controlled())

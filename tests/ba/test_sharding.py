@@ -1,4 +1,4 @@
-"""The solve sharded over 4 simulated CPU devices (jaxcal.ba.sharding) equals the one-device
+"""The solve sharded over 4 simulated CPU devices (jaxcal.ba.execution.sharded) equals the one-device
 solve to 1e-10 (|a - b| / (1 + |b|) over every unknown; relative final cost) with the dense
 Cholesky; the observations really are split (each device holds a quarter) and the compiled
 solve reduces across devices (all-reduce). XLA's device count is fixed when jax starts, so the
@@ -34,8 +34,8 @@ out = {"devices": len(jax.devices()), "n_obs": int(len(p.obs_pixels))}
 for lin in sys.argv[1].split(","):
     r = {}
     for n in (1, 4):
-        res = ba.solve(p, make_refine(names), ba.Gauge.controlled(),
-                       ba.SolveOptions(devices=n, linear_solver=lin, covariance=False))
+        res = ba.solve(p, refine=make_refine(names), gauge=ba.Gauge.controlled(),
+                       options=ba.SolveOptions(devices=n, linear_solver=lin, covariance=False))
         r[n] = res
     a, b = r[1].problem, r[4].problem
     dev = max(float(np.max(np.abs(np.asarray(getattr(b, k)) - np.asarray(getattr(a, k)))
@@ -45,9 +45,9 @@ for lin in sys.argv[1].split(","):
                 "steps": [r[1].summary.iterations, r[4].summary.iterations],
                 "termination": [r[1].summary.termination, r[4].summary.termination]}
 from jaxcal.ba.adjustment import problem_data
-from jaxcal.ba.executables import executables
+from jaxcal.runtime.executables import executables
 from jaxcal.ba.plan import analyze
-from jaxcal.ba.sharding import shard
+from jaxcal.ba.execution.sharded import shard
 plan = analyze(p, make_refine(names), ba.Gauge.controlled(), ba.SolveOptions(devices=4))
 st4, d4 = shard(plan.structure, problem_data(plan, p), 4)
 # the executable the 4-device solve ran (the one-executable loop, compiled for the padded

@@ -1,4 +1,4 @@
-"""The host-stepped solve (ba.stepped: one executable per phase of a step, for the compiler's
+"""The host-stepped solve (ba.execution.stepped: one executable per phase of a step, for the compiler's
 peak memory) takes the same steps as the one-executable optimistix loop (lm.run_solve, what
 `Core` jits and vmaps and a sharded solve runs): same iterates, costs, step counts and
 termination, on a solve with rejected trial steps."""
@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba.adjustment import _JITTED, _core_options, problem_data
-from jaxcal.ba.executables import compiled
+from jaxcal.ba.adjustment import _core_options, problem_data
+from jaxcal.ba.execution.fused import JITTED as _JITTED
+from jaxcal.runtime.executables import compiled
 from jaxcal.ba.lm import Termination
 from jaxcal.ba.plan import analyze
-from jaxcal.ba.stepped import factors_apart, run_stepped
+from jaxcal.ba.execution.stepped import factors_apart, run_stepped
 from tests.ba.synth import make_block
 
 
@@ -24,7 +25,7 @@ def _both(options):
     st, opts = plan.structure, _core_options(options)
     data = problem_data(plan, start)
     stepped, _, _ = run_stepped(st, opts, data)
-    # compiled as `solve` compiles it (jaxcal._compile.compile_lowered: the same XLA options)
+    # compiled as `solve` compiles it (jaxcal.runtime.compile.compile_lowered: the same XLA options)
     loop_exe, _ = compiled("solve", _JITTED["solve"], st, opts, data)
     loop = jax.block_until_ready(loop_exe(data))
     apart = factors_apart(st, opts, data)

@@ -1,9 +1,9 @@
-"""Stored phase sets (ba.stored): with JAX's persistent compilation cache on, a second process
+"""Stored phase sets (jaxcal.runtime.stored): with JAX's persistent compilation cache on, a second process
 loads the host-stepped solve's executables from disk instead of tracing, lowering and
 compiling them, and takes bitwise the same steps as the process that compiled them. A set
 with a host callback (the sparse Cholesky's host factorisation) is not stored. Each process
 is a fresh interpreter: a loaded executable must run in a process that has lowered nothing
-(LAPACK's function table is filled by lowering, see `ba.stored._lapack_ready`)."""
+(LAPACK's function table is filled by lowering, see `jaxcal.runtime.stored._lapack_ready`)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
 import numpy as np
 import jaxcal.ba as ba
-import jaxcal.ba.stepped as stepped
+import jaxcal.ba.execution.stepped as stepped
 from tests.ba.synth import make_block
 
 traced = []

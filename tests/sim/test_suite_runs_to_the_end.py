@@ -13,13 +13,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-from jaxcal._compile import FAST_COMPILE_FLAGS
+from jaxcal.runtime.compile import FAST_COMPILE_FLAGS
 
 ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
 import sys
-from jaxcal._x64 import enable_x64_and_cache
+from jaxcal.runtime.x64 import enable_x64_and_cache
 enable_x64_and_cache()
 from jaxcal.sim import BlockDesign, NoiseSpec, Scenario
 from jaxcal.sim.dome import Suite, run_suite

@@ -6,7 +6,7 @@ Why: XLA:CPU's fusion emitters hold about 0.4-1.1 MB per kernel until a compile 
 executable. The one-executable loop of `lm.run_solve` (what `Core` jits and vmaps, and what a
 sharded solve runs) has ~295 kernels at Ladybug-49; here the largest phase (factor) has 62,
 and a compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~335 MB
-with synchronous CPU dispatch (`jaxcal._x64.cpu_sync_dispatch`, what the CLI uses), ~360 MB
+with synchronous CPU dispatch (`jaxcal.runtime.x64.cpu_sync_dispatch`, what the CLI uses), ~360 MB
 with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
 
 A step is `evaluate` (the residual at the trial and the search's verdict); on acceptance
@@ -31,15 +31,15 @@ import time
 import jax
 import optimistix as optx
 
-from .._blas import blas_threads
-from .._compile import compile_lowered, platform_of
-from .._memory import trim_heap
-from . import stored
-from .data import ProblemData, initial_unknowns, solution
-from .executables import cached
-from .lm import SchurLevenbergMarquardt, all_finite, loop_fn, make_solver
-from .normal import cost_of, residual_fn
-from .plan import Structure
+from ...runtime.blas import blas_threads
+from ...runtime.compile import compile_lowered, platform_of
+from ...runtime.memory import trim_heap
+from ...runtime import stored
+from ..data import ProblemData, initial_unknowns, solution
+from ...runtime.executables import cached
+from ..lm import SchurLevenbergMarquardt, all_finite, loop_fn, make_solver
+from ..normal import cost_of, residual_fn
+from ..plan import Structure
 
 
 def _start(st: Structure, options, data: ProblemData):
@@ -150,7 +150,7 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     """Every phase traced once (each one's abstract outputs are the next one's arguments),
     then all compiled, largest first, before any runs: each compile reuses the heap the
     previous one freed, and the solve's buffers come after the last. Where JAX's persistent
-    compilation cache is on, the set is also read from / written to disk (`ba.stored`)."""
+    compilation cache is on, the set is also read from / written to disk (`jaxcal.runtime.stored`)."""
     leaves, treedef = jax.tree_util.tree_flatten(data)
     file_key = stored.key(st, options, treedef, leaves)
     exes = stored.load(file_key) if file_key else None
@@ -197,7 +197,7 @@ def run_stepped(st: Structure, options, data: ProblemData):
     # (~25 MB at Ladybug-49 on a repeated solve, whose loop then peaked ~12 MB higher)
     trim_heap()
     t0 = time.perf_counter()
-    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal._blas)
+    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal.runtime.blas)
         y, state = call("start")
         terminate = result = None
         for _ in range(options.max_steps + 1):  # +1: the first step evaluates the start

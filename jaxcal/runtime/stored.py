@@ -7,7 +7,7 @@ still traces and lowers every phase: ~1.2 s of Ladybug-49's cached compile (trac
 input shapes) holds the serialised executables (`jax.experimental.serialize_executable`).
 
 Only where JAX's persistent cache is on (`jax_compilation_cache_dir`, which the CLI sets,
-see `jaxcal._x64.enable_x64_and_cache`): the files go to its `jaxcal-stepped/` folder. The
+see `jaxcal.runtime.x64.enable_x64_and_cache`): the files go to its `jaxcal-stepped/` folder. The
 key covers everything that shapes the executables: the structure, the options, the data's
 tree and shapes, the source of the jaxcal package, the versions of jax, jaxlib, optimistix,
 lineax and equinox, the device, XLA_FLAGS, the x64 flag and the host's CPU flags. A file

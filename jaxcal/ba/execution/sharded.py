@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .data import ProblemData
-from .plan import Structure
+from ..data import ProblemData
+from ..plan import Structure
 
 AXIS = "d"
 _BASE_OBS_FIELDS = ("pixels", "weight", "obs_img", "obs_pt", "obs_grp", "obs_cols")

@@ -8,8 +8,8 @@ import time
 
 import jax
 
-from .._compile import compile_lowered, platform_of
-from .._memory import trim_heap
+from .compile import compile_lowered, platform_of
+from .memory import trim_heap
 
 _COMPILED: dict = {}
 

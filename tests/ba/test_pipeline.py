@@ -1,0 +1,73 @@
+"""Problem -> analyze -> solve: a plan is reused by `solve(plan=...)` with the same result as
+a fresh analysis, refused for a problem of another structure, and the execution strategies
+(`SolveOptions.execution`) reach the same solution, recorded in the summary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import jaxcal.ba as ba
+from tests.ba.synth import make_block
+
+REFINE = ba.Refine(intrinsics="all")
+GAUGE = ba.Gauge.first_pose_and_scale()
+OPTS = ba.SolveOptions(ftol=1e-12, covariance=False)
+
+
+@pytest.fixture(scope="module")
+def block():
+    _, start = make_block(seed=5, n_img=6, n_pt=50)
+    return start
+
+
+def _params(res):
+    p = res.problem
+    return [np.asarray(a) for a in (p.intrinsics, p.quat_wxyz, p.translation, p.points)]
+
+
+def test_a_plan_is_reused_with_the_result_of_a_fresh_analysis(block):
+    fresh = ba.solve(block, refine=REFINE, gauge=GAUGE, options=OPTS)
+    plan = ba.analyze(block, REFINE, GAUGE, OPTS)
+    # new observations on the same structure: the plan still fits
+    moved = block.replace(obs_pixels=block.obs_pixels + 0.01)
+    again = ba.solve(block, plan=plan)
+    for a, b in zip(_params(fresh), _params(again)):
+        np.testing.assert_array_equal(a, b)
+    assert again.summary.execution == "stepped"
+    other = ba.solve(moved, plan=plan, refine=REFINE)  # equal arguments beside it are fine
+    assert other.summary.final_cost != fresh.summary.final_cost
+
+
+def test_a_plan_of_another_structure_or_other_settings_is_refused(block):
+    plan = ba.analyze(block, REFINE, GAUGE, OPTS)
+    fewer = block.replace(obs_pixels=block.obs_pixels[:-1], obs_image=block.obs_image[:-1],
+                          obs_point=block.obs_point[:-1],
+                          obs_sigma_px=None if block.obs_sigma_px is None
+                          else block.obs_sigma_px[:-1])
+    with pytest.raises(ValueError, match="another structure"):
+        ba.solve(fewer, plan=plan)
+    with pytest.raises(ValueError, match="refine differs"):
+        ba.solve(block, plan=plan, refine=ba.Refine(intrinsics=("f",)))
+    with pytest.raises(ValueError, match="extra term"):
+        ba.solve(block, plan=plan, terms=(object(),))
+
+
+def test_every_execution_reaches_the_same_solution(block):
+    stepped = ba.solve(block, refine=REFINE, gauge=GAUGE,
+                       options=ba.SolveOptions(ftol=1e-12, covariance=False,
+                                               execution="stepped"))
+    fused = ba.solve(block, refine=REFINE, gauge=GAUGE,
+                     options=ba.SolveOptions(ftol=1e-12, covariance=False, execution="fused"))
+    assert (stepped.summary.execution, fused.summary.execution) == ("stepped", "fused")
+    assert stepped.summary.iterations == fused.summary.iterations
+    for a, b in zip(_params(stepped), _params(fused)):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+
+
+def test_an_execution_that_contradicts_the_devices_is_refused(block):
+    with pytest.raises(ValueError, match="needs devices >= 2"):
+        ba.solve(block, refine=REFINE, gauge=GAUGE,
+                 options=ba.SolveOptions(execution="sharded"))
+    with pytest.raises(ValueError, match="must be one of"):
+        ba.SolveOptions(execution="threads")
