@@ -13,8 +13,8 @@ loop). `solve_batch` shares that work instead:
 3. each trial then iterates chord (simplified) Gauss-Newton steps
    d = -H_ref^-1 g(y), g = J(y)^T r(y) the trial's own exact gradient (one residual
    vector-Jacobian product), H_ref the shared Schur-factored Gauss-Newton matrix, accelerated
-   by Anderson mixing of the last `anderson` steps (4: 7 instead of 8 steps on the benchmark
-   block, and ~30x closer to the minimum at the stop). Trials run one after another
+   by Anderson mixing of the last `anderson` steps (fewer steps, and much closer to the
+   minimum at the stop, than plain chord steps). Trials run one after another
    (`lax.map`), each to its own convergence.
 
 The iteration's fixed point is g(y) = 0: each trial's own stationary point, whatever the shared
@@ -190,8 +190,8 @@ def _batched(st, options, ref, data, in_axes, reference, xtol, max_iterations, d
         return out
 
     # trial after trial (lax.map), not vmapped: each stops at its own convergence, and the
-    # gathers / scatter-adds of the gradient run 2-3x faster unbatched on a CPU (measured on
-    # the 210-image benchmark block: 6.1 ms a step per trial vs 8.5 ms vmapped)
+    # gathers / scatter-adds of the gradient run faster unbatched on a CPU
+    # (benchmarks/sim_montecarlo.py --no-vmap leaves the vmapped form out)
     leaves, treedef = jax.tree_util.tree_flatten(data)
     # the axes at data's leaves (a None field of data, e.g. no robust flags, is no leaf)
     axes = treedef.flatten_up_to(in_axes)

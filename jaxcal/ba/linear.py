@@ -70,10 +70,8 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         observation's Z_i W_i^T (m, m) for index arrays of a scan chunk, Z = W V^-1."""
         b, idx = self.blocks, self.data.index
         # Z is formed per scan chunk, never for all observations at once (an (n_obs, m, 3)
-        # array: 190 MB on the 1000-image UAV grid, the solve's largest temporary beside W;
-        # at Ladybug-49 a whole Z, 6.9 MB, made the assembly 5-8 % faster but raised the
-        # solve's peak RSS by ~9 MB, the margin of the <= 2.5x Ceres target); the same
-        # products in the same order (coo() on that grid: bitwise equal to the whole-array Z)
+        # array would be the solve's largest temporary beside W on a large block); the same
+        # products in the same order, so the result equals the whole-array Z bitwise
 
         def pair_block(a, c, p):
             return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
@@ -138,8 +136,8 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
                jnp.zeros((ng + 1, ng + 1, k, k), dtype))
         if direct_pairs(st):
             # the track pairs' blocks go straight into S's block tensors, chunk by chunk: the
-            # image pairs' accumulator (n_ip, m, m) would be larger than S itself (the
-            # 300-view COLMAP rig: 40k view pairs, 83 MB against S's 3.5 MB)
+            # image pairs' accumulator (n_ip, m, m) would be larger than S itself (many view
+            # pairs, as in a rig, each holding a whole m x m block)
             pair_block, self_block = self._block_fns()
             for vals, rows, cols in self._self_entries(self_block):
                 acc = _add_blocks(st, acc, vals, rows, cols)

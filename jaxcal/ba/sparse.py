@@ -21,12 +21,11 @@ supernodal factorisation do (solver-notes section 6). The solve takes S as COO t
   its parent's front, by g x g blocks when every supervariable is a multiple of g columns),
   the forward sweep fused into it, and the backward sweep.
 
-Why not cholespy (measured on a 1000-image UAV grid, n = 9000, 2 cores): its CPU path is
-CHOLMOD's *simplicial* LL^T, redoes the ordering and symbolic analysis on every call, has no
-way to keep it, and sorts/reallocates a CSC input's buffers in place: 2.5-4.5 s per
-factorisation and solve, against 0.55-0.7 s here (7e9 flops after minimum degree and
-amalgamation); scipy's SuperLU (`splu`) took 2.1 s, dense LAPACK Cholesky 12 s. Only numpy
-and scipy (already dependencies) are used.
+Why not cholespy: its CPU path is CHOLMOD's *simplicial* LL^T, redoes the ordering and
+symbolic analysis on every call, has no way to keep it, and sorts/reallocates a CSC input's
+buffers in place, so it was several times slower on the benchmark blocks; scipy's SuperLU
+(`splu`) and a dense LAPACK Cholesky were slower too (benchmarks/bal.py --linear-solver). Only numpy and
+scipy (already dependencies) are used.
 
 A factorisation that fails (not positive definite, non-finite values) returns NaNs and
 `RESULTS.singular`: the LM trial is rejected, as with the other solvers (`throw=False`).
@@ -177,6 +176,179 @@ def _minimum_degree(adj, size):
     return np.asarray(order, np.int64)
 
 
+def _off_diagonal_pattern(n, rows, cols):
+    """The unique off-diagonal positions (lower, upper pairs) of COO rows /
+    cols of an n x n symmetric matrix. Temporaries are dropped as soon as they are used:
+    this runs inside the solve, beside XLA's buffers, and each COO-length int64 array is
+    large on a large block."""
+    lo = np.minimum(rows, cols).astype(np.int64)
+    lo *= n
+    lo += np.maximum(rows, cols)
+    kl = _unique(lo)
+    del lo
+    pa, pb = kl // n, kl % n
+    del kl
+    off = pa != pb
+    return pa[off], pb[off]
+
+
+def _node_graph(n, pa, pb):
+    """Supervariables ("nodes", columns of identical pattern): (node of each column, number
+    of nodes, columns per node, the node graph's adjacency lists)."""
+    node = _supervariables(n, pa, pb)
+    nn = int(node.max()) + 1
+    size = np.bincount(node, minlength=nn)
+    ea, eb = node[pa], node[pb]
+    off = ea != eb
+    ek = _unique(np.minimum(ea[off], eb[off]) * nn + np.maximum(ea[off], eb[off]))
+    ea, eb = ek // nn, ek % nn
+    na = np.concatenate([ea, eb])
+    o = np.argsort(na, kind="stable")
+    na, nb = na[o], np.concatenate([eb, ea])[o]
+    split = np.searchsorted(na, np.arange(nn + 1))
+    return node, nn, size, [nb[split[i]:split[i + 1]] for i in range(nn)]
+
+
+def _elimination_tree(adj, order, nn):
+    """(parent node (-1: root), the node's column structure below it) of the elimination
+    tree in `order`, by symbolic elimination on the node graph."""
+    pos = np.empty(nn, np.int64)
+    pos[order] = np.arange(nn)
+    parent = np.full(nn, -1, np.int64)
+    struct = [None] * nn
+    pend = [set() for _ in range(nn)]
+    for j in order:
+        pj = pos[j]
+        s = pend[j]
+        s.update(x for x in adj[j].tolist() if pos[x] > pj)
+        struct[j] = s
+        pend[j] = None
+        if s:
+            p = min(s, key=pos.__getitem__)
+            parent[j] = p
+            t = pend[p]
+            t |= s
+            t.discard(p)
+    return parent, struct
+
+
+def _postorder(order, parent, nn):
+    """The elimination tree's postorder (children in elimination order)."""
+    children = [[] for _ in range(nn)]
+    for j in order:
+        if parent[j] >= 0:
+            children[parent[j]].append(j)
+    post = []
+    for root in (j for j in order if parent[j] < 0):
+        stack = [(root, False)]
+        while stack:
+            v, done = stack.pop()
+            if done:
+                post.append(v)
+            else:
+                stack.append((v, True))
+                stack.extend((ch, False) for ch in reversed(children[v]))
+    return np.asarray(post, np.int64)
+
+
+def _amalgamate(ssize, nstruct, rcount, par_p, nn):
+    """Fundamental supernodes merged by relaxed amalgamation (contiguous ranges of the
+    postordered nodes): (first node, last node, parent supernode) per supernode."""
+    nchild = np.bincount(par_p[par_p >= 0], minlength=nn)
+    first = [0]
+    for t in range(1, nn):
+        if not (par_p[t - 1] == t and nchild[t] == 1 and nstruct[t - 1] == nstruct[t] + 1):
+            first.append(t)
+    first = np.asarray(first, np.int64)
+    last = np.concatenate([first[1:], [nn]]) - 1
+    S = len(first)
+    sn_of = np.repeat(np.arange(S), last - first + 1)
+    sparent = np.where(par_p[last] >= 0, sn_of[np.maximum(par_p[last], 0)], -1)
+    ncol = np.array([int(ssize[f:e + 1].sum()) for f, e in zip(first, last)])
+    nrow = rcount[last]
+    # explicit zeros already in a fundamental supernode (none) and the true entries
+    stored = ncol * (ncol + 1) // 2 + ncol * nrow
+    zeros = np.zeros(S, np.int64)
+    alive = np.ones(S, bool)
+    f_of = first.copy()
+    for s in range(S - 1):
+        p = s + 1
+        if sparent[s] != p:
+            continue
+        cs, cp = ncol[s], ncol[p]
+        m_cols = cs + cp
+        m_stored = m_cols * (m_cols + 1) // 2 + m_cols * nrow[p]
+        z = zeros[s] + zeros[p] + (m_stored - stored[s] - stored[p])
+        frac = z / m_stored
+        if (m_cols <= NRELAX[0] and frac < ZRELAX[0]) or \
+           (m_cols <= NRELAX[1] and frac < ZRELAX[1]) or \
+           (m_cols <= NRELAX[2] and frac < ZRELAX[2]):
+            alive[s] = False
+            ncol[p], stored[p], zeros[p] = m_cols, m_stored, z
+            f_of[p] = f_of[s]
+    keep = np.flatnonzero(alive)
+    sfirst, slast = f_of[keep], last[keep]
+    sn_of = np.repeat(np.arange(len(keep)), slast - sfirst + 1)  # postordered node -> supernode
+    return sfirst, slast, np.where(par_p[slast] >= 0, sn_of[np.maximum(par_p[slast], 0)], -1)
+
+
+def _front_rows(S, slast, node_start, post, ppos, struct):
+    """Per supernode, the sorted scalar rows below its diagonal block."""
+    R = []
+    for s in range(S):
+        st = struct[post[slast[s]]]
+        if st:
+            R.append(np.sort(np.concatenate([np.arange(node_start[ppos[v]],
+                                                       node_start[ppos[v] + 1])
+                                             for v in st])))
+        else:
+            R.append(np.zeros(0, np.int64))
+    return R
+
+
+def _extend_add_maps(S, sparent, nr, R, c0, c1, ns):
+    """Extend-add maps: each child's rows -> positions in its parent's front; (rel, kcut:
+    how many of them fall in the parent's diagonal block, kids per supernode)."""
+    rel, kcut = [None] * S, np.zeros(S, np.int64)
+    kids = [[] for _ in range(S)]
+    for s in range(S):
+        p = sparent[s]
+        if p < 0 or nr[s] == 0:
+            continue
+        kids[p].append(s)
+        Rs = R[s]
+        inside = Rs < c1[p]
+        k = int(inside.sum())
+        rp = np.empty(len(Rs), np.int64)
+        rp[:k] = Rs[:k] - c0[p]
+        rp[k:] = ns[p] + np.searchsorted(R[p], Rs[k:])
+        rel[s], kcut[s] = rp, k
+    return rel, kcut, kids
+
+
+def _coo_slots(n, rows, cols, gpos, S, R, c0, c1, ns, nr, offs):
+    """COO entry -> slot of its (lower, permuted) position in the panels. A supernode's
+    panel is two column-major blocks: its diagonal block D (ns x ns) at offs, then the rows
+    below it, B (nr x ns), so LAPACK/BLAS factor both in place."""
+    gpos = gpos.astype(np.int32 if n < 2 ** 31 else np.int64)
+    lo, hi = gpos[rows], gpos[cols]
+    swap = lo > hi  # to column, row (row >= column)
+    lo[swap], hi[swap] = hi[swap], lo[swap]
+    del swap
+    sn_col = np.repeat(np.arange(S, dtype=np.int32), ns)[lo]
+    roff = np.concatenate([[0], np.cumsum(nr)])
+    Rall = np.concatenate(R) if S else np.zeros(0, np.int64)
+    rkey = np.repeat(np.arange(S), nr) * n + Rall
+    below = hi >= c1[sn_col]
+    lo -= c0[sn_col]  # the column within its supernode
+    slot = offs[sn_col] + lo.astype(np.int64) * ns[sn_col] + (hi - c0[sn_col])
+    if below.any():
+        sb = sn_col[below].astype(np.int64)
+        j = np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]  # row within B
+        slot[below] = offs[sb] + ns[sb] ** 2 + lo[below] * nr[sb] + j
+    return slot
+
+
 class SymbolicCholesky:
     """The pattern-only part of the factorisation (module docstring), and `solve`."""
 
@@ -184,71 +356,14 @@ class SymbolicCholesky:
         self.n = n
         self.rows = np.array(rows, copy=True)
         self.cols = np.array(cols, copy=True)
-        # the unique off-diagonal pattern (lower, upper) as n * lo + hi keys; temporaries
-        # are dropped as soon as they are used (this runs inside the solve, beside XLA's
-        # buffers: ~15 MB per COO-length int64 array on the 1000-image UAV grid)
-        lo = np.minimum(self.rows, self.cols).astype(np.int64)
-        lo *= n
-        lo += np.maximum(self.rows, self.cols)
-        kl = _unique(lo)
-        del lo
-        pa, pb = kl // n, kl % n
-        del kl
-        off = pa != pb
-        pa, pb = pa[off], pb[off]
-        del off
+        pa, pb = _off_diagonal_pattern(n, self.rows, self.cols)
+        node, nn, size, adj = _node_graph(n, pa, pb)
+        del pa, pb
 
-        # supervariables ("nodes") and their graph
-        node = _supervariables(n, pa, pb)
-        nn = int(node.max()) + 1
-        size = np.bincount(node, minlength=nn)
-        ea, eb = node[pa], node[pb]
-        off = ea != eb
-        ek = _unique(np.minimum(ea[off], eb[off]) * nn + np.maximum(ea[off], eb[off]))
-        ea, eb = ek // nn, ek % nn
-        na = np.concatenate([ea, eb])
-        o = np.argsort(na, kind="stable")
-        na, nb = na[o], np.concatenate([eb, ea])[o]
-        split = np.searchsorted(na, np.arange(nn + 1))
-        adj = [nb[split[i]:split[i + 1]] for i in range(nn)]
-        del pa, pb, ea, eb, na, nb
-
-        # order, elimination tree and column structures (node level)
+        # order, elimination tree and column structures (node level), then its postorder
         order = _minimum_degree(adj, size)
-        pos = np.empty(nn, np.int64)
-        pos[order] = np.arange(nn)
-        parent = np.full(nn, -1, np.int64)
-        struct = [None] * nn
-        pend = [set() for _ in range(nn)]
-        for j in order:
-            pj = pos[j]
-            s = pend[j]
-            s.update(x for x in adj[j].tolist() if pos[x] > pj)
-            struct[j] = s
-            pend[j] = None
-            if s:
-                p = min(s, key=pos.__getitem__)
-                parent[j] = p
-                t = pend[p]
-                t |= s
-                t.discard(p)
-
-        # postorder of the elimination tree (children in elimination order)
-        children = [[] for _ in range(nn)]
-        for j in order:
-            if parent[j] >= 0:
-                children[parent[j]].append(j)
-        post = []
-        for root in (j for j in order if parent[j] < 0):
-            stack = [(root, False)]
-            while stack:
-                v, done = stack.pop()
-                if done:
-                    post.append(v)
-                else:
-                    stack.append((v, True))
-                    stack.extend((ch, False) for ch in reversed(children[v]))
-        post = np.asarray(post, np.int64)
+        parent, struct = _elimination_tree(adj, order, nn)
+        post = _postorder(order, parent, nn)
         ppos = np.empty(nn, np.int64)
         ppos[post] = np.arange(nn)
         ssize = size[post]  # node sizes in postorder
@@ -256,45 +371,8 @@ class SymbolicCholesky:
         # scalar row count below each node column
         rcount = np.array([int(size[list(struct[v])].sum()) if struct[v] else 0 for v in post])
         par_p = np.where(parent[post] >= 0, ppos[np.maximum(parent[post], 0)], -1)
-        nchild = np.bincount(par_p[par_p >= 0], minlength=nn)
-
-        # fundamental supernodes, then relaxed amalgamation (contiguous node ranges)
-        first = [0]
-        for t in range(1, nn):
-            if not (par_p[t - 1] == t and nchild[t] == 1 and nstruct[t - 1] == nstruct[t] + 1):
-                first.append(t)
-        first = np.asarray(first, np.int64)
-        last = np.concatenate([first[1:], [nn]]) - 1
-        S = len(first)
-        sn_of = np.repeat(np.arange(S), last - first + 1)
-        sparent = np.where(par_p[last] >= 0, sn_of[np.maximum(par_p[last], 0)], -1)
-        ncol = np.array([int(ssize[f:e + 1].sum()) for f, e in zip(first, last)])
-        nrow = rcount[last]
-        # explicit zeros already in a fundamental supernode (none) and the true entries
-        stored = ncol * (ncol + 1) // 2 + ncol * nrow
-        zeros = np.zeros(S, np.int64)
-        alive = np.ones(S, bool)
-        f_of = first.copy()
-        for s in range(S - 1):
-            p = s + 1
-            if sparent[s] != p:
-                continue
-            cs, cp = ncol[s], ncol[p]
-            m_cols = cs + cp
-            m_stored = m_cols * (m_cols + 1) // 2 + m_cols * nrow[p]
-            z = zeros[s] + zeros[p] + (m_stored - stored[s] - stored[p])
-            frac = z / m_stored
-            if (m_cols <= NRELAX[0] and frac < ZRELAX[0]) or \
-               (m_cols <= NRELAX[1] and frac < ZRELAX[1]) or \
-               (m_cols <= NRELAX[2] and frac < ZRELAX[2]):
-                alive[s] = False
-                ncol[p], stored[p], zeros[p] = m_cols, m_stored, z
-                f_of[p] = f_of[s]
-        keep = np.flatnonzero(alive)
-        sfirst, slast = f_of[keep], last[keep]
-        S = len(keep)
-        sn_of = np.repeat(np.arange(S), slast - sfirst + 1)  # postordered node -> supernode
-        sparent = np.where(par_p[slast] >= 0, sn_of[np.maximum(par_p[slast], 0)], -1)
+        sfirst, slast, sparent = _amalgamate(ssize, nstruct, rcount, par_p, nn)
+        S = len(sfirst)
 
         # scalar permutation: nodes in postorder, each node's columns ascending
         cols_of_node = np.argsort(node, kind="stable")
@@ -306,57 +384,12 @@ class SymbolicCholesky:
         c0 = node_start[sfirst]
         c1 = node_start[slast + 1]
         ns = c1 - c0
-        R = []
-        for s in range(S):
-            st = struct[post[slast[s]]]
-            if st:
-                R.append(np.sort(np.concatenate([np.arange(node_start[ppos[v]],
-                                                           node_start[ppos[v] + 1])
-                                                 for v in st])))
-            else:
-                R.append(np.zeros(0, np.int64))
+        R = _front_rows(S, slast, node_start, post, ppos, struct)
         nr = np.array([len(x) for x in R], np.int64)
         m = ns + nr
-
-        # extend-add maps: child's rows -> positions in its parent's front
-        rel, kcut = [None] * S, np.zeros(S, np.int64)
-        kids = [[] for _ in range(S)]
-        for s in range(S):
-            p = sparent[s]
-            if p < 0 or nr[s] == 0:
-                continue
-            kids[p].append(s)
-            Rs = R[s]
-            inside = Rs < c1[p]
-            k = int(inside.sum())
-            rp = np.empty(len(Rs), np.int64)
-            rp[:k] = Rs[:k] - c0[p]
-            rp[k:] = ns[p] + np.searchsorted(R[p], Rs[k:])
-            rel[s], kcut[s] = rp, k
-
-        # COO entry -> slot of its (lower, permuted) position in the panels. A supernode's
-        # panel is two column-major blocks: its diagonal block D (ns x ns) at offs, then the
-        # rows below it, B (nr x ns), so LAPACK/BLAS factor both in place
-        gpos = gpos.astype(np.int32 if n < 2 ** 31 else np.int64)
-        lo, hi = gpos[self.rows], gpos[self.cols]
-        swap = lo > hi  # to column, row (row >= column)
-        lo[swap], hi[swap] = hi[swap], lo[swap]
-        del swap
-        sn_col = np.repeat(np.arange(S, dtype=np.int32), ns)[lo]
+        rel, kcut, kids = _extend_add_maps(S, sparent, nr, R, c0, c1, ns)
         offs = np.concatenate([[0], np.cumsum(m * ns)])
-        roff = np.concatenate([[0], np.cumsum(nr)])
-        Rall = np.concatenate(R) if S else np.zeros(0, np.int64)
-        rkey = np.repeat(np.arange(S), nr) * n + Rall
-        below = hi >= c1[sn_col]
-        lo -= c0[sn_col]  # the column within its supernode
-        slot = offs[sn_col] + lo.astype(np.int64) * ns[sn_col] + (hi - c0[sn_col])
-        if below.any():
-            sb = sn_col[below].astype(np.int64)
-            j = np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]  # row within B
-            slot[below] = offs[sb] + ns[sb] ** 2 + lo[below] * nr[sb] + j
-            del sb, j
-        del lo, hi, sn_col, below
-        self.slot = slot
+        self.slot = _coo_slots(n, self.rows, self.cols, gpos, S, R, c0, c1, ns, nr, offs)
         self.total = int(offs[-1])
         self.perm, self.c0, self.c1, self.ns, self.nr = perm, c0, c1, ns, nr
         self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
@@ -393,8 +426,8 @@ class SymbolicCholesky:
     def _extend_add_blocks(self, s, D, B, Q, pending):
         """The children's updates into front s by g x g blocks (see __init__): D (ns, ns),
         B (nr, ns) and Q (nr, nr) are transposes of C-ordered buffers, viewed as [col block,
-        col, row block, row]; numpy's advanced indexing then copies whole g-runs (measured on
-        the 1000-image UAV grid: ~4x faster than the element-wise np.ix_ extend-add)."""
+        col, row block, row]; numpy's advanced indexing then copies whole g-runs, much faster
+        than an element-wise np.ix_ extend-add."""
         g, n_s = self.g, int(self.ns[s])
         D4 = D.T.reshape(n_s // g, g, n_s // g, g)
         B4 = B.T.reshape(n_s // g, g, B.shape[0] // g, g)

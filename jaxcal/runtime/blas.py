@@ -3,9 +3,8 @@
 On the CPU, jaxlib's LAPACK kernels (the `jnp.linalg.cholesky` of the dense and banded
 reduced-camera-system solves) and the host sparse Cholesky (scipy's BLAS) call scipy's
 OpenBLAS. After each call its worker threads spin for a while and take a core from XLA's own
-thread pool, which runs the rest of the step. Measured on the 2-core CPU with OpenBLAS's
-default two threads and with one: Ladybug-49 (dense) 1.44 / 1.55 s -> 1.12 / 0.86 s, the
-1000-image UAV grid (sparse) 68.0 s -> 61.2 s.
+thread pool, which runs the rest of the step; with one OpenBLAS thread the dense and the
+sparse solves are faster on a small CPU (benchmarks/bal.py measures both).
 
 `blas_threads(n)` sets every loaded OpenBLAS to n threads for a block and restores the
 previous counts; where none is loaded (MKL, Accelerate, non-Linux) it does nothing.

@@ -12,11 +12,9 @@ import numpy as np
 
 # XLA:CPU (jaxlib 0.10) hands every reduction to a YNNPACK library call by default, one kernel
 # of its own per reduction. The solver's reductions are over tiny axes (a 2 x 9 Jacobian's
-# rows, a 3-vector's norm), which XLA's loop fusions would have folded into their neighbours:
-# the reprojection Jacobians of synthetic-50 (30k observations) take 7-9 ms a call with them,
-# ~2-3 ms without; the solve 0.27 / 0.28 -> 0.17 / 0.21 s (2-core CPU, `python -m
-# benchmarks.bal --problems synthetic-50 ladybug-49 --repeats 5`, alternated with the tree
-# before). The list keeps YNNPACK's dot fusions, the other default.
+# rows, a 3-vector's norm), which XLA's loop fusions would have folded into their neighbours,
+# so the library calls only add per-kernel overhead (benchmarks/bal.py shows the solve time
+# with and without). The list keeps YNNPACK's dot fusions, the other default.
 CPU_COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"}
 
 
@@ -62,9 +60,9 @@ FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expe
 
 def fast_compile() -> None:
     """Ask XLA:CPU for quick, unoptimised compiles. Pays off when a run is dominated by
-    compiling one solve per block structure (`demo --quick`: 96 s -> 57 s CPU on the 2-core
-    machine) and not when it solves many trials per compile (default demo: compile 100 -> 70 s
-    but solves 121 -> 209 s). Only effective before JAX's backend starts;
+    compiling one solve per block structure (`demo --quick`), and not when it solves many
+    trials per compile (the default demo: the unoptimised solves cost more than the compile
+    saves). Only effective before JAX's backend starts;
     JAXCAL_XLA_OPTIMIZE=1 keeps XLA's defaults."""
     if os.environ.get("JAXCAL_XLA_OPTIMIZE") == "1":
         return

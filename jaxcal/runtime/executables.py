@@ -16,7 +16,7 @@ _COMPILED: dict = {}
 
 def cached(what: str, build, st, options, *args):
     """`build(st, options, *args)` (whatever it compiles for these static arguments and
-    input shapes), built on first use and kept; returns (value, build_s), 0 s on a hit."""
+    input shapes), built on first use and kept; returns (value, build_s), build_s 0 on a hit."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     key = (what, st, options, treedef,
            tuple((a.shape, str(a.dtype), str(getattr(a, "sharding", ""))) for a in leaves))
@@ -30,12 +30,12 @@ def cached(what: str, build, st, options, *args):
 
 def compiled(what: str, jitted, st, options, *args):
     """The executable of `jitted(st, options, *args)` (st, options static), compiled on
-    first use; returns (executable, compile_s), 0 s on a hit."""
+    first use; returns (executable, compile_s), compile_s 0 on a hit."""
 
     def build(st, options, *args):
         exe = compile_lowered(jitted.lower(st, options, *args),
                               platform_of(jax.tree_util.tree_leaves(args)))
-        trim_heap()  # the compiler's freed heap, before the run's buffers (~15 ms)
+        trim_heap()  # the compiler's freed heap, before the run's buffers
         return exe
 
     return cached(what, build, st, options, *args)

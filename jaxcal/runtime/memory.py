@@ -1,9 +1,8 @@
 """Process memory housekeeping.
 
 XLA's compiler allocates many small blocks on the C heap; glibc keeps the freed ones mapped,
-and the solve's large buffers (mmap'ed) never reuse them. Without a trim a 300k-observation
-solve peaked at the compiler's high-water mark plus the solve's buffers (1118 MB vs 823 MB
-with the trim, synthetic-250, 2-core CPU)."""
+and the solve's large buffers (mmap'ed) never reuse them. Without a trim a large solve peaks
+at the compiler's high-water mark plus the solve's buffers, instead of the larger of the two."""
 
 from __future__ import annotations
 

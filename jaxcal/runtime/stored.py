@@ -2,8 +2,8 @@
 compilation cache, so that a later process skips tracing and lowering as well as compiling.
 
 Why: JAX's own persistent cache is keyed by the lowered program, so a process that hits it
-still traces and lowers every phase: ~1.2 s of Ladybug-49's cached compile (tracing
-~0.6-0.7 s, lowering ~0.4 s, cache reads ~0.2 s). Here one file per (structure, options,
+still traces and lowers every phase, which is most of a cached compile's time. Here one
+file per (structure, options,
 input shapes) holds the serialised executables (`jax.experimental.serialize_executable`).
 
 Only where JAX's persistent cache is on (`jax_compilation_cache_dir`, which the CLI sets,

@@ -20,9 +20,8 @@ def cpu_sync_dispatch() -> None:
 
     Why: the solve runs a few executables per Levenberg-Marquardt step (jaxcal.ba.execution.stepped).
     With asynchronous dispatch their outputs and temporaries are allocated on PJRT's worker
-    threads, whose glibc arenas keep the freed blocks: Ladybug-49's peak RSS is ~359 MB
-    that way against ~333-337 MB on the calling thread (2-core CPU, benchmarks/results/
-    bal-2026-12-24-phases-async.json, -stored.json). The steps synchronise
+    threads, whose glibc arenas keep the freed blocks, so the peak RSS is higher than with
+    the work on the calling thread (benchmarks/bal.py --async-dispatch). The steps synchronise
     on the host anyway (accept / stop), so little overlap is lost."""
     jax.config.update("jax_cpu_enable_async_dispatch", False)
 

@@ -1,13 +1,14 @@
 """The host-stepped solve: `lm.SchurLevenbergMarquardt`'s loop driven from Python, with each
-phase of a step compiled as its own executable. `solve` runs it on one device.
+phase of a step compiled as its own executable (`SolveOptions(execution="stepped")`, the
+default on one device).
 
-Why: XLA:CPU's fusion emitters hold about 0.4-1.1 MB per kernel until a compile ends
+Why: XLA:CPU's fusion emitters hold memory per kernel until a compile ends
 (benchmarks/compile_memory.py), so a compile's peak memory grows with the kernels of one
 executable. The one-executable loop of `lm.run_solve` (what `Core` jits and vmaps, and what a
-sharded solve runs) has ~295 kernels at Ladybug-49; here the largest phase (factor) has 62,
-and a compile reuses the heap the one before it freed. Ladybug-49's peak RSS: 539 MB -> ~335 MB
-with synchronous CPU dispatch (`jaxcal.runtime.x64.cpu_sync_dispatch`, what the CLI uses), ~360 MB
-with JAX's default asynchronous one (python -m benchmarks.bal --problems ladybug-49).
+sharded solve runs) has several times the kernels of the largest phase here (factor), and a
+compile reuses the heap the one before it freed, so the solve's peak RSS is lower, most with
+synchronous CPU dispatch (`jaxcal.runtime.x64.cpu_sync_dispatch`, what the CLI uses; python
+-m benchmarks.bal measures it).
 
 A step is `evaluate` (the residual at the trial and the search's verdict); on acceptance
 `jacobians` (the terms' rows linearised at the trial) and `linearize` (their normal
@@ -17,8 +18,8 @@ the next part) and `descend` (solve and back-substitute); and `advance` (the Cau
 Ceres's stopping rules). These are the solver's own methods, the ones
 `SchurLevenbergMarquardt.step` composes under `lax.cond`, so both drivers take the same steps
 (tests/ba/test_stepped.py compares them). The host reads two scalars per step (accept,
-stop); a rejected step runs no linearization. The phases trade ~0.5-1 ms of dispatch each
-per step for the memory (synthetic-50: advance, a few scalars, takes 1.1 ms a call); the new
+stop); a rejected step runs no linearization. The phases trade a little dispatch time per
+step for the memory; the new
 state's blocks and residual are lin's, put back on the host rather than copied through
 `advance`'s outputs.
 """
@@ -60,7 +61,7 @@ def _jacobians(st: Structure, options, data: ProblemData, state):
 def _linearize(st: Structure, options, data: ProblemData, state, trial, blocks, linearized):
     # blocks (donated): the current normal equations, no longer needed once the new ones
     # exist; problems of >= normal.CHUNKED_MIN_OBS observations build W in the old W's
-    # buffer (~200 MB on the 1000-image UAV grid, whose peak RSS stayed at 1.40x Ceres)
+    # buffer, one W-sized buffer fewer at the solve's peak
     state = dataclasses.replace(state, descent_state=blocks)
     return make_solver(st, data, options).accept_trial(state, trial, linearized)
 
@@ -85,7 +86,7 @@ def _advance(st: Structure, options, data: ProblemData, y, state, trial, lin, y_
     # as optimistix's loop: a non-finite iterate (the step's start point) fails the solve
     result = optx.RESULTS.where(all_finite(y), result, optx.RESULTS.nonfinite)
     # the new state's blocks and residual are lin's: the host puts them back (as outputs
-    # they would be copied, ~8 MB per step at Ladybug-49, held beside lin's)
+    # they would be copied on every step and held beside lin's)
     state = dataclasses.replace(state, descent_state=None, residual=None)
     return state, terminate | (result != optx.RESULTS.successful), terminate, result
 
@@ -118,7 +119,7 @@ def _finish(st: Structure, options, data: ProblemData, y, state, terminate, resu
 
 def _flat_data(f):
     """f(st, options, data, *args) taking data as (treedef, leaves): a tuple of arrays is
-    flattened in C++ on every call, ProblemData's ~35 leaves through Python (~0.5 ms a call)."""
+    flattened in C++ on every call, ProblemData's many leaves through Python (slow per call)."""
 
     def g(st, options, treedef, leaves, *args):
         return f(st, options, jax.tree_util.tree_unflatten(treedef, leaves), *args)
@@ -128,8 +129,8 @@ def _flat_data(f):
 
 # name: (function, donated argument indices); linearize keeps its unused arguments so that the
 # donated blocks stay in its program and XLA writes the new blocks into them (without
-# keep_unused, jit drops the blocks an unchunked linearisation never reads: 0 bytes aliased
-# and Ladybug-49's loop peaked ~15 MB higher)
+# keep_unused, jit drops the blocks an unchunked linearisation never reads: nothing is
+# aliased and the loop's peak memory is higher)
 PHASES = {"start": (_start, ()), "evaluate": (_evaluate, ()), "jacobians": (_jacobians, ()),
           "linearize": (_linearize, (6,)), "eliminate": (_eliminate, ()),
           "factor": (_factor, ()), "descend": (_descend, ()), "advance": (_advance, ()),
@@ -140,7 +141,7 @@ ORDER = ("linearize", "factor", "jacobians", "evaluate", "advance", "descend", "
 
 def _phase_jits() -> dict:
     """Fresh jit wrappers of the phases, dropped once compiled: JAX's trace caches hold a
-    function's jaxprs for as long as the function lives (~7 MB at Ladybug-49)."""
+    function's jaxprs for as long as the function lives."""
     return {name: jax.jit(_flat_data(f), static_argnums=(0, 1, 2), donate_argnums=donate,
                           keep_unused=bool(donate))
             for name, (f, donate) in PHASES.items()}
@@ -194,10 +195,10 @@ def run_stepped(st: Structure, options, data: ProblemData):
         return exes[name](leaves, *args)
 
     # the plan's and the last result's freed host temporaries, before the loop's buffers
-    # (~25 MB at Ladybug-49 on a repeated solve, whose loop then peaked ~12 MB higher)
+    # (without the trim a repeated solve's loop peaks higher)
     trim_heap()
     t0 = time.perf_counter()
-    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA (jaxcal.runtime.blas)
+    with blas_threads(1):  # OpenBLAS's spinning workers would take a core from XLA
         y, state = call("start")
         terminate = result = None
         for _ in range(options.max_steps + 1):  # +1: the first step evaluates the start
@@ -220,5 +221,5 @@ def run_stepped(st: Structure, options, data: ProblemData):
                 break
         out = jax.block_until_ready(call("finish", y, state, terminate, result))
     del y, state, trial, lin
-    trim_heap()  # the loop's freed buffers, before the caller's next solve (~5 ms)
+    trim_heap()  # the loop's freed buffers, before the caller's next solve
     return out, compile_s, time.perf_counter() - t0
