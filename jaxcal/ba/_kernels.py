@@ -1,7 +1,8 @@
-"""Small batched array kernels of the BA core (XLA:CPU-friendly forms, measured).
+"""Small batched array kernels of the BA core (XLA:CPU-friendly forms, chosen by benchmark).
 
 Tiny batched products are written as broadcast-and-sum: XLA CPU lowers the equivalent einsums
-to batched dots that are ~2x slower at these sizes (measured on synthetic-250: 300k 9x3x3).
+to batched dots, which are slower at these sizes (a few rows and columns per item, very many
+items).
 """
 
 from __future__ import annotations
@@ -26,20 +27,19 @@ def btb(A, B):
 
 
 def bmv(A, x):
-    """einsum('nri,ni->nr'), unrolled: XLA CPU's reduce over a small inner axis is ~2x
-    slower (measured at 1.5M observations: 86 -> 52 ms)."""
+    """einsum('nri,ni->nr'), unrolled: XLA CPU's reduce over a small inner axis is slower."""
     return sum(A[:, :, i] * x[:, None, i] for i in range(A.shape[2]))
 
 
 def btv(A, e):
-    """einsum('nri,nr->ni'), unrolled (117 -> 60 ms at 1.5M observations)."""
+    """einsum('nri,nr->ni'), unrolled (faster than the reduce on XLA CPU, as `bmv`)."""
     return sum(A[:, r, :] * e[:, r, None] for r in range(A.shape[1]))
 
 
 def btv_reduce(A, e):
     """einsum('nri,nr->ni') as a reduction: for freshly computed A (the Jacobian kernel's
     output), where the unrolled form lets XLA fuse, and so recompute, the kernel into every
-    consumer (normal_blocks +95 ms at 1.5M observations)."""
+    consumer (the Jacobian would be evaluated once per use)."""
     return jnp.sum(A * e[:, :, None], axis=1)
 
 

@@ -112,11 +112,11 @@ def to_flat(st: Structure, data: ProblemData, per_obs):
 
 
 # Problems with at least CHUNKED_MIN_OBS observations linearise the reprojection term in
-# chunks of OBS_CHUNK (`_reprojection_blocks`): same blocks to ~1e-16 relative, ~300 MB fewer
-# temporaries on the 1000-image UAV grid and less CPU time. Below it the whole-array form is
-# kept, bit for bit as the v2 core recorded its golden results: the inexact (PCG) solves of
-# those small problems amplify last-bit differences (a changed fusion reorders float
-# operations) into 1e-8..1e-3 differences of where they stop.
+# chunks of OBS_CHUNK (`_reprojection_blocks`): the same blocks up to rounding, without the
+# per-observation Jacobian temporaries that dominate a large solve's memory. Below it the
+# whole-array form is kept, bit for bit as the golden results were recorded: the inexact
+# (PCG) solves of those small problems amplify last-bit differences (a changed fusion
+# reorders float operations) into visible differences of where they stop.
 CHUNKED_MIN_OBS = 100_000
 OBS_CHUNK = 8192  # observations per step of the chunked reprojection linearisation
 
@@ -125,8 +125,8 @@ def _reprojection_blocks(st: Structure, fr, data: ProblemData, cmask_ext, W0=Non
     """The reprojection term's blocks in one chunked pass over the observations (lax.scan):
     per chunk its Jacobian, then W = Jc^T Jp (written into place), the per-image
     [Jc^T Jc | Jc^T e], the point blocks V = Jp^T Jp, gp = Jp^T e and the ray support, so no
-    (n_obs, ...) Jacobian array is ever materialised (the 1000-image UAV grid's were ~330 MB
-    of the solve's temporaries). Returns W (unmasked by point activity), U_aug (n_img, m,
+    (n_obs, ...) Jacobian array is ever materialised (on large problems those arrays would
+    be most of the solve's temporaries). Returns W (unmasked by point activity), U_aug (n_img, m,
     m + 1), V (n_pt, 3, 3), gp (n_pt, 3), cnt (n_pt,). The last chunk is shifted back to
     end at n_obs; its observations already counted go to the dump segments. W0: an
     (n_obs, m, 3) buffer to write W into (its values are all overwritten: the previous
@@ -270,11 +270,11 @@ def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
                          pose_mask) -> NormalBlocks:
     """The shapes and dtypes (jax.ShapeDtypeStruct leaves) of `normal_blocks(st, y, data,
     pose_mask)`, for the LM state's initial blocks, without tracing the reprojection term's
-    Jacobian: jax.eval_shape of `normal_blocks` itself was ~a quarter of the solve's trace
-    (0.3 s on Ladybug-49, paid by every process, also when the compile comes from the
-    persistent cache). Only the camera-side prior terms are traced, through the same
-    `_camera_blocks` as normal_blocks. tests/ba/test_normal_struct.py and
-    tests/rig/test_colmap_rigs.py compare it with eqx.filter_eval_shape(normal_blocks)."""
+    Jacobian: jax.eval_shape of `normal_blocks` itself is a sizeable part of the solve's
+    trace, which every process pays, also when the compile comes from the persistent cache.
+    Only the camera-side prior terms are traced, through the same `prior_linearizations` and
+    `_camera_blocks` as normal_blocks; tests compare it with
+    eqx.filter_eval_shape(normal_blocks)."""
     dtype = data.translation.dtype
     m = data.index.obs_cols.shape[1]
 

@@ -13,8 +13,8 @@ Conventions
   alpha = 1 - sqrt(1 + 2 s rho''/rho') when rho'' > 0 and s > 0, else alpha = 0 (always so for
   huber/cauchy/soft_l1). J_c^T r_c = rho' J^T r is the exact gradient of 0.5 rho. The exact
   Jacobian of sqrt(rho/s) r gives a different Gauss-Newton model (tangential curvature rho/s
-  instead of rho': outliers weighted far more), with which Cauchy ran points off to 1e12 px
-  and stalled in much worse minima (tests/ba/test_robust.py).
+  instead of rho': outliers weighted far more), with which Cauchy ran points off to
+  infinity and stalled in much worse minima (the robust-loss tests show it).
 * Rotations are solved on an angle-axis increment omega about the starting rotation R0:
   R = exp(omega) R0, so dR X / d omega = -[R X]_x J_l(omega) (left Jacobian of SO(3)).
 """
@@ -135,7 +135,7 @@ def _mat_mat(A, B):
 
 def _value_and_jac(f, a, b):
     """f(a, b) and its Jacobians by one JVP per input coordinate, unrolled: under vmap this is
-    straight-line elementwise code, ~2x faster on XLA:CPU than jax.jacfwd's nested vmap."""
+    straight-line elementwise code, faster on XLA:CPU than jax.jacfwd's nested vmap."""
     za, zb = jnp.zeros_like(a), jnp.zeros_like(b)
     val = f(a, b)
     cols_a = [jax.jvp(f, (a, b), (za.at[k].set(1.0), zb))[1] for k in range(a.shape[0])]
