@@ -71,10 +71,11 @@ class Blocks(eqx.Module):
 
 
 class Pose(eqx.Module):
-    """A pose block's value in one row: cam_from_world rotation R (3, 3), translation t (3,) (m)."""
+    """A pose block's value in one row: cam_from_world rotation R (3, 3), translation t (3,)
+    (m); batched over the rows (*batch) before the vmap hands one row to `row`."""
 
-    R: Float[Array, "3 3"]
-    t: Float[Array, " 3"]
+    R: Float[Array, "*batch 3 3"]
+    t: Float[Array, "*batch 3"]
 
     @property
     def centre(self) -> Float[Array, " 3"]:
@@ -88,8 +89,8 @@ class Intrinsics(eqx.Module):
     unknowns of the solve, in that order)."""
 
     model: CameraModel = eqx.field(static=True)
-    params: Float[Array, " num_params"]
-    solved: Float[Array, " k"]
+    params: Float[Array, "*batch num_params"]
+    solved: Float[Array, "*batch k"]
 
     def project(self, point_cam):
         """(pixels (2,), valid) of a camera-frame point (`CameraModel.project`)."""
@@ -102,7 +103,7 @@ class RowValues(eqx.Module):
 
     poses: tuple
     intrinsics: tuple
-    point: Float[Array, " 3"] | None
+    point: Float[Array, "*batch 3"] | None
 
 
 class AbstractTerm(eqx.Module):
