@@ -18,6 +18,7 @@ from .lm import Termination
 from .execution import resolve as resolve_execution
 from .plan import Plan
 from .problem import BundleProblem
+from .records import CheckPointErrors, IntrinsicGroup, PerImage, PosteriorCovariance
 
 
 class SolveError(RuntimeError):
@@ -74,18 +75,26 @@ class BundleResult:
 
     problem: BundleProblem
     summary: Summary
-    intrinsics_report: list | None
-    per_image: dict
-    check_points: dict | None
-    _cov: dict | None = dataclasses.field(default=None, repr=False)
-    _plan: Plan | None = dataclasses.field(default=None, repr=False)
+    intrinsics_report: list[IntrinsicGroup] | None
+    per_image: PerImage
+    check_points: CheckPointErrors | None
+    covariance: PosteriorCovariance | None = dataclasses.field(default=None, repr=False)
+    plan: Plan | None = dataclasses.field(default=None, repr=False)
 
     @property
     def state(self) -> BundleProblem:
         return self.problem
 
+    @property
+    def _cov(self) -> PosteriorCovariance | None:  # the name earlier versions used
+        return self.covariance
+
+    @property
+    def _plan(self) -> Plan | None:  # the name earlier versions used
+        return self.plan
+
     def _free_camera_columns(self):
-        plan = self._plan
+        plan = self.plan
         st = plan.structure
         model = get_model(self.problem.model)
         cols, labels = [], []
@@ -107,35 +116,35 @@ class BundleResult:
         Order: per free image (omega_x, omega_y, omega_z, t_x, t_y, t_z) -- omega is a left
         rotation increment in rad -- then per intrinsic group its free intrinsics. A rig
         problem's pose blocks are its free sensors (sensor_from_rig), then its frames."""
-        if self._cov is None:
+        if self.covariance is None:
             raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
         cols, labels = self._free_camera_columns()
-        C = self._cov["sigma0_sq"] * self._cov["camera_cov_unscaled"]
+        C = self.covariance.sigma0_sq * self.covariance.camera_cov_unscaled
         return dict(cov=C[np.ix_(cols, cols)], labels=labels)
 
     def point_covariance(self, idx) -> np.ndarray:
         """(len(idx), 3, 3) posterior covariance of points idx (held points: zeros):
         V^-1 + V^-1 W^T Sigma_c W V^-1, times sigma0^2."""
-        if self._cov is None:
+        if self.covariance is None:
             raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
-        c = self._cov
-        index = self._plan.index
+        c = self.covariance
+        index = self.plan.index
         cols, obs_pt = index["obs_cols"], index["obs_pt"]
-        Sc = np.pad(c["camera_cov_unscaled"], ((0, 1), (0, 1)))
+        Sc = np.pad(c.camera_cov_unscaled, ((0, 1), (0, 1)))
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         out = np.zeros((len(idx), 3, 3))
         for j, p in enumerate(idx):
-            if not c["active"][p]:
+            if not c.active[p]:
                 continue
-            Vi = c["Vinv"][p]
+            Vi = c.Vinv[p]
             obs = np.flatnonzero(obs_pt == p)
-            Wp = c["W"][obs]  # (n, m, 3)
+            Wp = c.W[obs]  # (n, m, 3)
             cc = cols[obs]
             M = np.zeros((3, 3))
             for a in range(len(obs)):
                 for b in range(len(obs)):
                     M += Wp[a].T @ Sc[np.ix_(cc[a], cc[b])] @ Wp[b]
-            out[j] = c["sigma0_sq"] * (Vi + Vi @ M @ Vi)
+            out[j] = c.sigma0_sq * (Vi + Vi @ M @ Vi)
         return out
 
     def report(self) -> dict:
@@ -259,14 +268,14 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
     n_img = cur.num_images
     cnt = np.bincount(cur.obs_image[used], minlength=n_img)
     ssum = np.bincount(cur.obs_image[used], weights=e2[used], minlength=n_img)
-    per_image = dict(rms_px=np.where(cnt > 0, np.sqrt(ssum / np.maximum(cnt, 1)), np.nan),
-                     num_obs=cnt)
+    per_image = PerImage(rms_px=np.where(cnt > 0, np.sqrt(ssum / np.maximum(cnt, 1)), np.nan),
+                         num_obs=cnt)
     sigma0 = float(out["sigma0"]) if "sigma0" in out else None
     cov = intr_report = None
     if "intrinsics_cov" in out:
-        cov = dict(camera_cov_unscaled=out["camera_cov_unscaled"], W=out["W"], Vinv=out["Vinv"],
-                   active=out["active"], sigma0_sq=sigma0 ** 2, cmask=out["cmask"],
-                   redundancy=float(out["redundancy"]))
+        cov = PosteriorCovariance(camera_cov_unscaled=out["camera_cov_unscaled"], W=out["W"],
+                                  Vinv=out["Vinv"], active=out["active"], sigma0_sq=sigma0 ** 2,
+                                  cmask=out["cmask"], redundancy=float(out["redundancy"]))
         intr_report = intrinsics_report(plan, cur, out["intrinsics_cov"], bool(out["pd"]))
     summary = Summary(
         method=plan.options.method, initial_cost=float(initial_cost),
@@ -280,7 +289,7 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
     check = (check_points(cur) if cur.check_xyz is not None and cur.check_obs_pixels is not None
              and len(cur.check_obs_pixels) else None)
     return BundleResult(problem=cur, summary=summary, intrinsics_report=intr_report,
-                        per_image=per_image, check_points=check, _cov=cov, _plan=plan)
+                        per_image=per_image, check_points=check, covariance=cov, plan=plan)
 
 
 def intrinsics_report(plan: Plan, cur, C, pd):
@@ -311,8 +320,8 @@ def intrinsics_report(plan: Plan, cur, C, pd):
                     warn.append(f"|rho({names[a]}, {names[b]})| = {abs(corr[a, b]):.3f} > 0.9")
             if abs(t[a]) < 2.0:
                 warn.append(f"{names[a]} insignificant: |t| = {abs(t[a]):.2f} < 2")
-        groups.append(dict(camera=int(g), names=names, values=vals, sigma=sig, correlation=corr,
-                           t_stat=t, warnings=warn))
+        groups.append(IntrinsicGroup(camera=int(g), names=names, values=vals, sigma=sig,
+                                     correlation=corr, t_stat=t, warnings=warn))
     return groups
 
 
@@ -334,7 +343,7 @@ def check_points(cur: BundleProblem):
     resid = X - np.asarray(cur.check_xyz)
     r = resid[ok]
     rmse = np.sqrt(np.mean(r * r, axis=0)) if len(r) else np.full(3, np.nan)
-    return dict(names=list(cur.check_names) if cur.check_names else None, xyz=X, residuals=resid,
-                valid=ok, num_views=np.asarray(tri["num_views"]), rmse_x=float(rmse[0]),
-                rmse_y=float(rmse[1]), rmse_z=float(rmse[2]),
-                rmse_3d=float(np.sqrt(np.sum(rmse ** 2))))
+    return CheckPointErrors(names=list(cur.check_names) if cur.check_names else None, xyz=X,
+                            residuals=resid, valid=ok, num_views=np.asarray(tri["num_views"]),
+                            rmse_x=float(rmse[0]), rmse_y=float(rmse[1]), rmse_z=float(rmse[2]),
+                            rmse_3d=float(np.sqrt(np.sum(rmse ** 2))))

@@ -227,8 +227,8 @@ def _critical(alpha, est) -> float:
     """Two-sided Student-t critical value at alpha, the run's redundancy as degrees of freedom."""
     from scipy import stats
 
-    cov = est.run.result._cov
-    dof = float(cov["redundancy"]) if cov is not None and "redundancy" in cov else float("inf")
+    cov = est.run.result.covariance
+    dof = float(cov.redundancy) if cov is not None else float("inf")
     if not np.isfinite(dof):
         return float(stats.norm.ppf(1.0 - alpha / 2.0))
     return float(stats.t.ppf(1.0 - alpha / 2.0, max(dof, 1.0)))

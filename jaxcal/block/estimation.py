@@ -196,7 +196,7 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
         return run
 
     run = solve(start)
-    if run.result._cov is None:
+    if run.result.covariance is None:
         notes.append("no posterior covariance (the block exceeds the dense covariance limit): "
                      "variance components and data snooping were skipped; the a-priori "
                      "sigmas were used")
@@ -286,21 +286,21 @@ def _rescale_covariance(result, comps) -> None:
     intrinsic report's sigmas and t values follow; correlations do not change."""
     om = sum(c[0] for c in comps.values() if c[2])
     red = sum(c[1] for c in comps.values() if c[2])
-    if result._cov is None or red <= 0:
+    if result.covariance is None or red <= 0:
         return
     s2 = om / red
-    old = float(result._cov["sigma0_sq"])
+    old = float(result.covariance.sigma0_sq)
     if not (np.isfinite(s2) and s2 > 0 and old > 0):
         return
     k = float(np.sqrt(s2 / old))
-    result._cov["sigma0_sq"] = s2
+    result.covariance.sigma0_sq = s2
     result.summary.sigma0 = float(np.sqrt(s2))
     for g in result.intrinsics_report or []:
-        g["sigma"] = np.asarray(g["sigma"], np.float64) * k
-        g["t_stat"] = np.asarray(g["t_stat"], np.float64) / k
-        g["warnings"] = ([w for w in g["warnings"] if " insignificant: |t| = " not in w]
-                         + [f"{n} insignificant: |t| = {abs(t):.2f} < 2"
-                            for n, t in zip(g["names"], g["t_stat"]) if abs(t) < 2.0])
+        g.sigma = np.asarray(g.sigma, np.float64) * k
+        g.t_stat = np.asarray(g.t_stat, np.float64) / k
+        g.warnings = ([w for w in g.warnings if " insignificant: |t| = " not in w]
+                      + [f"{n} insignificant: |t| = {abs(t):.2f} < 2"
+                         for n, t in zip(g.names, g.t_stat) if abs(t) < 2.0])
 
 
 def _tests(stats, comps, accuracy, alpha):

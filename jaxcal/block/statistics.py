@@ -140,13 +140,13 @@ class _Inverse:
     """The pieces of N^-1 that the control rows need (module docstring)."""
 
     def __init__(self, result):
-        c = result._cov
-        self.plan = result._plan
+        c = result.covariance
+        self.plan = result.plan
         self.n_c = self.plan.structure.n_c
-        self.S = np.pad(np.asarray(c["camera_cov_unscaled"], np.float64), ((0, 1), (0, 1)))
-        self.W = np.asarray(c["W"])
-        self.Vinv = np.asarray(c["Vinv"])
-        self.active = np.asarray(c["active"]) > 0
+        self.S = np.pad(np.asarray(c.camera_cov_unscaled, np.float64), ((0, 1), (0, 1)))
+        self.W = np.asarray(c.W)
+        self.Vinv = np.asarray(c.Vinv)
+        self.active = np.asarray(c.active) > 0
         self.cols = np.asarray(self.plan.index["obs_cols"])
         self.obs_pt = np.asarray(self.plan.index["obs_pt"])
         self._Wp = {}
@@ -180,7 +180,7 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
     indices (finite sigma); loss, loss_scale: the tie observations' robust loss."""
     from ..ba.residuals import rho
 
-    if result._cov is None:
+    if result.covariance is None:
         raise ValueError("block statistics need the posterior covariance (SolveOptions("
                          "covariance=True) and a block within the dense covariance limit)")
     inv = _Inverse(result)
@@ -235,7 +235,7 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
             groups["intrinsic_prior"] = g
             red_other += float(np.nansum(g.r))
 
-    total = float(result._cov["redundancy"])
+    total = float(result.covariance.redundancy)
     n_tie = prep.num_tie_obs
     tie_sig = sig[:n_tie]
     act = np.isfinite(tie_sig)

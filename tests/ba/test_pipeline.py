@@ -71,3 +71,23 @@ def test_an_execution_that_contradicts_the_devices_is_refused(block):
                  options=ba.SolveOptions(execution="sharded"))
     with pytest.raises(ValueError, match="must be one of"):
         ba.SolveOptions(execution="threads")
+
+
+def test_the_result_pieces_are_typed_records_that_serialise_as_before(block):
+    import json
+
+    from jaxcal._json import to_json
+    from jaxcal.ba.records import IntrinsicGroup, PerImage, PosteriorCovariance
+
+    res = ba.solve(block, refine=REFINE, gauge=GAUGE, options=ba.SolveOptions(ftol=1e-12))
+    assert isinstance(res.per_image, PerImage) and isinstance(res.covariance, PosteriorCovariance)
+    (grp,) = res.intrinsics_report
+    assert isinstance(grp, IntrinsicGroup) and grp["sigma"] is grp.sigma
+    np.testing.assert_array_equal(res.per_image["rms_px"], res.per_image.rms_px)
+    assert set(res.per_image) == {"rms_px", "num_obs"}
+    with pytest.raises(KeyError):
+        res.per_image["nope"]
+    rep = json.loads(json.dumps(res.report(), allow_nan=False))
+    assert rep["intrinsics"][0]["names"] == list(grp.names)
+    assert to_json(grp)["sigma"] == pytest.approx(np.asarray(grp.sigma).tolist())
+    assert rep["execution"] == "stepped"
