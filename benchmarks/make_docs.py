@@ -1,0 +1,278 @@
+"""Write docs/benchmarks.md from benchmarks/results/*.json.
+
+The page holds the latest result per problem and solver: jaxcal against Ceres (BAL and COLMAP
+problems) and against OpenCV (calibration, rig, projection), with the ratio taken within one
+run (a shared machine varies between runs more than the solvers differ), and the machine and
+date each figure was measured on. Figures live only in the results JSON; this page is
+generated from them, so it is rebuilt, never edited.
+
+Usage: python -m benchmarks.make_docs [--results DIR] [--out FILE] [--check]
+  --check: exit 1 (writing nothing) when the page on disk differs from a fresh generation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+PAGE = ROOT / "docs" / "benchmarks.md"
+
+# benchmarks whose results hold no jaxcal-against-peer timing: listed, not tabulated
+UNTABULATED = {
+    "compile_memory": "compile memory of XLA programs (no peer)",
+    "control_statistics": "Monte Carlo of variance components and data snooping (no peer)",
+    "design": "gradient design against a grid search (no peer timing)",
+    "device": "device suite (jaxcal only)",
+    "handeye": "accuracy against OpenCV's closed forms (no timing)",
+    "plan_calibration": "predicted against Monte Carlo sigmas (no peer)",
+    "sharding": "sharded against one-device solve (jaxcal only)",
+    "sim_montecarlo": "batched Monte Carlo against a loop of solves (jaxcal only)",
+    "turntable": "axis accuracy against a circle-fit baseline (no timing)",
+}
+
+
+def _date(value) -> dt.datetime:
+    """A sortable UTC datetime from the JSON's ISO date (a date alone is taken at midnight)."""
+    d = dt.datetime.fromisoformat(str(value))
+    return d.replace(tzinfo=dt.timezone.utc) if d.tzinfo is None else d.astimezone(dt.timezone.utc)
+
+
+def _show_date(value) -> str:
+    text = str(value)
+    if len(text) <= 10:
+        return text
+    return _date(text).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _num(x, fmt: str = ".3g") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _sec(x) -> str:
+    """Seconds to three significant digits (1.00, 0.0497, 125)."""
+    if x is None:
+        return "-"
+    return f"{x:.0f}" if x >= 100 else format(x, "#.3g").rstrip(".")
+
+
+def _ratio(x) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.2f}" if x >= 0.1 else f"{x:.2g}"
+
+
+def _machine(d: dict) -> str:
+    """The machine as the JSON names it, with its CPU count where recorded."""
+    name = d.get("machine") or d.get("platform") or d.get("host") or "-"
+    cpus = d.get("cpu_count")
+    return f"{name}, {cpus} CPUs" if cpus else str(name)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out
+
+
+def _latest(entries: dict, key, when, item) -> None:
+    """Keep in `entries[key]` the item with the latest (date, file name)."""
+    if key not in entries or when > entries[key][0]:
+        entries[key] = (when, item)
+
+
+# ----------------------------------------------------------------------------- schemas
+
+
+def bal_rows(files: list[tuple[str, dict]]) -> list[str]:
+    """BAL suite ({"meta", "rows"}): one row per problem and solver, its latest run."""
+    latest: dict = {}
+    for name, d in files:
+        meta = d["meta"]
+        for r in d["rows"]:
+            if r.get("status") != "ok":
+                continue
+            _latest(latest, (r["problem"], r["solver"]), (_date(meta["date"]), name), (name, meta, r))
+    order = sorted(latest, key=lambda k: (latest[k][1][2].get("num_observations", 0), k[0],
+                                          ("jaxcal", "ceres", "scipy").index(k[1])
+                                          if k[1] in ("jaxcal", "ceres", "scipy") else 9))
+    rows = []
+    for key in order:
+        name, meta, r = latest[key][1]
+        size = f"{r['num_cameras']} / {r['num_points']} / {r['num_observations']}"
+        is_ceres = r["solver"] == "ceres"
+        rows.append([r["problem"], size, r["solver"], _sec(r["solve_s"]), str(r["iterations"]),
+                     _num(r.get("peak_rss_mb"), ".0f"),
+                     "-" if is_ceres else _ratio(r.get("solve_time_ratio_vs_ceres")),
+                     "-" if is_ceres else _ratio(r.get("peak_rss_ratio_vs_ceres")),
+                     "-" if is_ceres else _num(r.get("final_cost_rel_vs_ceres"), ".1e"),
+                     _show_date(meta["date"]), _machine(meta), f"`{name}`"])
+    head = ["problem", "cameras / points / obs", "solver", "solve s", "iterations", "peak RSS MiB",
+            "solve / Ceres", "RSS / Ceres", "cost vs Ceres (rel.)", "date", "machine", "results"]
+    return _table(head, rows)
+
+
+def colmap_rows(files: list[tuple[str, dict]], real_blocks: list[tuple[str, dict]]) -> list[str]:
+    """COLMAP models ({"results": [...]}) and real blocks: jaxcal against pycolmap's Ceres BA."""
+    latest: dict = {}
+    for name, d in files:
+        for r in d["results"]:
+            item = (name, d, r["problem"], r["sizes"], r["jaxcal"], r["ceres"],
+                    r.get("time_ratio_jaxcal_over_ceres"), r.get("final_cost_rel_diff"))
+            _latest(latest, r["problem"], (_date(d["date"]), name), item)
+    for name, d in real_blocks:
+        jx, cb = d["jaxcal_same_settings"], d["colmap_ba"]
+        problem = "real block " + Path(str(d.get("data", "?"))).name
+        rel = (jx["final_cost"] - cb["final_cost"]) / cb["final_cost"]
+        item = (name, d, problem, jx.get("sizes", {}), jx, cb, jx["solve_s"] / cb["solve_s"], rel)
+        _latest(latest, problem, (_date(d["date"]), name), item)
+    rows = []
+    for key in sorted(latest, key=lambda k: (latest[k][1][3].get("n_obs", 0), k)):
+        name, d, problem, sizes, jx, cb, ratio, rel = latest[key][1]
+        size = f"{sizes.get('n_img', '-')} / {sizes.get('n_pt', '-')} / {sizes.get('n_obs', '-')}"
+        rows.append([problem, size, _sec(jx["solve_s"]), _sec(cb["solve_s"]), _ratio(ratio),
+                     f"{jx['iterations']} / {cb['iterations']}", _num(rel, ".1e"),
+                     _show_date(d["date"]), _machine(d), f"`{name}`"])
+    head = ["problem", "images / points / obs", "jaxcal s", "Ceres s", "jaxcal / Ceres",
+            "iterations (jaxcal / Ceres)", "cost vs Ceres (rel.)", "date", "machine", "results"]
+    return _table(head, rows)
+
+
+def _opencv_row(kind: str, d: dict) -> list:
+    """(what, size, jaxcal s, OpenCV function, OpenCV s, ratio) of one OpenCV-peer result."""
+    if kind == "calib":
+        s = d["sizes"]
+        return ["calibration (jaxcal adjuster vs cv2.calibrateCamera)",
+                f"{s['n_img']} images, {s['n_obs']} corners", d["jaxcal"]["ba"]["wall_s"],
+                d["cv2"]["wall_s"], d["ratio_ba_over_cv2"]]
+    if kind == "rig":
+        s = d["sizes"]
+        return ["stereo rig (jaxcal, no covariance, vs cv2.stereoCalibrate)",
+                f"{s['n_cam']} cameras x {s['n_frames']} frames, {s['n_obs']} corners",
+                d["jaxcal"]["no_covariance"]["wall_s"], d["cv2"]["wall_s"], d["ratio_over_cv2"]]
+    m = d["metrics"]
+    n = d["num_points"]
+    return [f"projection, {d['model']} (jaxcal vs cv2.projectPoints)", f"{n} points",
+            n / m["jaxcal_points_per_s"]["value"], n / m["cv2_points_per_s"]["value"],
+            m["time_ratio_jaxcal_over_cv2"]["value"]]
+
+
+def opencv_rows(files: list[tuple[str, str, dict]]) -> list[str]:
+    """Calibration, rig and projection results against OpenCV: the latest of each."""
+    latest: dict = {}
+    for kind, name, d in files:
+        _latest(latest, kind, (_date(d["date"]), name), (name, d, _opencv_row(kind, d)))
+    rows = []
+    for kind in sorted(latest):
+        name, d, (what, size, ours, peer, ratio) = latest[kind][1]
+        rows.append([what, size, _sec(ours), _sec(peer), _ratio(ratio),
+                     _show_date(d["date"]), _machine(d), f"`{name}`"])
+    head = ["benchmark", "size", "jaxcal s", "OpenCV s", "jaxcal / OpenCV", "date", "machine",
+            "results"]
+    return _table(head, rows)
+
+
+# ----------------------------------------------------------------------------- page
+
+
+def classify(results: Path) -> dict[str, list]:
+    """Sort every results JSON by its layout."""
+    groups: dict[str, list] = {"bal": [], "colmap": [], "real_block": [], "opencv": [],
+                               "other": [], "unknown": []}
+    for path in sorted(results.glob("*.json")):
+        name = path.name
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            groups["unknown"].append((name, f"not readable as JSON ({type(e).__name__})"))
+            continue
+        if not isinstance(d, dict):
+            groups["unknown"].append((name, "not a JSON object"))
+            continue
+        kind = (d.get("meta") or {}).get("benchmark") if "rows" in d else d.get("benchmark")
+        if kind == "bal":
+            groups["bal"].append((name, d))
+        elif kind == "colmap" and "results" in d:
+            groups["colmap"].append((name, d))
+        elif "colmap_ba" in d and "jaxcal_same_settings" in d:
+            groups["real_block"].append((name, d))
+        elif kind in ("calib", "rig", "projection") and "date" in d:
+            groups["opencv"].append((kind, name, d))
+        elif kind in UNTABULATED or name.startswith("compile-memory"):
+            kind = kind or "compile_memory"
+            groups["other"].append((name, d.get("date", "-"), UNTABULATED[kind]))
+        else:
+            groups["unknown"].append((name, "unknown layout"))
+    return groups
+
+
+def render(results: Path = RESULTS) -> str:
+    g = classify(results)
+    lines = [
+        "# Benchmarks",
+        "",
+        "<!-- generated by `python -m benchmarks.make_docs` from benchmarks/results/*.json;"
+        " edit the results or the script, not this page -->",
+        "",
+        "The latest result per problem and solver, from the JSON files in `benchmarks/results/`.",
+        "Ratios are taken within one run: the solvers of a row ran in the same invocation, on",
+        "the machine named beside it. Solve times exclude compilation and are the fastest of",
+        "the run's repeats. `python -m benchmarks` makes new results (see its `--help`);",
+        "`python -m benchmarks.make_docs` regenerates this page.",
+        "",
+        "## BAL problems: jaxcal, Ceres and scipy",
+        "",
+        "Ceres runs through pycolmap's bundle adjuster (SPARSE_SCHUR), scipy is `least_squares`",
+        "(trf with the Jacobian's sparsity); all solvers minimise the same cost with a trivial",
+        "loss to the same relative cost decrease. The ratios compare with the Ceres run of the",
+        "same invocation.",
+        "",
+        *bal_rows(g["bal"]),
+        "",
+        "## COLMAP models: jaxcal against COLMAP's bundle adjuster",
+        "",
+        "`jaxcal colmap-check` settings: the same model, datum and parameters refined by both.",
+        "",
+        *colmap_rows(g["colmap"], g["real_block"]),
+        "",
+        "## Calibration and projection: jaxcal against OpenCV",
+        "",
+        *opencv_rows(g["opencv"]),
+        "",
+        "## Other recorded results",
+        "",
+        "These results measure jaxcal against itself or against accuracy targets, not against",
+        "a peer's time; their numbers are in the JSON files.",
+        "",
+    ]
+    lines += [f"- `{n}` ({_show_date(date)}): {what}" for n, date, what in g["other"]]
+    if g["unknown"]:
+        lines += ["", "Skipped (layout this script does not know):", ""]
+        lines += [f"- `{n}`: {why}" for n, why in g["unknown"]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=PAGE)
+    ap.add_argument("--check", action="store_true",
+                    help="compare with the page on disk instead of writing it")
+    args = ap.parse_args(argv)
+    text = render(args.results)
+    if args.check:
+        same = args.out.is_file() and args.out.read_text() == text
+        print(f"{args.out}: {'up to date' if same else 'stale: run python -m benchmarks.make_docs'}")
+        return 0 if same else 1
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
