@@ -261,7 +261,9 @@ def render(results: Path = RESULTS) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
+def cli(argv=None) -> int:
+    # not `main`: `python -m benchmarks` runs every module of this package that has a main(),
+    # passing the benchmarks' own arguments; this one writes documentation, not results
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=Path, default=RESULTS)
     ap.add_argument("--out", type=Path, default=PAGE)
@@ -280,4 +282,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())
