@@ -413,7 +413,9 @@ def test_bad_input_exits_2_with_one_line_and_leaves_out_as_it_was(name, tmp_path
         if kind == "existing":
             argv.append("--overwrite")
     before = _snapshot(out) if out is not None else None
-    around = sorted(p.name for p in out.parent.iterdir()) if out is not None and out.parent.is_dir() else None
+    # (not under /proc: its listing is the live process table, which changes on its own)
+    around = (sorted(p.name for p in out.parent.iterdir())
+              if out is not None and out.parent.is_dir() and out.parent != Path("/proc") else None)
     capfd.readouterr()
     try:
         rc = main(argv)
