@@ -6,6 +6,21 @@ Importing jaxcal never changes global JAX config; call
 
 __version__ = "0.1.0"
 
-from . import camera as camera  # noqa: E402
-from ._x64 import require_x64 as require_x64  # noqa: E402
-from ._device import use_device as use_device  # noqa: E402
+# `import jaxcal` imports nothing heavy (the `jaxcal` program installs its Ctrl-C handler right
+# after it, jaxcal._entry); these names load on first use
+_LAZY = {"camera": (".camera", None), "require_x64": (".runtime.x64", "require_x64"),
+         "use_device": (".runtime.device", "use_device")}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = importlib.import_module(module, __name__)
+        return value if attr is None else getattr(value, attr)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

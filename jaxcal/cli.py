@@ -79,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     try:
+        if argv is None:  # the program: Ctrl-C was answered at once until here (jaxcal._entry)
+            from ._entry import command_starting
+
+            command_starting()
         return int(args.func(args) or 0)
     except CLIError as e:
         print(f"{name}: error: {e}", file=sys.stderr)
