@@ -17,8 +17,8 @@ light.
 """
 
 from .config import Gauge as Gauge, Refine as Refine, SolveOptions as SolveOptions
-from .problem import BundleProblem as BundleProblem
-from .rig_layout import RigLayout as RigLayout
+from ..model.problem import BundleProblem as BundleProblem
+from ..model.rig_layout import RigLayout as RigLayout
 
 _LAZY = {
     "solve": "adjustment", "make_core": "adjustment", "Core": "adjustment",

@@ -31,7 +31,7 @@ from .linear import ReducedCameraSystem
 from .lm import Termination, run_solve
 from .normal import normal_blocks
 from .plan import Plan, Structure, analyze
-from .problem import BundleProblem
+from ..model.problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
 from .stepped import run_stepped
 from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,

@@ -16,7 +16,7 @@ from ..geometry import so3
 from .gauge import projection_centres
 from .lm import Termination
 from .plan import Plan
-from .problem import BundleProblem
+from ..model.problem import BundleProblem
 
 
 class SolveError(RuntimeError):

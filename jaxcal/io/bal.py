@@ -190,7 +190,7 @@ def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
         pixels: (n_obs, 2) observed BAL pixels (origin at the image centre, y up).
     """
     from .._x64 import require_x64
-    from ..ba.problem import BundleProblem
+    from ..model.problem import BundleProblem
     from ..geometry import so3_np
 
     require_x64()

@@ -430,7 +430,7 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
     """
     import pycolmap
 
-    from ..ba import BundleProblem
+    from ..model import BundleProblem
     from ..camera import get_model
 
     if pixel_origin not in ("colmap", "opencv"):
@@ -563,7 +563,7 @@ def _rig_layout(rec, image_ids):
     """(RigLayout, frame ids, sensors as (rig id, camera id)) of the registered images: one
     sensor per (rig, camera), reference sensors held at the identity, one frame per frame id.
     The images' poses are re-composed from it (they equal COLMAP's cam_from_world to rounding)."""
-    from ..ba.rig_layout import RigLayout
+    from ..model import RigLayout
 
     sensors, s_index, frames, f_index = [], {}, [], {}
     img_s, img_f = [], []

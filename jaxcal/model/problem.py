@@ -142,7 +142,7 @@ class BundleProblem:
     image_names: tuple[str, ...] | None = None
     camera_sizes: np.ndarray | None = None  # (n_cam, 2) width, height px
     origin: np.ndarray | None = None  # (3,) local origin added back on export
-    # camera rig: per-image poses composed of sensor and frame poses (jaxcal.ba.rig_layout)
+    # camera rig: per-image poses composed of sensor and frame poses (jaxcal.model.rig_layout)
     rig: RigLayout | None = None
     meta: dict = dataclasses.field(default_factory=dict)
 

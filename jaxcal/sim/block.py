@@ -503,7 +503,7 @@ def make_problem(block: SimBlock, noise: NoiseSpec = NoiseSpec(), *, seed=0,
     perturb_init: start poses/points slightly off the truth (5 cm, 0.01 deg) so the solve has work.
     Truth stays in `block`; `problem.meta["sim"]` records the block summary.
     """
-    from ..ba import BundleProblem
+    from ..model import BundleProblem
 
     d = draws if draws is not None else draw_noise(block, noise, seed)
     rng = np.random.default_rng([int(np.sum(np.abs(d["obs"][:3])) * 1e6) % (2**31), 7])

@@ -225,7 +225,7 @@ def make_control_block(*, seed: int = 0, design: BlockDesign | None = None, num_
     Raises:
         ValueError: bad counts, sigmas or blunder; a control point seen in fewer than 3 images.
     """
-    from ..ba import BundleProblem
+    from ..model import BundleProblem
     from ..geometry import so3_np
     from ..io.gcp import ControlPoints
 

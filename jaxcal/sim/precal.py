@@ -57,7 +57,7 @@ class PreCalibration:
 
 def session_problem(camera: CameraSpec, session: CheckerboardSession = CheckerboardSession()):
     """The noisy BundleProblem of a simulated checkerboard session (board in the z = 0 plane)."""
-    from ..ba import BundleProblem
+    from ..model import BundleProblem
     from ..camera import get_model
 
     rng = np.random.default_rng(session.seed)
