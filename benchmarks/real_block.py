@@ -42,8 +42,8 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from jaxcal import ba
-    from jaxcal.block.compare import compare_block
-    from jaxcal.block.workflow import adjust_block, load_block
+    from jaxcal.workflows.compare import compare_block
+    from jaxcal.workflows.block import adjust_block, load_block
 
     from .colmap import run_ceres, run_jaxcal
 
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     out = {"date": datetime.date.today().isoformat(), "data": str(DATA)}
     model = args.model
     if model is None:
-        from jaxcal.sfm import sfm
+        from jaxcal.workflows.sfm import sfm
 
         (tmp / "sfm").mkdir()
         rep = sfm(DATA / "images", tmp / "sfm", adjust=False)

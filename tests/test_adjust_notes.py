@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxcal.adjust import weak_points
+from jaxcal.workflows.adjust import weak_points
 from jaxcal.cli import main as cli
 
 BLOCK = Path(__file__).resolve().parent / "data" / "bal" / "synthetic-10.txt"

@@ -4,7 +4,7 @@ Writes DIR/report.json (costs in the Ceres convention, 0.5 * sum of squared weig
 residuals, px^2; RMS in px; iterations; termination; compile and solve time; sizes; the
 solver's full report), the adjusted problem in the input's format (DIR/adjusted.txt for BAL,
 DIR/adjusted/ for COLMAP) and DIR/summary.txt. Progress per iteration goes to the terminal.
-Argument parsing and printing only: the pipeline is `jaxcal.adjust.adjust_file`.
+Argument parsing and printing only: the pipeline is `jaxcal.workflows.adjust.adjust_file`.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def run(args) -> int:
     if args.gcp_accuracy or args.no_snooping or args.camera_model:
         raise CLIError("--gcp-accuracy, --no-snooping and --camera-model need --gcp FILE or "
                        "--positions FILE (a COLMAP model with control).")
-    from ..adjust import adjust_file
+    from ..workflows.adjust import adjust_file
 
     path = Path(args.problem)
     if (args.calibration is None) != (args.calibration_mode is None):
@@ -127,7 +127,7 @@ def run(args) -> int:
 
 
 def _run_block(args) -> int:
-    from ..block.workflow import adjust_with_control
+    from ..workflows.block import adjust_with_control
 
     if not Path(args.problem).is_dir():
         raise CLIError(f"--gcp / --positions need a COLMAP model folder as PROBLEM; {args.problem} is "

@@ -1,7 +1,7 @@
 """`jaxcal compare BLOCK --gcp FILE --out DIR`: one real block re-adjusted under several
 calibration strategies (self-calibration, reduced, EXIF nominal, pre-calibration fixed / prior,
 transferred from half the block), compared by check points (or leave-one-out), dome fits,
-height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.block.compare`.
+height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.workflows.compare`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..block.compare import compare_block
+    from ..workflows.compare import compare_block
 
     check_camera_model(args.camera_model)
     try:

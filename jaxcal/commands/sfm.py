@@ -1,7 +1,7 @@
 """`jaxcal sfm IMAGES_DIR --out DIR`: COLMAP structure from motion, then jaxcal's adjuster.
 
 Argument parsing and printing only (progress on stdout): the pipeline, its stages and the files
-it writes are `jaxcal.sfm.sfm`.
+it writes are `jaxcal.workflows.sfm.sfm`.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def _relocated(obj, old: str, new: str):
 
 
 def _sfm(args, out):
-    from ..sfm import sfm
+    from ..workflows.sfm import sfm
 
     auto = args.camera_model == "auto"
     return sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,

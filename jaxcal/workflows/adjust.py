@@ -19,10 +19,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from ._fileio import OutputFolder, atomic_write_json, atomic_write_text
-from ._json import to_json
-from .io import FormatError
-from .io.calibration import apply_calibration, load_calibration
+from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
+from .._json import to_json
+from ..io import FormatError
+from ..io.calibration import apply_calibration, load_calibration
 
 def input_kind(path: Path) -> str:
     """"bal" for .txt/.txt.bz2/.bz2 files, "colmap" for folders; ValueError otherwise."""
@@ -43,7 +43,7 @@ def read_problem(path: Path, kind: str, points_behind: str = "drop"):
     notes = []
     try:
         if kind == "bal":
-            from .io.bal import read_bal
+            from ..io.bal import read_bal
 
             problem = read_bal(path, points_behind=points_behind)
             dropped = problem.meta.get("dropped_points")
@@ -52,7 +52,7 @@ def read_problem(path: Path, kind: str, points_behind: str = "drop"):
                              f"({problem.meta['dropped_observations']} observations); "
                              f"--points-behind keep|error to change")
             return problem, notes
-        from .io.colmap import read_colmap
+        from ..io.colmap import read_colmap
 
         return read_colmap(path), notes
     except FormatError:
@@ -64,11 +64,11 @@ def read_problem(path: Path, kind: str, points_behind: str = "drop"):
 def write_problem(problem, out: Path, kind: str) -> Path:
     """The adjusted problem in the input's format: out/adjusted.txt (BAL) or out/adjusted/ (COLMAP)."""
     if kind == "bal":
-        from .io.bal import write_bal
+        from ..io.bal import write_bal
 
         write_bal(out / "adjusted.txt", problem)
         return out / "adjusted.txt"
-    from .io.colmap import write_colmap
+    from ..io.colmap import write_colmap
 
     return write_colmap(problem, out / "adjusted")
 
@@ -76,7 +76,7 @@ def write_problem(problem, out: Path, kind: str) -> Path:
 def choose_gauge(problem):
     """The datum: control (GCPs, position priors) when present, else a free network (no gauge,
     LM damping: what Ceres's BAL example does)."""
-    from . import ba
+    from .. import ba
 
     if problem.gcp_point is not None or problem.position_prior_xyz is not None:
         return ba.Gauge.controlled()
@@ -86,7 +86,7 @@ def choose_gauge(problem):
 def default_refine_intrinsics(problem, kind: str):
     """BAL: everything (Ceres's BAL example refines all 9 camera parameters). COLMAP: all but
     the principal point (as COLMAP's bundle adjuster)."""
-    from .camera import get_model
+    from ..camera import get_model
 
     if kind == "bal":
         return "all"
@@ -218,8 +218,8 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
     Returns:
         AdjustOutcome. Raises ValueError (one line) for bad input, options or datum.
     """
-    from . import ba
-    from .report.summary import format_summary
+    from .. import ba
+    from ..report.summary import format_summary
 
     if (calibration is None) != (calibration_mode is None) or calibration_mode not in (None, "fixed", "prior"):
         raise ValueError(f"adjust_file(calibration=..., calibration_mode=...) go together, mode 'fixed' or "

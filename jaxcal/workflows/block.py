@@ -89,14 +89,14 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
     gcp_accuracy: "estimate" (the GCP sigmas are variance components), "file" (the file's or
     gcp_sigma's) or None: "file" where the file states accuracies or gcp_sigma is given, else
     "estimate". Returns LoadedBlock. Raises ValueError (one line) for bad input."""
-    from .estimation import ACCURACY
+    from ..block.estimation import ACCURACY
 
     if gcp_accuracy is not None and gcp_accuracy not in ACCURACY:
         raise ValueError(f"--gcp-accuracy {gcp_accuracy!r}: use one of {', '.join(ACCURACY)}")
     from ..io.colmap import read_colmap
     from ..io.gcp import read_control_file
-    from .adjust import prepare_block
-    from .control import check_roles, detect_2d_control, diagnose_control
+    from ..block.adjust import prepare_block
+    from ..block.control import check_roles, detect_2d_control, diagnose_control
 
     progress = progress or (lambda msg: None)
     model_dir = Path(model_dir)
@@ -125,7 +125,7 @@ def load_block(model_dir, *, gcp=None, check=(), gcp_sigma=None, positions=None,
         notes.extend(flat)
         if control.pixels_normalized:  # OpenSfM: normalized coordinates -> the block's pixels
             from ..io.gcp import control_pixels
-            from .control import match_images
+            from ..block.control import match_images
 
             img = match_images(problem.image_names or (), control.obs_image_name)
             control = dataclasses.replace(control, obs_pixels=control_pixels(problem, control, img),
@@ -183,7 +183,7 @@ class _IdentityFrame:
 
 def _check_bounds(control, problem, path):
     """A control pixel outside its image -> ValueError naming file:line."""
-    from .control import match_images
+    from ..block.control import match_images
 
     img = match_images(problem.image_names or (), control.obs_image_name)
     lines = getattr(control, "obs_line", None)
@@ -271,8 +271,8 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
     leave-one-out when asked, with the estimated weights and rejections.
     Returns dict(run, estimation, camera_model, loo_rows, loo_rmse, times)."""
     from ..camera import get_model
-    from .adjust import block_options, leave_one_out
-    from .estimation import adjust_estimated
+    from ..block.adjust import block_options, leave_one_out
+    from ..block.estimation import adjust_estimated
 
     progress = progress or (lambda msg: None)
     prep = block.prep
@@ -300,7 +300,7 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
 
     cam = None
     if camera_model is not None and refine_intrinsics != ():
-        from .camera_model import select_camera_model
+        from ..block.camera_model import select_camera_model
 
         if prior is not None and camera_model != prep.problem.model:
             raise ValueError(f"--camera-model {camera_model} with a pre-calibration prior: the "
@@ -346,7 +346,7 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
     from ..io.colmap import write_colmap
     from ..io.exports import write_block_exports
     from ..report.html import write_html
-    from .report import block_report, group_sigma_cov, report_markdown, write_block_figures
+    from ..block.report import block_report, group_sigma_cov, report_markdown, write_block_figures
 
     t0 = time.perf_counter()
     rep = block_report(block, outcome, title=title, extra=extra)
@@ -409,7 +409,7 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
                        images_total=images_total, progress=progress, gcp_accuracy=gcp_accuracy)
     if calibration_mode == "fixed":
         refine_intrinsics = ()
-    from .adjust import block_options
+    from ..block.adjust import block_options
 
     options = block_options(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps)
     outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,

@@ -105,12 +105,9 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
     (jaxcal.block.estimation; gcp_accuracy, snooping, snooping_alpha; camera_model: the
     camera-model selection of jaxcal.block.camera_model), and every strategy and leave-one-out
     run reuses those weights, rejections and the solution as its start."""
-    from .. import ba
-    from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
-    from ..report import block_plots as bp
-    from ..report.html import write_html
-    from .adjust import block_options, leave_one_out, run_block
-    from .workflow import load_block
+    from .._fileio import OutputFolder
+    from ..block.adjust import block_options
+    from .block import adjust_block, load_block
 
     progress = progress or (lambda msg: None)
     folder = OutputFolder(out_dir, overwrite)
@@ -119,17 +116,52 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
     model_dir, exif, total = resolve_block(block_dir)
     block = load_block(model_dir, gcp=gcp, check=check, images_total=total, progress=progress,
                        gcp_accuracy=gcp_accuracy)
-    from .workflow import adjust_block
-
     est_outcome = adjust_block(block, refine_intrinsics="all", snooping=snooping,
                                alpha=snooping_alpha, camera_model=camera_model,
                                progress=progress)
     est = est_outcome["estimation"]
-    weights = dict(sigma_factors=est.sigma_factors, excluded_obs=est.excluded_obs,
-                   start=est.run.result.problem)
     prep = block.prep
     p0 = prep.problem
     names = _names(p0.model)
+    strategies, skipped = _strategies(p0, names, exif, calibration)
+    n_gcp = sum(1 for r in est.run.roles.values() if r in ("gcp", "2d"))
+    has_checks = any(r == "check" for r in est.run.roles.values())
+    ctx = _StrategyContext(
+        prep=prep, est=est, names=names, options=block_options(),
+        weights=dict(sigma_factors=est.sigma_factors, excluded_obs=est.excluded_obs,
+                     start=est.run.result.problem),
+        do_loo=not has_checks and n_gcp >= 4,
+        width=float(max(np.ptp(np.asarray(p0.points)[:prep.num_tie_points, :2], axis=0))),
+        centre=np.asarray(p0.points)[:prep.num_tie_points, :2].mean(0),
+        first_name=strategies[0]["name"])
+    results = []
+    first_pts = None
+    for i, st in enumerate(strategies):
+        row, pts = _run_strategy(ctx, i, st, first_pts)
+        if first_pts is None:
+            first_pts = pts
+        results.append(row)
+        progress(f"{st['name']}: check RMSE ({row['check_source']}) " + ", ".join(
+            f"{a} {_m(row['check_rmse_m'][a])}" for a in "xyz") + f" m; {row['termination']}; "
+            f"{row['time_s']:.1f} s")
+    rec = recommendation(results)
+    with folder as tmp:
+        out = {"block": str(block_dir), "model_dir": str(model_dir), "gcp": str(gcp), "crs": block.crs,
+               "strategies": [{k_: v for k_, v in r.items() if not k_.startswith("_")} for r in results],
+               "recommendation": rec, "skipped": skipped,
+               "variance_components": [c.to_json() for c in est.components],
+               "gcp_accuracy": block.gcp_accuracy,
+               "snooping": {"enabled": est.snooping, "alpha": est.alpha,
+                            "rejections": [r.to_json() for r in est.rejections]},
+               "lm_steps_estimation": list(est.steps),
+               "warnings": list(block.diagnosis.warnings if block.diagnosis else []) + block.notes}
+        _write_compare(tmp, out, results, names, first_pts, t_all)
+    return out
+
+
+def _strategies(p0, names, exif, calibration) -> tuple[list, list]:
+    """(strategies the inputs allow, skipped ones with the reason), in the module docstring's
+    order; each strategy a dict(name, refine[, intrinsics, prior, half])."""
     fnames, k1, k2 = _focal_k(names)
     n_cam, k = p0.intrinsics.shape
     calib = None
@@ -140,8 +172,6 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
         pc_fixed, _ = apply_calibration(p0, calib, "fixed")
         pc_prior, pc_refine = apply_calibration(p0.replace(intrinsic_prior_mean=None, intrinsic_prior_cov=None),
                                                 calib, "prior")
-    options = block_options()
-    loo_opts = dataclasses.replace(options, covariance=False)
     strategies, skipped = [], []
     strategies.append(dict(name="self-calibration", refine="all"))
     red = tuple(n for n in fnames + [k1, k2] if n)
@@ -167,107 +197,126 @@ def compare_block(block_dir, out_dir, *, gcp, calibration=None, check=(), overwr
     else:
         skipped.append({"name": "pre-calibration fixed / prior", "why": "no --calibration given"})
     strategies.append(dict(name="transferred from half", refine=(), half=True))
+    return strategies, skipped
 
-    n_gcp = sum(1 for r in est.run.roles.values() if r in ("gcp", "2d"))
-    has_checks = any(r == "check" for r in est.run.roles.values())
-    do_loo = not has_checks and n_gcp >= 4
-    results = []
-    first_pts = None
-    ext = np.ptp(np.asarray(p0.points)[:prep.num_tie_points, :2], axis=0)
-    width = float(max(ext))
-    centre = np.asarray(p0.points)[:prep.num_tie_points, :2].mean(0)
-    for i, st in enumerate(strategies):
-        t0 = time.perf_counter()
-        intr = st.get("intrinsics")
-        note = ""
-        if st.get("half"):
-            half = _split_half(p0)
-            sub = run_block(prep, est.run.roles, refine_intrinsics="all",
-                            options=dataclasses.replace(options, covariance=False),
-                            exclude_images=half, **weights)
-            intr = sub.result.problem.intrinsics
-            note = (f"intrinsics self-calibrated on {p0.num_images - len(half)} of {p0.num_images} images "
-                    f"({sub.result.summary.termination}), then held on the whole block")
-        if i == 0:  # the self-calibration is the estimated run itself
-            run = est.run
-        else:
-            run = run_block(prep, est.run.roles, refine_intrinsics=st["refine"], options=options,
-                            intrinsics=intr, intrinsic_prior=st.get("prior"), **weights)
-        loo_rows = []
-        if do_loo:
-            loo_rows, _, _ = leave_one_out(prep, refine_intrinsics=st["refine"], options=loo_opts,
-                                           intrinsics=intr, intrinsic_prior=st.get("prior"),
-                                           roles=est.run.roles,
-                                           **dict(weights, start=run.result.problem))
-        rows, src = _check_errors(prep, run, loo_rows)
-        res = run.result
-        pts = np.asarray(res.problem.points)[:prep.num_tie_points]
-        if first_pts is None:
-            first_pts = pts
-        dz = pts[:, 2] - first_pts[:, 2]
-        dome_src, amp = None, None
-        if len(rows) >= 5:
-            xy = np.array([prep.xyz[prep.names.index(r["name"])][:2] for r in rows])
-            fit = fit_paraboloid(xy, [r["dz_m"] for r in rows], centre)
-            amp, dome_src = dome_amplitude_m(fit["d"], width), f"check points ({len(rows)})"
-        elif i > 0:
-            ok = np.isfinite(dz)
-            fit = fit_paraboloid(first_pts[ok, :2], dz[ok], centre)
-            amp = dome_amplitude_m(fit["d"], width)
-            dome_src = f"tie-point heights minus {strategies[0]['name']} ({int(ok.sum())} points)"
-        intr_v, intr_s, corr = {}, {}, None
-        g0 = next((g for g in res.intrinsics_report or [] if g["camera"] == 0), None)
-        for j, n in enumerate(names):
-            intr_v[n] = float(res.problem.intrinsics[0, j])
-            intr_s[n] = None
-        if g0 is not None:
-            for n, s_ in zip(g0["names"], g0["sigma"]):
-                intr_s[n] = float(s_)
-            if fnames and k1 and fnames[0] in g0["names"] and k1 in g0["names"]:
-                corr = float(np.asarray(g0["correlation"])[g0["names"].index(fnames[0]), g0["names"].index(k1)])
-        results.append(dict(
-            name=st["name"], check_rmse_m=_rmse(rows), check_source=src, num_checks=len(rows),
-            dome_amplitude_m=amp, dome_source=dome_src, intrinsics=intr_v, intrinsics_sigma=intr_s,
-            corr_f_k1=corr, rms_px=_tie_rms(prep, res.problem),
-            warnings=list(g0["warnings"]) if g0 is not None else [], termination=res.summary.termination,
-            check_rows=rows, note=note, time_s=time.perf_counter() - t0,
-            _dz=dz, _calib=_calibration(res, names, g0)))
-        progress(f"{st['name']}: check RMSE ({src}) " + ", ".join(
-            f"{a} {_m(results[-1]['check_rmse_m'][a])}" for a in "xyz") + f" m; {res.summary.termination}; "
-            f"{results[-1]['time_s']:.1f} s")
-    rec = recommendation(results)
-    with folder as tmp:
-        figs = {}
-        xy_tie = first_pts[:, :2]
-        for r in results[1:]:
-            fn = f"height_diff_{_slug(r['name'])}.png"
-            bp.plot_height_difference(xy_tie, r["_dz"], tmp / fn,
-                                      f"Tie-point heights: {r['name']} minus {results[0]['name']}")
-            figs[r["name"]] = fn
-        bp.plot_strategy_intrinsics([r["name"] for r in results], names,
-                                    np.array([[r["intrinsics"][n] for n in names] for r in results]),
-                                    np.array([[np.nan if r["intrinsics_sigma"][n] is None else r["intrinsics_sigma"][n]
-                                               for n in names] for r in results]), tmp / "intrinsics.png")
-        bp.plot_check_errors([r["name"] for r in results],
-                             np.array([[np.nan if r["check_rmse_m"][a] is None else r["check_rmse_m"][a]
-                                        for a in "xyz"] for r in results]), tmp / "check_errors.png")
-        for r in results:
-            atomic_write_json(tmp / "calibrations" / f"{_slug(r['name'])}.json", r["_calib"])
-        out = {"block": str(block_dir), "model_dir": str(model_dir), "gcp": str(gcp), "crs": block.crs,
-               "strategies": [{k_: v for k_, v in r.items() if not k_.startswith("_")} for r in results],
-               "recommendation": rec, "skipped": skipped,
-               "variance_components": [c.to_json() for c in est.components],
-               "gcp_accuracy": block.gcp_accuracy,
-               "snooping": {"enabled": est.snooping, "alpha": est.alpha,
-                            "rejections": [r.to_json() for r in est.rejections]},
-               "lm_steps_estimation": list(est.steps),
-               "warnings": list(block.diagnosis.warnings if block.diagnosis else []) + block.notes,
-               "num_compiled": ba.num_compiled(), "time_s": time.perf_counter() - t_all}
-        md = compare_markdown(out, figs)
-        atomic_write_json(tmp / "compare.json", out)
-        atomic_write_text(tmp / "compare.md", md)
-        write_html(tmp / "compare.html", md, tmp, "jaxcal compare")
-    return out
+
+@dataclasses.dataclass(frozen=True)
+class _StrategyContext:
+    """What every strategy's run shares: the prepared block, the estimation whose weights,
+    rejections and solution each run reuses, and the dome fit's centre and width (m)."""
+
+    prep: object
+    est: object
+    names: list
+    options: object
+    weights: dict
+    do_loo: bool
+    width: float
+    centre: np.ndarray
+    first_name: str
+
+
+def _run_strategy(ctx: _StrategyContext, i: int, st: dict, first_pts) -> tuple[dict, np.ndarray]:
+    """One strategy's run, leave-one-out, dome fit and intrinsics: (its results row, its tie
+    points). `first_pts`: the first strategy's tie points (None for the first itself)."""
+    from ..block.adjust import leave_one_out, run_block
+
+    prep, est, weights, options = ctx.prep, ctx.est, ctx.weights, ctx.options
+    p0 = prep.problem
+    t0 = time.perf_counter()
+    intr = st.get("intrinsics")
+    note = ""
+    if st.get("half"):
+        half = _split_half(p0)
+        sub = run_block(prep, est.run.roles, refine_intrinsics="all",
+                        options=dataclasses.replace(options, covariance=False),
+                        exclude_images=half, **weights)
+        intr = sub.result.problem.intrinsics
+        note = (f"intrinsics self-calibrated on {p0.num_images - len(half)} of {p0.num_images} images "
+                f"({sub.result.summary.termination}), then held on the whole block")
+    if i == 0:  # the self-calibration is the estimated run itself
+        run = est.run
+    else:
+        run = run_block(prep, est.run.roles, refine_intrinsics=st["refine"], options=options,
+                        intrinsics=intr, intrinsic_prior=st.get("prior"), **weights)
+    loo_rows = []
+    if ctx.do_loo:
+        loo_rows, _, _ = leave_one_out(prep, refine_intrinsics=st["refine"],
+                                       options=dataclasses.replace(options, covariance=False),
+                                       intrinsics=intr, intrinsic_prior=st.get("prior"),
+                                       roles=est.run.roles,
+                                       **dict(weights, start=run.result.problem))
+    rows, src = _check_errors(prep, run, loo_rows)
+    res = run.result
+    pts = np.asarray(res.problem.points)[:prep.num_tie_points]
+    dz = pts[:, 2] - (pts if first_pts is None else first_pts)[:, 2]
+    dome_src, amp = None, None
+    if len(rows) >= 5:
+        xy = np.array([prep.xyz[prep.names.index(r["name"])][:2] for r in rows])
+        fit = fit_paraboloid(xy, [r["dz_m"] for r in rows], ctx.centre)
+        amp, dome_src = dome_amplitude_m(fit["d"], ctx.width), f"check points ({len(rows)})"
+    elif i > 0:
+        ok = np.isfinite(dz)
+        fit = fit_paraboloid(first_pts[ok, :2], dz[ok], ctx.centre)
+        amp = dome_amplitude_m(fit["d"], ctx.width)
+        dome_src = f"tie-point heights minus {ctx.first_name} ({int(ok.sum())} points)"
+    intr_v, intr_s, corr, g0 = _intrinsics_row(res, ctx.names)
+    row = dict(
+        name=st["name"], check_rmse_m=_rmse(rows), check_source=src, num_checks=len(rows),
+        dome_amplitude_m=amp, dome_source=dome_src, intrinsics=intr_v, intrinsics_sigma=intr_s,
+        corr_f_k1=corr, rms_px=_tie_rms(prep, res.problem),
+        warnings=list(g0["warnings"]) if g0 is not None else [], termination=res.summary.termination,
+        check_rows=rows, note=note, time_s=time.perf_counter() - t0,
+        _dz=dz, _calib=_calibration(res, ctx.names, g0))
+    return row, pts
+
+
+def _intrinsics_row(res, names) -> tuple[dict, dict, float | None, dict | None]:
+    """(value per parameter, sigma per parameter or None, f-k1 correlation or None, the
+    intrinsics report of group 0) of an adjusted block."""
+    fnames, k1, _ = _focal_k(names)
+    intr_v, intr_s, corr = {}, {}, None
+    g0 = next((g for g in res.intrinsics_report or [] if g["camera"] == 0), None)
+    for j, n in enumerate(names):
+        intr_v[n] = float(res.problem.intrinsics[0, j])
+        intr_s[n] = None
+    if g0 is not None:
+        for n, s_ in zip(g0["names"], g0["sigma"]):
+            intr_s[n] = float(s_)
+        if fnames and k1 and fnames[0] in g0["names"] and k1 in g0["names"]:
+            corr = float(np.asarray(g0["correlation"])[g0["names"].index(fnames[0]), g0["names"].index(k1)])
+    return intr_v, intr_s, corr, g0
+
+
+def _write_compare(tmp: Path, out: dict, results: list, names, first_pts, t_all: float) -> None:
+    """The figures, per-strategy calibrations and compare.json/.md/.html into `tmp`; `out`
+    gets num_compiled and time_s (since `t_all`, figures included) as its last keys."""
+    from .. import ba
+    from .._fileio import atomic_write_json, atomic_write_text
+    from ..report import block_plots as bp
+    from ..report.html import write_html
+
+    figs = {}
+    xy_tie = first_pts[:, :2]
+    for r in results[1:]:
+        fn = f"height_diff_{_slug(r['name'])}.png"
+        bp.plot_height_difference(xy_tie, r["_dz"], tmp / fn,
+                                  f"Tie-point heights: {r['name']} minus {results[0]['name']}")
+        figs[r["name"]] = fn
+    bp.plot_strategy_intrinsics([r["name"] for r in results], names,
+                                np.array([[r["intrinsics"][n] for n in names] for r in results]),
+                                np.array([[np.nan if r["intrinsics_sigma"][n] is None else r["intrinsics_sigma"][n]
+                                           for n in names] for r in results]), tmp / "intrinsics.png")
+    bp.plot_check_errors([r["name"] for r in results],
+                         np.array([[np.nan if r["check_rmse_m"][a] is None else r["check_rmse_m"][a]
+                                    for a in "xyz"] for r in results]), tmp / "check_errors.png")
+    for r in results:
+        atomic_write_json(tmp / "calibrations" / f"{_slug(r['name'])}.json", r["_calib"])
+    out.update(num_compiled=ba.num_compiled(), time_s=time.perf_counter() - t_all)
+    md = compare_markdown(out, figs)
+    atomic_write_json(tmp / "compare.json", out)
+    atomic_write_text(tmp / "compare.md", md)
+    write_html(tmp / "compare.html", md, tmp, "jaxcal compare")
 
 
 def _tie_rms(prep, p) -> float:
@@ -284,7 +333,7 @@ def _calibration(res, names, g0) -> dict:
     """The strategy's camera as a jaxcal calibration.json (for `jaxcal calib-diff`)."""
     from ..io.calibration import calibration_dict_from_params
 
-    from .report import group_sigma_cov
+    from ..block.report import group_sigma_cov
 
     p = res.problem
     sigma, cov = group_sigma_cov(names, g0)

@@ -11,7 +11,7 @@ and the datum is Gauge.controlled(); otherwise a free network (Gauge.first_pose_
 
 Writes out_dir/database.db, out_dir/sparse/ (COLMAP's models), out_dir/model/ (jaxcal-adjusted,
 binary) and out_dir/sfm.json (images registered, points, observations, RMS before/after, stage
-times). The adjustment is jaxcal.block's: with --gcp the GCPs (and check points, leave-one-out)
+times). The adjustment is jaxcal.workflows.block's: with --gcp the GCPs (and check points, leave-one-out)
 define the datum with the GPS priors, and the quality report (report.json/.md/.html, PNGs,
 adjusted/ georeferenced, exports/) is written into out_dir.
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._fileio import atomic_write_json
+from .._fileio import atomic_write_json
 
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
@@ -36,16 +36,14 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     """Run the pipeline of the module docstring in `out_dir` (an existing folder); returns the
     sfm.json dict. `progress(msg)` receives one line per stage (default: silent).
     adjust_camera_model, gcp_accuracy, snooping, snooping_alpha: the adjustment's camera-model
-    selection and control statistics (jaxcal.block.workflow.adjust_block)."""
+    selection and control statistics (jaxcal.workflows.block.adjust_block)."""
     import pycolmap
-
-    from .io.exif import read_exif_prior
 
     progress = progress or (lambda msg: None)
     pycolmap.logging.minloglevel = 0 if verbose else 3  # COLMAP's log only with --verbose (its errors become ours)
     images_dir, out = Path(images_dir), Path(out_dir)
     if gcp is not None:
-        from .io.gcp import read_control_file
+        from ..io.gcp import read_control_file
 
         read_control_file(gcp)  # a malformed file fails now, not after the mapping
     if not images_dir.is_dir():
@@ -55,6 +53,30 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
         raise ValueError(f"{images_dir}: found {len(names)} images ({', '.join(IMAGE_EXT)}); SfM needs >= 2.")
     times = {}
     t_all = time.perf_counter()
+    priors, reader, prior, has_gps = _camera_prior(images_dir, names, camera_model, progress)
+    matcher = _extract_and_match(out / "database.db", images_dir, names, reader, has_gps, times,
+                                 progress, max_size=max_size, max_features=max_features,
+                                 matcher=matcher, exhaustive_max=exhaustive_max, threads=threads)
+    sparse, best_key, report = _map(out, images_dir, names, times, progress, threads=threads,
+                                    matcher=matcher, max_size=max_size, prior=prior)
+    if adjust:
+        _adjust(report, out, sparse / str(best_key), names, priors, prior, has_gps, times, progress,
+                gps_sigma=gps_sigma, gcp=gcp, check=check, check_loo=check_loo, gcp_sigma=gcp_sigma,
+                calibration=calibration, calibration_mode=calibration_mode,
+                adjust_camera_model=adjust_camera_model, gcp_accuracy=gcp_accuracy,
+                snooping=snooping, snooping_alpha=snooping_alpha)
+    times["total"] = time.perf_counter() - t_all
+    report["time_s"] = times
+    atomic_write_json(out / "sfm.json", report)
+    return report
+
+
+def _camera_prior(images_dir: Path, names, camera_model, progress):
+    """(EXIF priors per image, pycolmap reader options with the focal prior, the camera-prior
+    dict of sfm.json, whether every image has GPS). ValueError for images of several sizes."""
+    import pycolmap
+
+    from ..io.exif import read_exif_prior
 
     priors = [read_exif_prior(images_dir / n) for n in names]
     sizes = {(p.width, p.height) for p in priors}
@@ -75,8 +97,16 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     has_gps = all(p.lat_deg is not None and p.lon_deg is not None for p in priors)
     progress(f"{len(names)} images {w}x{h}, camera {priors[0].make} {priors[0].model}; focal prior "
              f"{prior['focal_px'] and round(prior['focal_px'], 1)} px ({prior['source']}); GPS: {has_gps}")
+    return priors, reader, prior, has_gps
 
-    db = out / "database.db"
+
+def _extract_and_match(db: Path, images_dir: Path, names, reader, has_gps, times, progress, *,
+                       max_size, max_features, matcher, exhaustive_max, threads) -> str:
+    """SIFT extraction into a fresh database `db`, then matching; returns the matcher used
+    ("auto" resolved: exhaustive up to `exhaustive_max` images, else spatial with GPS, else
+    sequential)."""
+    import pycolmap
+
     if db.exists():
         db.unlink()
     ext = pycolmap.FeatureExtractionOptions()
@@ -104,6 +134,13 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     else:
         pycolmap.match_sequential(db, matching_options=mo, device=pycolmap.Device.cpu)
     times["matching"] = time.perf_counter() - t0
+    return matcher
+
+
+def _map(out: Path, images_dir: Path, names, times, progress, *, threads, matcher, max_size, prior):
+    """Incremental mapping into out/sparse/; the largest model is written there. Returns
+    (sparse folder, the largest model's key, the COLMAP part of sfm.json)."""
+    import pycolmap
 
     progress("incremental mapping ...")
     t0 = time.perf_counter()
@@ -111,7 +148,7 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     sparse.mkdir(exist_ok=True)
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = int(threads)
-    models = pycolmap.incremental_mapping(db, images_dir, sparse, opts)
+    models = pycolmap.incremental_mapping(out / "database.db", images_dir, sparse, opts)
     times["mapping"] = time.perf_counter() - t0
     if not models:
         raise ValueError(f"{images_dir}: COLMAP registered no image pair (too little overlap or texture); "
@@ -128,54 +165,56 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
               "colmap_model": str(sparse / str(best_key))}
     progress(f"COLMAP: {report['images_registered']}/{len(names)} images, {report['points']} points, "
              f"RMS {report['rms_px_colmap']:.3f} px")
+    return sparse, best_key, report
 
-    if adjust:
-        from .block.workflow import adjust_block, load_block, write_block_outputs
 
-        t0 = time.perf_counter()
-        positions = None
-        if gps_sigma is not None and has_gps:
-            positions = {"names": tuple(names), "lat": [p.lat_deg for p in priors],
-                         "lon": [p.lon_deg for p in priors], "h": [p.alt_m for p in priors]}
-        block = load_block(sparse / str(best_key), gcp=gcp, check=check, gcp_sigma=gcp_sigma,
-                           positions=positions, position_sigma=gps_sigma or (5.0, 10.0),
-                           calibration=calibration, calibration_mode=calibration_mode,
-                           images_total=len(names), progress=progress,
-                           gcp_accuracy=gcp_accuracy)
-        block.exif_prior = prior if prior["focal_px"] else None
-        progress(f"jaxcal self-calibrating adjustment ({block.prep.problem.model}, "
-                 f"{'intrinsics held' if calibration_mode == 'fixed' else 'all intrinsics'}) ...")
-        outcome = adjust_block(block, refine_intrinsics=() if calibration_mode == "fixed" else "all",
-                               check_loo=check_loo, progress=progress, snooping=snooping,
-                               alpha=snooping_alpha, camera_model=adjust_camera_model)
-        times["jaxcal_adjust"] = time.perf_counter() - t0
-        rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report", model_dirname="model",
-                                  exif={"make": priors[0].make or "unknown",
-                                        "model": priors[0].model or "unknown"})
-        res = outcome["run"].result
-        s = res.summary
-        report.update({"rms_px_jaxcal": float(rep["rms_px"]), "jaxcal_summary": s.brief(),
-                       "jaxcal_intrinsics": rep["intrinsics"],
-                       "jaxcal_intrinsics_sigma": rep["intrinsics_sigma"],
-                       "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination),
-                       "datum": rep["datum"], "check_rmse_m": rep["check_rmse_m"],
-                       "report": str(out / "report.md")})
-        if positions is not None:
-            report["georeferenced"] = {"crs": rep["crs"], "gps_sigma_m": list(gps_sigma)}
-        progress(f"jaxcal: {s.brief()}")
-    times["total"] = time.perf_counter() - t_all
-    report["time_s"] = times
-    atomic_write_json(out / "sfm.json", report)
-    return report
+def _adjust(report: dict, out: Path, model_dir: Path, names, priors, prior, has_gps, times, progress,
+            *, gps_sigma, gcp, check, check_loo, gcp_sigma, calibration, calibration_mode,
+            adjust_camera_model, gcp_accuracy, snooping, snooping_alpha) -> None:
+    """jaxcal's self-calibrating block adjustment of the COLMAP model, its report written into
+    `out`; adds the jaxcal keys to `report` (sfm.json)."""
+    from .block import adjust_block, load_block, write_block_outputs
+
+    t0 = time.perf_counter()
+    positions = None
+    if gps_sigma is not None and has_gps:
+        positions = {"names": tuple(names), "lat": [p.lat_deg for p in priors],
+                     "lon": [p.lon_deg for p in priors], "h": [p.alt_m for p in priors]}
+    block = load_block(model_dir, gcp=gcp, check=check, gcp_sigma=gcp_sigma,
+                       positions=positions, position_sigma=gps_sigma or (5.0, 10.0),
+                       calibration=calibration, calibration_mode=calibration_mode,
+                       images_total=len(names), progress=progress,
+                       gcp_accuracy=gcp_accuracy)
+    block.exif_prior = prior if prior["focal_px"] else None
+    progress(f"jaxcal self-calibrating adjustment ({block.prep.problem.model}, "
+             f"{'intrinsics held' if calibration_mode == 'fixed' else 'all intrinsics'}) ...")
+    outcome = adjust_block(block, refine_intrinsics=() if calibration_mode == "fixed" else "all",
+                           check_loo=check_loo, progress=progress, snooping=snooping,
+                           alpha=snooping_alpha, camera_model=adjust_camera_model)
+    times["jaxcal_adjust"] = time.perf_counter() - t0
+    rep = write_block_outputs(block, outcome, out, title="jaxcal sfm: block report", model_dirname="model",
+                              exif={"make": priors[0].make or "unknown",
+                                    "model": priors[0].model or "unknown"})
+    res = outcome["run"].result
+    s = res.summary
+    report.update({"rms_px_jaxcal": float(rep["rms_px"]), "jaxcal_summary": s.brief(),
+                   "jaxcal_intrinsics": rep["intrinsics"],
+                   "jaxcal_intrinsics_sigma": rep["intrinsics_sigma"],
+                   "jaxcal_iterations": int(s.iterations), "jaxcal_termination": str(s.termination),
+                   "datum": rep["datum"], "check_rmse_m": rep["check_rmse_m"],
+                   "report": str(out / "report.md")})
+    if positions is not None:
+        report["georeferenced"] = {"crs": rep["crs"], "gps_sigma_m": list(gps_sigma)}
+    progress(f"jaxcal: {s.brief()}")
 
 
 def _param_names(model):
-    from .camera import get_model
+    from ..camera import get_model
 
     return get_model(model).param_names
 
 
 def _rms(rec) -> float:
-    from .validate.colmap import reprojection_rms
+    from ..validate.colmap import reprojection_rms
 
     return float(reprojection_rms(rec)[0])

@@ -119,7 +119,7 @@ def test_half_scale_pixels_are_detected_and_give_the_same_result(block, tmp_path
 @pytest.mark.colmap
 def test_leave_one_out_shares_one_compile_and_reports_every_gcp(block, tmp_path):
     from jaxcal import ba
-    from jaxcal.block.workflow import adjust_block, load_block
+    from jaxcal.workflows.block import adjust_block, load_block
 
     src = block[0]
     gcp = _odm(block, tmp_path / "gcp.txt")
@@ -137,7 +137,7 @@ def test_leave_one_out_shares_one_compile_and_reports_every_gcp(block, tmp_path)
 
 @pytest.mark.colmap
 def test_compare_writes_the_contract_and_a_recommendation(block, tmp_path):
-    from jaxcal.block.compare import compare_block
+    from jaxcal.workflows.compare import compare_block
 
     gcp = _odm(block, tmp_path / "gcp.txt")
     out = compare_block(block[0], tmp_path / "cmp", gcp=gcp, progress=lambda m: None)
