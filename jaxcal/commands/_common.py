@@ -88,6 +88,11 @@ def _alpha(s: str) -> float:
     return v
 
 
+def name_list(s: str) -> tuple[str, ...]:
+    """argparse type of a comma-separated list of names (--check): blanks dropped."""
+    return tuple(n.strip() for n in s.split(",") if n.strip())
+
+
 def check_camera_model(name) -> None:
     """CLIError unless `name` is None, "auto" or a registered camera model."""
     if name is None or name == "auto":

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from ._common import (OVERWRITE_HELP, CLIError, add_control_statistics, check_camera_model,
-                      output_folder)
+                      name_list, output_folder)
 
 LOSS_CHOICES = ("trivial", "huber", "cauchy", "soft_l1")
 
@@ -51,7 +51,7 @@ def register(sub) -> None:
                              "adjusted/ georeferenced, exports/)")
     g.add_argument("--gcp", metavar="FILE", help="GCP / check-point file: ODM gcp_list.txt, jaxcal text "
                    "format, OpenSfM ground_control_points.json or Metashape markers XML")
-    g.add_argument("--check", metavar="NAMES", default="",
+    g.add_argument("--check", metavar="NAMES", default="", type=name_list,
                    help="comma-separated GCP names used only as check points (never in the adjustment)")
     g.add_argument("--check-loo", action="store_true",
                    help="leave-one-out: each GCP in turn a check point (the honest accuracy with few GCPs)")
@@ -107,7 +107,7 @@ def run(args) -> int:
         raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
     out = output_folder(args.out, args.overwrite).out  # refuse early, before a long read/solve
     try:
-        done = adjust_file(path, out, overwrite=args.overwrite, max_steps=args.max_iterations or 100, loss=args.loss,
+        done = adjust_file(path, out, overwrite=args.overwrite, max_steps=args.max_iterations, loss=args.loss,
                            loss_scale_px=args.loss_scale, linear_solver=args.linear_solver,
                            calibration=args.calibration, calibration_mode=args.calibration_mode,
                            points_behind=args.points_behind, covariance=not args.no_covariance,
@@ -134,19 +134,17 @@ def _run_block(args) -> int:
                        f"not a folder (BAL files carry no image names to tie control points to).")
     if (args.calibration is None) != (args.calibration_mode is None):
         raise CLIError("--calibration and --calibration-mode fixed|prior go together; give both or neither.")
-    check = tuple(n.strip() for n in args.check.split(",") if n.strip())
     check_camera_model(args.camera_model)
-    if (check or args.check_loo or args.gcp_sigma or args.marker_sigma) and not args.gcp:
+    if (args.check or args.check_loo or args.gcp_sigma or args.marker_sigma) and not args.gcp:
         raise CLIError("--check, --check-loo, --gcp-sigma and --marker-sigma need --gcp FILE.")
     try:
         rep = adjust_with_control(
-            args.problem, args.out, gcp=args.gcp, check=check, check_loo=args.check_loo,
+            args.problem, args.out, gcp=args.gcp, check=args.check, check_loo=args.check_loo,
             gcp_sigma=args.gcp_sigma, positions=args.positions, position_sigma=tuple(args.position_sigma),
             marker_sigma_px=args.marker_sigma, calibration=args.calibration,
             calibration_mode=args.calibration_mode,
-            loss=args.loss if args.loss != "trivial" else None,  # None: the block default
-            loss_scale_px=args.loss_scale if args.loss != "trivial" else None,
-            max_steps=args.max_iterations, overwrite=args.overwrite,  # None: the block default
+            loss=args.loss, loss_scale_px=args.loss_scale, max_steps=args.max_iterations,
+            overwrite=args.overwrite,
             gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
             snooping_alpha=args.snooping_alpha, camera_model=args.camera_model,
             progress=lambda msg: print(f"jaxcal adjust: {msg}", flush=True))

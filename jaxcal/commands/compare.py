@@ -7,7 +7,7 @@ height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.workfl
 from __future__ import annotations
 
 
-from ._common import CLIError, add_control_statistics, check_camera_model
+from ._common import CLIError, add_control_statistics, check_camera_model, name_list
 
 
 def register(sub) -> None:
@@ -16,7 +16,7 @@ def register(sub) -> None:
     p.add_argument("block", metavar="BLOCK", help="a `jaxcal sfm` output folder or a COLMAP model folder")
     p.add_argument("--gcp", required=True, metavar="FILE", help="GCP / check-point file")
     p.add_argument("--calibration", metavar="calib.json", help="a pre-calibration (adds the fixed and prior strategies)")
-    p.add_argument("--check", metavar="NAMES", default="", help="comma-separated GCP names used only as check points "
+    p.add_argument("--check", metavar="NAMES", default="", type=name_list, help="comma-separated GCP names used only as check points "
                    "(default: leave-one-out over the GCPs)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (never merged)")
@@ -30,7 +30,7 @@ def run(args) -> int:
     check_camera_model(args.camera_model)
     try:
         out = compare_block(args.block, args.out, gcp=args.gcp, calibration=args.calibration,
-                            check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
+                            check=args.check,
                             overwrite=args.overwrite, gcp_accuracy=args.gcp_accuracy,
                             snooping=not args.no_snooping, snooping_alpha=args.snooping_alpha,
                             camera_model=args.camera_model,

@@ -1,14 +1,15 @@
 """`jaxcal sfm IMAGES_DIR --out DIR`: COLMAP structure from motion, then jaxcal's adjuster.
 
 Argument parsing and printing only (progress on stdout): the pipeline, its stages and the files
-it writes are `jaxcal.workflows.sfm.sfm`.
+it writes are `jaxcal.workflows.sfm.sfm_to_folder`.
 """
 
 from __future__ import annotations
 
 
-from .._fileio import atomic_write_json
-from ._common import OVERWRITE_HELP, CLIError, add_control_statistics, output_folder
+from pathlib import Path
+
+from ._common import OVERWRITE_HELP, CLIError, add_control_statistics, name_list
 
 
 def register(sub) -> None:
@@ -36,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--no-gps", action="store_true", help="ignore EXIF GPS in the adjustment (free network)")
     p.add_argument("--gcp", metavar="FILE", help="GCP / check-point file (ODM gcp_list.txt, jaxcal text, "
                    "OpenSfM JSON, Metashape markers XML)")
-    p.add_argument("--check", metavar="NAMES", default="", help="comma-separated GCP names used only as check points")
+    p.add_argument("--check", metavar="NAMES", default="", type=name_list, help="comma-separated GCP names used only as check points")
     p.add_argument("--check-loo", action="store_true", help="leave-one-out: each GCP in turn a check point")
     p.add_argument("--gcp-sigma", type=float, nargs=2, metavar=("XY", "Z"), help="GCP sigmas in m (replace the file's)")
     p.add_argument("--calibration", metavar="calib.json", help="a pre-calibration (jaxcal calibration.json)")
@@ -56,21 +57,22 @@ def run(args) -> int:
     if (args.check or args.check_loo or args.gcp_sigma) and not args.gcp:
         raise CLIError("--check, --check-loo and --gcp-sigma need --gcp FILE.")
     _check_numbers(args)
-    if args.calibration is not None:
-        from ..io.calibration import load_calibration
+    from ..workflows.sfm import sfm_to_folder
 
-        try:
-            load_calibration(args.calibration)  # a bad file fails now, not after the mapping
-        except ValueError as e:
-            raise CLIError(str(e)) from None
-    folder = output_folder(args.out, args.overwrite)
-    out = folder.out
     try:
-        with folder as tmp:  # COLMAP's database and models too: a failed run leaves nothing
-            report = _relocated(_sfm(args, tmp), str(tmp), str(out.absolute()))
-            atomic_write_json(tmp / "sfm.json", report)  # paths as they will be after the swap
+        report = sfm_to_folder(
+            args.images_dir, args.out, overwrite=args.overwrite, max_size=args.max_size,
+            max_features=args.max_features, camera_model=args.camera_model,
+            gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
+            snooping_alpha=args.snooping_alpha, matcher=args.matcher,
+            exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
+            gps_sigma=None if args.no_gps else tuple(args.gps_sigma), gcp=args.gcp,
+            check=args.check, check_loo=args.check_loo, gcp_sigma=args.gcp_sigma,
+            calibration=args.calibration, calibration_mode=args.calibration_mode,
+            verbose=args.verbose, progress=_progress)
     except ValueError as e:
         raise CLIError(str(e)) from None
+    out = Path(args.out)
     print(f"sfm: {report['images_registered']}/{report['images_total']} images, {report['points']} points, "
           f"RMS {report['rms_px_colmap']:.3f} px (COLMAP)"
           + (f" -> {report['rms_px_jaxcal']:.3f} px (jaxcal)" if "rms_px_jaxcal" in report else "")
@@ -95,29 +97,3 @@ def _check_numbers(args) -> None:
     if args.camera_model not in known + ["auto"]:
         raise CLIError(f"--camera-model {args.camera_model!r} is not a COLMAP camera model; use one of "
                        f"{', '.join(known)}.")
-
-
-def _relocated(obj, old: str, new: str):
-    """The sfm.json dict with paths inside the temporary build folder pointing at --out."""
-    if isinstance(obj, dict):
-        return {k: _relocated(v, old, new) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_relocated(v, old, new) for v in obj]
-    return obj.replace(old, new) if isinstance(obj, str) else obj
-
-
-def _sfm(args, out):
-    from ..workflows.sfm import sfm
-
-    auto = args.camera_model == "auto"
-    return sfm(args.images_dir, out, max_size=args.max_size, max_features=args.max_features,
-               camera_model="SIMPLE_RADIAL" if auto else args.camera_model,
-               adjust_camera_model="auto" if auto else None,
-               gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
-               snooping_alpha=args.snooping_alpha, matcher=args.matcher,
-               exhaustive_max=args.exhaustive_max, threads=args.threads, adjust=not args.no_adjust,
-               gps_sigma=None if args.no_gps else tuple(args.gps_sigma),
-               gcp=args.gcp, check=tuple(n.strip() for n in args.check.split(",") if n.strip()),
-               check_loo=args.check_loo, gcp_sigma=args.gcp_sigma, calibration=args.calibration,
-               calibration_mode=args.calibration_mode, verbose=args.verbose,
-               progress=_progress)

@@ -197,7 +197,11 @@ class AdjustOutcome:
     summary_path: Path
 
 
-def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", loss_scale_px: float = 1.0,
+#: LM iterations of `adjust_file` when none are asked for
+MAX_STEPS = 100
+
+
+def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str = "trivial", loss_scale_px: float = 1.0,
                 linear_solver: str = "auto", calibration=None, calibration_mode: str | None = None,
                 points_behind: str = "drop", covariance: bool = True, verbose: bool = True,
                 overwrite: bool = False, log: Callable[[str], None] | None = None,
@@ -210,7 +214,8 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
             or an unwritable place is refused before any work), built aside after the solve and
             swapped in whole (`jaxcal._fileio.OutputFolder`): an old folder is replaced, never
             merged, and a failed or interrupted run leaves it as it was.
-        max_steps, loss, loss_scale_px, linear_solver, covariance, verbose: `ba.SolveOptions`.
+        max_steps, loss, loss_scale_px, linear_solver, covariance, verbose: `ba.SolveOptions`
+            (max_steps None: `MAX_STEPS`).
         calibration, calibration_mode: a calibration.json path and "fixed" | "prior" (both or
             neither), applied to every intrinsic group.
         points_behind: BAL points behind all their cameras at the start: "drop", "error", "keep".
@@ -249,7 +254,8 @@ def adjust_file(path, out_dir, *, max_steps: int = 100, loss: str = "trivial", l
 
     gauge = choose_gauge(problem)
     refine = ba.Refine(intrinsics=refine_intrinsics)
-    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps,
+    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px,
+                              max_steps=MAX_STEPS if max_steps is None else max_steps,
                               linear_solver=linear_solver, covariance=covariance, verbose=verbose)
     if verbose:
         log("compiling the solver (cached after the first run) ...")

@@ -35,9 +35,14 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
         snooping_alpha=0.001) -> dict:
     """Run the pipeline of the module docstring in `out_dir` (an existing folder); returns the
     sfm.json dict. `progress(msg)` receives one line per stage (default: silent).
-    adjust_camera_model, gcp_accuracy, snooping, snooping_alpha: the adjustment's camera-model
-    selection and control statistics (jaxcal.workflows.block.adjust_block)."""
+    camera_model "auto": SfM with SIMPLE_RADIAL, then the adjustment tests the additional
+    parameters (adjust_camera_model "auto"). adjust_camera_model, gcp_accuracy, snooping,
+    snooping_alpha: the adjustment's camera-model selection and control statistics
+    (jaxcal.workflows.block.adjust_block)."""
     import pycolmap
+
+    if camera_model == "auto":  # COLMAP needs one model to start from; the adjustment picks
+        camera_model, adjust_camera_model = "SIMPLE_RADIAL", "auto"
 
     progress = progress or (lambda msg: None)
     pycolmap.logging.minloglevel = 0 if verbose else 3  # COLMAP's log only with --verbose (its errors become ours)
@@ -69,6 +74,39 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     report["time_s"] = times
     atomic_write_json(out / "sfm.json", report)
     return report
+
+
+def sfm_to_folder(images_dir, out_dir, *, overwrite=False, calibration=None, **kwargs) -> dict:
+    """`sfm` into `out_dir` built aside and swapped in whole (`jaxcal._fileio.OutputFolder`), so
+    a failed run leaves COLMAP's database and models nowhere; sfm.json's paths name `out_dir`.
+
+    A calibration file is read first and `out_dir` checked next (a file, a non-empty folder
+    without `overwrite`, an unwritable place), both before the long extraction and mapping.
+    `kwargs`: those of `sfm`. Returns the sfm.json dict; ValueError (one line) for bad input.
+    """
+    from .._fileio import OutputFolder
+
+    if calibration is not None:
+        from ..io.calibration import load_calibration
+
+        load_calibration(calibration)  # a bad file fails now, not after the mapping
+    folder = OutputFolder(out_dir, overwrite)
+    folder.check()
+    out = folder.out
+    with folder as tmp:
+        report = _relocated(sfm(images_dir, tmp, calibration=calibration, **kwargs), str(tmp),
+                            str(out.absolute()))
+        atomic_write_json(tmp / "sfm.json", report)  # paths as they will be after the swap
+    return report
+
+
+def _relocated(obj, old: str, new: str):
+    """The sfm.json dict with paths inside the temporary build folder pointing at the output."""
+    if isinstance(obj, dict):
+        return {k: _relocated(v, old, new) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_relocated(v, old, new) for v in obj]
+    return obj.replace(old, new) if isinstance(obj, str) else obj
 
 
 def _camera_prior(images_dir: Path, names, camera_model, progress):
