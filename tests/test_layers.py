@@ -49,6 +49,29 @@ def _offenders(package: str, forbidden: tuple[str, ...]) -> list[str]:
                   if any(n == p or n.startswith(p + ".") for p in forbidden))
 
 
+# The layers of jaxcal/__init__.py's docstring: a package imports from its own layer or those
+# before it (private top-level modules, _fileio and the like, are plumbing for every layer).
+LAYERS = (("camera", "geometry"), ("model",), ("io",), ("ba",),
+          ("block", "calib", "rig", "sim", "report", "design", "handeye", "turntable", "validate",
+           "sweep"),
+          ("workflows",), ("commands", "cli", "adjust", "sfm"))
+
+
+def test_packages_import_only_their_own_layer_or_the_ones_below():
+    rank = {p: i for i, layer in enumerate(LAYERS) for p in layer}
+    packages = sorted(p.stem if p.suffix == ".py" else p.name for p in PACKAGE.iterdir()
+                      if not p.name.startswith("_") and (p.suffix == ".py" or (p / "__init__.py").is_file()))
+    assert sorted(rank) == packages, "a new package: place it in LAYERS"
+    bad = []
+    for p in packages:
+        for f, names in _package_imports(p).items():
+            for n in names:
+                q = n.split(".")[1] if n.count(".") else None
+                if q in rank and rank[q] > rank[p]:
+                    bad.append(f"{f}: {n}")
+    assert bad == []
+
+
 def test_model_depends_only_on_camera_and_geometry():
     allowed = ("jaxcal.model", "jaxcal.camera", "jaxcal.geometry")
     bad = sorted(f"{f}: {n}" for f, names in _package_imports("model").items() for n in names

@@ -118,6 +118,7 @@ def _sensor_and_scale(args):
 def run(args) -> int:
     from ..calib import board_from_options, calibrate_checkerboard
     from ..calib.outputs import write_outputs
+    from ..workflows.calibrate import calibration_model
     from ._common import CLIError, output_folder
 
     if args.corners is not None:
@@ -137,10 +138,7 @@ def run(args) -> int:
                                    squares=args.squares, square=args.square, marker=args.marker,
                                    dictionary=args.dictionary)
         sensor, scale_to = _sensor_and_scale(args)
-        model = args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV")
-        from ..camera import get_model
-
-        m = get_model(model)
+        m = calibration_model(args.model, fisheye=args.fisheye)
         fix = _fix_names(args, m)
     except ValueError as e:
         raise CLIError(str(e)) from None
@@ -179,7 +177,7 @@ def _run_corners(args) -> int:
     """`calibrate --corners FILE`: the same calibration and outputs, from a corners file."""
     from ..calib.corners_io import calibrate_corners, read_corners
     from ..calib.outputs import write_outputs
-    from ..camera import get_model
+    from ..workflows.calibrate import calibration_model
     from ._common import CLIError, output_folder
 
     if args.images:
@@ -188,7 +186,7 @@ def _run_corners(args) -> int:
     if args.holdout < 0 or args.holdout == 1:
         raise CLIError(f"--holdout K must be 0 (none) or >= 2 folds, got {args.holdout}.")
     try:
-        m = get_model(args.model or ("OPENCV_FISHEYE" if args.fisheye else "OPENCV"))
+        m = calibration_model(args.model, fisheye=args.fisheye)
         fix = _fix_names(args, m)
         sensor, scale_to = _sensor_and_scale(args)
         corners = read_corners(args.corners)  # a malformed file fails here, before any work

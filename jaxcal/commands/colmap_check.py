@@ -7,7 +7,7 @@ written) is `jaxcal.validate.colmap.crosscheck`, the optional re-adjustment `ext
 from __future__ import annotations
 
 
-from ._common import OVERWRITE_HELP, CLIError, output_folder
+from ._common import OVERWRITE_HELP, CLIError, name_list, output_folder
 from .adjust import _positive_float, _positive_int
 
 
@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--no-covariance", action="store_true", help="skip the covariance comparison")
     p.add_argument("--gcp", metavar="FILE", help="extras: GCP/check-point file (jaxcal format, or ODM "
                    "gcp_list.txt) for a controlled re-adjustment written to DIR/extras/model")
-    p.add_argument("--check", metavar="NAMES", default="", help="extras: comma-separated GCP names to use as check points")
+    p.add_argument("--check", metavar="NAMES", default="", type=name_list, help="extras: comma-separated GCP names to use as check points")
     p.add_argument("--model-change", metavar="MODEL", help="extras: re-adjust with this camera model "
                    "(e.g. OPENCV), all its parameters refined, written to DIR/extras/model")
     p.set_defaults(func=run)
@@ -38,7 +38,7 @@ def run(args) -> int:
 
     folder = output_folder(args.out, args.overwrite)
     out = folder.out
-    check = [s.strip() for s in args.check.split(",") if s.strip()]
+    check = list(args.check)
     try:
         check_options(args.model_dir, loss_scale=args.loss_scale, max_steps=args.max_iterations,
                       model=args.model, gcp=args.gcp, check=check, model_change=args.model_change)
