@@ -8,8 +8,10 @@
 
 Modules: control (the control checked against the block's rays), adjust (prepare_block,
 run_block, leave_one_out), statistics (redundancy numbers, variance components, normalised
-residuals), estimation (adjust_estimated), camera_model (additional-parameter tests),
-workflow (load, adjust, write: what `jaxcal adjust --gcp` runs), report, compare.
+residuals), estimation (adjust_estimated), camera_model (additional-parameter tests), report.
+The workflows built on them (load, adjust, write: what `jaxcal adjust --gcp` and `jaxcal
+compare` run) are `jaxcal.workflows.block` and `jaxcal.workflows.compare`; `workflow` and
+`compare` here are aliases of those for existing scripts.
 """
 
 from .adjust import leave_one_out as leave_one_out, prepare_block as prepare_block

@@ -11,9 +11,10 @@ and the datum is Gauge.controlled(); otherwise a free network (Gauge.first_pose_
 
 Writes out_dir/database.db, out_dir/sparse/ (COLMAP's models), out_dir/model/ (jaxcal-adjusted,
 binary) and out_dir/sfm.json (images registered, points, observations, RMS before/after, stage
-times). The adjustment is jaxcal.workflows.block's: with --gcp the GCPs (and check points, leave-one-out)
-define the datum with the GPS priors, and the quality report (report.json/.md/.html, PNGs,
-adjusted/ georeferenced, exports/) is written into out_dir.
+times). The adjustment is jaxcal.workflows.block's: with --gcp the GCPs (and check points,
+leave-one-out) define the datum with the GPS priors, and the quality report
+(report.json/.md/.html, PNGs, adjusted/ georeferenced, exports/) is written into out_dir.
+`sfm_to_folder` (what `jaxcal sfm` runs) builds out_dir aside and swaps it in whole.
 """
 
 from __future__ import annotations
