@@ -1,7 +1,10 @@
 """`jaxcal compare BLOCK --gcp FILE --out DIR`: one real block re-adjusted under several
 calibration strategies (self-calibration, reduced, EXIF nominal, pre-calibration fixed / prior,
 transferred from half the block), compared by check points (or leave-one-out), dome fits,
-height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.workflows.compare`.
+height-difference surfaces and intrinsics. Argument parsing only: `jaxcal.block.compare`.
+
+(That first paragraph is the command's --help text, kept as it was; the workflow itself is
+`jaxcal.workflows.compare.compare_block`, which `jaxcal.block.compare` aliases.)
 """
 
 from __future__ import annotations
