@@ -32,6 +32,9 @@ def _early_interrupt(signum, frame) -> None:  # noqa: ARG001
         os._exit(130)
 
 
+_early_interrupt.jaxcal_early = True  # how jaxcal.cli recognises it (without importing this)
+
+
 def main() -> int:
     """Install the early SIGINT handler, then import and run the command line."""
     try:
@@ -41,9 +44,3 @@ def main() -> int:
     from .cli import main as cli_main
 
     return cli_main()
-
-
-def command_starting() -> None:
-    """From here on Ctrl-C is a KeyboardInterrupt again (the command cleans up after it)."""
-    if signal.getsignal(signal.SIGINT) is _early_interrupt:
-        signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -79,10 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     try:
-        if argv is None:  # the program: Ctrl-C was answered at once until here (jaxcal._entry)
-            from ._entry import command_starting
-
-            command_starting()
+        if argv is None:
+            _command_starting()
         return int(args.func(args) or 0)
     except CLIError as e:
         print(f"{name}: error: {e}", file=sys.stderr)
@@ -96,6 +94,15 @@ def main(argv: list[str] | None = None) -> int:
         where = f" {e.filename}" if e.filename else ""
         print(f"{name}: error:{where}: {e.strerror or e}", file=sys.stderr)
         return 2
+
+
+def _command_starting() -> None:
+    """Until here the `jaxcal` program answered Ctrl-C at once (jaxcal._entry: nothing was
+    written yet); from here on it is a KeyboardInterrupt again, so the command cleans up."""
+    import signal
+
+    if getattr(signal.getsignal(signal.SIGINT), "jaxcal_early", False):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _interrupted(name: str) -> None:

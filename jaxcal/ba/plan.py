@@ -48,7 +48,7 @@ class Structure:
     merged_blocks: bool  # every intrinsic group has exactly one image (BAL)
     linear_solver: str  # one of RESOLVED_SOLVERS
     band: int = 0  # block size of the block-tridiagonal Cholesky (banded_cholesky)
-    # rig problems (jaxcal.ba.rig_layout): n_img counts pose blocks (sensors, frames) and the
+    # rig problems (jaxcal.model.rig_layout): n_img counts pose blocks (sensors, frames) and the
     # observations' images are n_view views, each with view_blocks (2) pose blocks
     n_view: int = 0  # 0: every image is its own pose block (n_view = n_img)
     view_blocks: int = 1
@@ -347,7 +347,7 @@ def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
 
 def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
                  extra_terms) -> Plan:
-    """`analyze` for a rig problem (`jaxcal.ba.rig_layout`): pose blocks are the sensors
+    """`analyze` for a rig problem (`jaxcal.model.rig_layout`): pose blocks are the sensors
     (0..S-1) and the frames (S..S+F-1); image i is a view with columns (its frame's pose,
     its sensor's pose, its group's intrinsics). Reference sensors and sensors with
     sensor_free False are held. Position priors are on each image's composed projection

@@ -17,7 +17,7 @@ from .gauge import projection_centres
 from .lm import Termination
 from .execution import resolve as resolve_execution
 from .plan import Plan
-from .problem import BundleProblem
+from ..model.problem import BundleProblem
 from .records import CheckPointErrors, IntrinsicGroup, PerImage, PosteriorCovariance
 
 
