@@ -30,7 +30,7 @@ def register(sub) -> None:
     p.add_argument("--max-iterations", type=_positive_int, default=None, metavar="N",
                    help="maximum LM iterations (default 100; 500 with --gcp/--positions, whose runs "
                         "stop at a relative cost decrease of 1e-10)")
-    p.add_argument("--loss", choices=LOSS_CHOICES, default="trivial",
+    p.add_argument("--loss", choices=LOSS_CHOICES, default=None,  # None: the library's default
                    help="robust loss (default trivial; with --gcp/--positions the tie points get "
                         "Huber at 3 sigma unless a loss is given, and the markers none)")
     p.add_argument("--loss-scale", type=_positive_float, default=1.0, metavar="PX",

@@ -201,7 +201,8 @@ class AdjustOutcome:
 MAX_STEPS = 100
 
 
-def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str = "trivial", loss_scale_px: float = 1.0,
+def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None = "trivial",
+                loss_scale_px: float = 1.0,
                 linear_solver: str = "auto", calibration=None, calibration_mode: str | None = None,
                 points_behind: str = "drop", covariance: bool = True, verbose: bool = True,
                 overwrite: bool = False, log: Callable[[str], None] | None = None,
@@ -254,7 +255,7 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str = "tri
 
     gauge = choose_gauge(problem)
     refine = ba.Refine(intrinsics=refine_intrinsics)
-    options = ba.SolveOptions(loss=loss, loss_scale_px=loss_scale_px,
+    options = ba.SolveOptions(loss=loss or "trivial", loss_scale_px=loss_scale_px,
                               max_steps=MAX_STEPS if max_steps is None else max_steps,
                               linear_solver=linear_solver, covariance=covariance, verbose=verbose)
     if verbose:

@@ -400,9 +400,9 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
     """`jaxcal adjust MODEL_DIR --gcp FILE ...`: load, adjust (and leave-one-out), write the
     outputs into `out_dir` built aside and swapped in whole. Returns the report dict.
 
-    loss, loss_scale_px: the tie points' robust loss; None or "trivial" (the plain adjustment's
-    default, which `jaxcal adjust` passes when --loss names no robust loss) keep the block's
-    (`jaxcal.block.adjust.BLOCK_LOSS`, scale in sigmas, so `loss_scale_px` is then unused).
+    loss, loss_scale_px: the tie points' robust loss; None (what `jaxcal adjust` passes without
+    --loss) keeps the block's (`jaxcal.block.adjust.BLOCK_LOSS`, scale in sigmas, so
+    `loss_scale_px` is then unused).
     max_steps None: the block's. calibration_mode "fixed" holds the intrinsics whatever
     `refine_intrinsics` says."""
     from .._fileio import OutputFolder
@@ -417,8 +417,8 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
         refine_intrinsics = ()
     from ..block.adjust import block_options
 
-    if loss in (None, "trivial"):  # the plain command's default: a controlled block stays robust
-        loss = loss_scale_px = None
+    if loss is None:  # a controlled block stays robust unless a loss is asked for
+        loss_scale_px = None
     options = block_options(loss=loss, loss_scale_px=loss_scale_px, max_steps=max_steps)
     outcome = adjust_block(block, refine_intrinsics=refine_intrinsics, check_loo=check_loo,
                            options=options, progress=progress, snooping=snooping,
