@@ -15,13 +15,13 @@ compiled solve runs: fused, host-stepped or sharded; the one place that meets
 `jaxcal.runtime`), adjustment (solve, make_core), result (Summary, BundleResult).
 
 The solver modules import optimistix and build the compiled solve; they load on first use of
-one of their names, so `from jaxcal.ba.problem import BundleProblem` (what `io` does) stays
-light.
+one of their names, so `import jaxcal.ba` for `BundleProblem` (which lives in `jaxcal.model`)
+stays light.
 """
 
 from .config import Gauge as Gauge, Refine as Refine, SolveOptions as SolveOptions
-from .problem import BundleProblem as BundleProblem
-from .rig_layout import RigLayout as RigLayout
+from ..model.problem import BundleProblem as BundleProblem
+from ..model.rig_layout import RigLayout as RigLayout
 
 _LAZY = {
     "solve": "adjustment", "make_core": "adjustment", "Core": "adjustment",

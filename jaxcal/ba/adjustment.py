@@ -21,12 +21,12 @@ import numpy as np
 from ..runtime.x64 import require_x64
 from . import execution
 from .config import Gauge, Refine, SolveOptions
+from ..model.problem import BundleProblem
 from .covariance import COV_DENSE_MAX
 from .data import PlanIndex, ProblemData
 from .execution.fused import JITTED
 from .lm import Termination
 from .plan import Plan, analyze, check_plan
-from .problem import BundleProblem
 from .result import BundleResult, SolveError, Summary, build_result
 from .terms import (CameraPositionPrior, IntrinsicPrior, PointPrior, ReprojectionTerm,
                     RigCameraPositionPrior, RigViewReprojection)
@@ -78,7 +78,7 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     # and observation arrays are not held twice during the solve
     f = lambda a: jax.device_put(np.asarray(a, dtype=np.float64))  # noqa: E731
     q, t = np.asarray(problem.quat_wxyz, np.float64), problem.translation
-    if problem.rig is not None:  # the pose blocks: sensors, then frames (ba.rig_layout)
+    if problem.rig is not None:  # the pose blocks: sensors, then frames (model.rig_layout)
         q, t = problem.rig.block_poses()
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     n_obs = problem.num_observations

@@ -326,7 +326,7 @@ class ReprojectionTerm(AbstractTerm):
 
 
 class RigViewReprojection(ReprojectionTerm):
-    """The reprojection term of a rig problem (`jaxcal.ba.rig_layout`): observation k is in
+    """The reprojection term of a rig problem (`jaxcal.model.rig_layout`): observation k is in
     view (image) obs_img[k], whose pose is composed of pose blocks view_sensor[v] and
     view_frame[v]: R_v = R_s R_f, t_v = R_s t_f + t_s. Camera-side columns per observation:
     the frame's (omega, t), the sensor's (omega, t), the group's intrinsics (m = 12 + k).
