@@ -31,6 +31,7 @@ _LAZY = {
     "Termination": "lm", "SchurLevenbergMarquardt": "lm",
     "analyze": "plan", "Plan": "plan", "Structure": "plan",
     "AbstractTerm": "terms", "TermBlocks": "terms", "ReprojectionTerm": "terms",
+    "Blocks": "terms", "Pose": "terms", "Intrinsics": "terms", "RowValues": "terms",
     "RigViewReprojection": "terms", "PointPrior": "terms", "CameraPositionPrior": "terms", "IntrinsicPrior": "terms",
     "ReducedCameraSystem": "linear", "BandedCholesky": "linear", "SchurJacobiPCG": "linear",
 }
