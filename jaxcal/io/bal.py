@@ -40,8 +40,7 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             (P_z >= 0 in all their cameras): "error" (FormatError naming the first one),
             "drop" (remove them and their observations; ``meta["dropped_points"]`` lists their
             file indices) or "keep". Note that the Snavely projection is unchanged by P -> -P,
-            so such points still reproject "well" in Ceres/scipy; real BAL files contain a few
-            (Ladybug-49: 10 points, 31 observations behind their cameras).
+            so such points still reproject "well" in Ceres/scipy; real BAL files contain a few.
 
     Returns:
         `jaxcal.ba.BundleProblem` with model "BAL", one intrinsic group per camera
@@ -56,16 +55,33 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             message names the file, the line and the offending token.
         RuntimeError: JAX is not in 64-bit mode (see `jaxcal.require_x64`).
     """
-    from ..geometry import so3_np
-
     path = Path(path)
     lines = _read_lines(path)
     nonblank = [i for i, line in enumerate(lines) if line.strip()]
     if not nonblank:
         raise FormatError(path, 1, "empty file: expected a header 'num_cameras num_points num_observations'")
+    n_cam, n_pt, n_obs = _read_header(path, lines, nonblank[0])
+    obs_rows, obs_lines, obs_image, obs_point, obs_pixels = _read_observations(
+        path, lines, nonblank[1 : 1 + n_obs], n_cam, n_pt, n_obs)
+    cams, points, pt_line = _read_parameters(path, lines, nonblank[1 + n_obs :], n_cam, n_pt)
+    nonfinite = np.argwhere(~np.isfinite(obs_pixels))
+    if len(nonfinite):
+        k = int(nonfinite[0][0])
+        raise FormatError(path, obs_rows[k] + 1, f"observation {k} pixel is not finite", obs_lines[k].strip())
 
-    # ---- header
-    h = nonblank[0]
+    problem = problem_from_bal_arrays(cams, points, obs_image, obs_point, obs_pixels)
+    if points_behind not in ("error", "drop", "keep"):
+        raise ValueError(f"read_bal(points_behind={points_behind!r}) must be 'error', 'drop' or 'keep'.")
+    meta = dict(problem.meta, source=str(path))
+    if points_behind != "keep":
+        points, obs_image, obs_point, obs_pixels = _points_behind(
+            path, problem, points, obs_image, obs_point, obs_pixels, pt_line, points_behind, meta)
+    return problem.replace(points=np.ascontiguousarray(points), obs_pixels=obs_pixels, obs_image=obs_image,
+                           obs_point=obs_point, meta=meta)
+
+
+def _read_header(path: Path, lines: list[str], h: int) -> tuple[int, int, int]:
+    """(num_cameras, num_points, num_observations) from the header on line index `h`."""
     header = lines[h].split()
     if len(header) != 3:
         raise FormatError(path, h + 1, f"expected a header of 3 integers 'num_cameras num_points "
@@ -83,9 +99,16 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
     if n_cam == 0 or n_pt == 0 or n_obs == 0:
         raise FormatError(path, h + 1, f"empty problem: {n_cam} cameras, {n_pt} points, "
                           f"{n_obs} observations; nothing to adjust", lines[h].strip())
+    return n_cam, n_pt, n_obs
 
-    # ---- observations: n_obs lines of exactly 4 tokens
-    obs_rows = nonblank[1 : 1 + n_obs]
+
+def _read_observations(path: Path, lines: list[str], obs_rows: list[int], n_cam: int, n_pt: int,
+                       n_obs: int):
+    """The observation block: n_obs lines of exactly 4 tokens at line indices `obs_rows`.
+
+    Returns (obs_rows, their lines, camera index (n_obs,), point index (n_obs,), pixels
+    (n_obs, 2) in BAL pixels); indices are checked against the header's counts.
+    """
     obs_lines = [lines[i] for i in obs_rows]
     num_tok = np.fromiter((len(s.split()) for s in obs_lines), dtype=np.int64, count=len(obs_lines))
     bad = np.flatnonzero(num_tok != 4)
@@ -111,9 +134,13 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             raise FormatError(path, int(tok_line[4 * k]), f"{what} index {idx[k]} out of range: the header "
                               f"declares {n} {what}s (valid 0..{n - 1}); {out.size} observations are affected",
                               obs_lines[k].strip())
+    return obs_rows, obs_lines, obs_image, obs_point, obs_pixels
 
-    # ---- parameters: 9 per camera, then 3 per point, any line layout
-    rest_rows = nonblank[1 + n_obs :]
+
+def _read_parameters(path: Path, lines: list[str], rest_rows: list[int], n_cam: int, n_pt: int):
+    """The parameter block after the observations: 9 values per camera, then 3 per point, in any
+    line layout. Returns cameras (n_cam, 9) (`_CAMERA_FIELDS`), points (n_pt, 3) and each point
+    value's 1-based line (n_pt, 3)."""
     rest_lines = [lines[i] for i in rest_rows]
     per_line = np.fromiter((len(s.split()) for s in rest_lines), dtype=np.int64, count=len(rest_lines))
     tokens = " ".join(rest_lines).split()
@@ -140,45 +167,43 @@ def read_bal(path: str | os.PathLike, *, points_behind: str = "error"):
             i, j = (int(v) for v in nonfinite[0])
             raise FormatError(path, int(lns[i, j]), f"{what} {i} value {fields[j]!r} is not finite",
                               tokens[offset + arr.shape[1] * i + j])
-    nonfinite = np.argwhere(~np.isfinite(obs_pixels))
-    if len(nonfinite):
-        k = int(nonfinite[0][0])
-        raise FormatError(path, obs_rows[k] + 1, f"observation {k} pixel is not finite", obs_lines[k].strip())
+    return cams, points, pt_line
 
-    problem = problem_from_bal_arrays(cams, points, obs_image, obs_point, obs_pixels)
+
+def _points_behind(path: Path, problem, points, obs_image, obs_point, obs_pixels, pt_line,
+                   points_behind: str, meta: dict):
+    """Points behind every camera observing them at the start: dropped with their observations
+    (`points_behind="drop"`, recorded in `meta`, which is updated in place) or a FormatError.
+    Returns (points, obs_image, obs_point, obs_pixels), unchanged when there are none."""
+    from ..geometry import so3_np
+
+    n_pt = len(points)
     quat_wxyz, translation = problem.quat_wxyz, problem.translation
-
-    if points_behind not in ("error", "drop", "keep"):
-        raise ValueError(f"read_bal(points_behind={points_behind!r}) must be 'error', 'drop' or 'keep'.")
-    meta = dict(problem.meta, source=str(path))
-    if points_behind != "keep":
-        p_cam = so3_np.quat_rotate(quat_wxyz[obs_image], points[obs_point]) + translation[obs_image]
-        in_front = p_cam[:, 2] < 0.0  # BAL cameras look down -z
-        n_seen = np.bincount(obs_point, minlength=n_pt)
-        n_front = np.bincount(obs_point, weights=in_front, minlength=n_pt)
-        behind = np.flatnonzero((n_seen > 0) & (n_front == 0))
-        if behind.size and points_behind == "drop":
-            keep = np.ones(n_pt, dtype=bool)
-            keep[behind] = False
-            new_index = np.cumsum(keep) - 1
-            obs_keep = keep[obs_point]
-            obs_image, obs_pixels = obs_image[obs_keep], obs_pixels[obs_keep]
-            obs_point = new_index[obs_point[obs_keep]]
-            points = points[keep]
-            meta["dropped_points"] = behind
-            meta["dropped_observations"] = int((~obs_keep).sum())
-            if len(obs_point) == 0:
-                raise FormatError(path, None, "empty problem: every point is behind all its cameras")
-        elif behind.size:
-            j = int(behind[0])
-            raise FormatError(path, int(pt_line[j, 0]), f"point {j} is behind all {n_seen[j]} cameras observing it "
-                              f"at the start (BAL cameras look down -z: in front means z < 0 in the camera "
-                              f"frame); {behind.size} points are affected; fix or remove them "
-                              f"(read_bal(..., points_behind='drop'), jaxcal adjust --points-behind drop)",
-                              " ".join(repr(float(v)) for v in points[j]))
-
-    return problem.replace(points=np.ascontiguousarray(points), obs_pixels=obs_pixels, obs_image=obs_image,
-                           obs_point=obs_point, meta=meta)
+    p_cam = so3_np.quat_rotate(quat_wxyz[obs_image], points[obs_point]) + translation[obs_image]
+    in_front = p_cam[:, 2] < 0.0  # BAL cameras look down -z
+    n_seen = np.bincount(obs_point, minlength=n_pt)
+    n_front = np.bincount(obs_point, weights=in_front, minlength=n_pt)
+    behind = np.flatnonzero((n_seen > 0) & (n_front == 0))
+    if behind.size and points_behind == "drop":
+        keep = np.ones(n_pt, dtype=bool)
+        keep[behind] = False
+        new_index = np.cumsum(keep) - 1
+        obs_keep = keep[obs_point]
+        obs_image, obs_pixels = obs_image[obs_keep], obs_pixels[obs_keep]
+        obs_point = new_index[obs_point[obs_keep]]
+        points = points[keep]
+        meta["dropped_points"] = behind
+        meta["dropped_observations"] = int((~obs_keep).sum())
+        if len(obs_point) == 0:
+            raise FormatError(path, None, "empty problem: every point is behind all its cameras")
+    elif behind.size:
+        j = int(behind[0])
+        raise FormatError(path, int(pt_line[j, 0]), f"point {j} is behind all {n_seen[j]} cameras observing it "
+                          f"at the start (BAL cameras look down -z: in front means z < 0 in the camera "
+                          f"frame); {behind.size} points are affected; fix or remove them "
+                          f"(read_bal(..., points_behind='drop'), jaxcal adjust --points-behind drop)",
+                          " ".join(repr(float(v)) for v in points[j]))
+    return points, obs_image, obs_point, obs_pixels
 
 
 def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
