@@ -30,7 +30,6 @@ of the frame, near and far, tilted 30-40 degrees about both axes.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import functools
 import math
@@ -43,21 +42,21 @@ import numpy as np
 from ..calib.checkerboard import Board, parse_size
 from ..camera import get_model, img_from_cam
 
-EDGE_MARGIN_FRACTION = 0.02
-
-
-@dataclasses.dataclass(frozen=True)
-class PlannedPose:
-    """One planned view: board centre seen at pixel (u, v), `distance_m` along that ray, board
-    tilted by `tilt_x_deg`, `tilt_y_deg` about its own axes and rolled by `roll_deg`."""
-
-    label: str
-    u: float
-    v: float
-    distance_m: float
-    tilt_x_deg: float = 0.0
-    tilt_y_deg: float = 0.0
-    roll_deg: float = 0.0
+# Poses and the board / coverage checks live in their own modules; their public names (and the
+# pose helpers the tests use) stay importable from here.
+from .plan_board import board_recommendation as board_recommendation
+from .plan_board import coverage as coverage
+from .plan_board import write_coverage_png as write_coverage_png
+from .plan_poses import EDGE_MARGIN_FRACTION as EDGE_MARGIN_FRACTION
+from .plan_poses import PlannedPose as PlannedPose
+from .plan_poses import _project_all
+from .plan_poses import _ray as _ray
+from .plan_poses import candidate_poses as candidate_poses
+from .plan_poses import default_poses as default_poses
+from .plan_poses import in_view as in_view
+from .plan_poses import place as place
+from .plan_poses import pose_matrix as pose_matrix
+from .plan_poses import read_poses as read_poses
 
 
 @dataclasses.dataclass
@@ -143,177 +142,6 @@ def parse_target(text: str) -> Board:
                          f"`jaxcal target`; got {text!r} ({e}).") from None
 
 
-# ----------------------------------------------------------------------------- poses
-
-
-def _rot(axis: int, a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    i, j = [k for k in range(3) if k != axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
-def _ray(model, params, u: float, v: float) -> np.ndarray:
-    from ..calib._refine import unproject
-
-    r = unproject(model, params, np.array([[u, v]]))[0]
-    r = np.append(r, 1.0) if r.shape[0] == 2 else r
-    return r / np.linalg.norm(r)
-
-
-def pose_matrix(model, params, board: Board, pose: PlannedPose) -> tuple[np.ndarray, np.ndarray]:
-    """(R, t) cam_from_board of a planned pose."""
-    obj = board.object_points()
-    centre = 0.5 * (obj.min(0) + obj.max(0))
-    z = _ray(model, params, pose.u, pose.v)
-    x = np.cross([0.0, 1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    base = np.stack([x, np.cross(z, x), z], 1)  # board z along the viewing ray
-    R = (base @ _rot(0, math.radians(pose.tilt_x_deg)) @ _rot(1, math.radians(pose.tilt_y_deg))
-         @ _rot(2, math.radians(pose.roll_deg)))
-    return R, pose.distance_m * z - R @ centre
-
-
-def in_view(model, params, width, height, board, R, t, margin_px: float | None = None) -> bool:
-    """All board points in front of the camera and inside the frame (with a margin)."""
-    m = get_model(model)
-    margin = EDGE_MARGIN_FRACTION * min(width, height) if margin_px is None else margin_px
-    obj = board.object_points()
-    pc = obj @ R.T + t
-    if np.any(pc[:, 2] <= 0):
-        return False
-    uv = np.asarray(_project_all(m, jnp.asarray(params), jnp.asarray(R[None]), jnp.asarray(t[None]),
-                                 jnp.asarray(obj)))[0]
-    return bool(np.all(np.isfinite(uv)) and np.all(uv >= margin) and np.all(uv[:, 0] <= width - 1 - margin)
-                and np.all(uv[:, 1] <= height - 1 - margin))
-
-
-def _poses_batch(model, params, board, poses: list[PlannedPose]):
-    """pose_matrix for many poses: rays unprojected in one call. (R (n, 3, 3), t (n, 3))."""
-    from ..calib._refine import unproject
-
-    obj = board.object_points()
-    centre = 0.5 * (obj.min(0) + obj.max(0))
-    rays = unproject(model, params, np.array([[p.u, p.v] for p in poses]))
-    rays = np.concatenate([rays, np.ones((len(rays), 1))], 1) if rays.shape[1] == 2 else rays
-    rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
-    Rs, ts = [], []
-    for p, z in zip(poses, rays):
-        x = np.cross([0.0, 1.0, 0.0], z)
-        x /= np.linalg.norm(x)
-        base = np.stack([x, np.cross(z, x), z], 1)
-        R = (base @ _rot(0, math.radians(p.tilt_x_deg)) @ _rot(1, math.radians(p.tilt_y_deg))
-             @ _rot(2, math.radians(p.roll_deg)))
-        Rs.append(R)
-        ts.append(p.distance_m * z - R @ centre)
-    return np.array(Rs), np.array(ts)
-
-
-def _in_view_batch(model, params, width, height, board, R, t) -> np.ndarray:
-    """in_view for a batch of poses (n,) bool."""
-    margin = EDGE_MARGIN_FRACTION * min(width, height)
-    obj = board.object_points()
-    pc = np.einsum("vij,pj->vpi", R, obj) + t[:, None, :]
-    uv = np.asarray(_project_all(get_model(model), jnp.asarray(params), jnp.asarray(R), jnp.asarray(t),
-                                 jnp.asarray(obj)))
-    ok = np.all(pc[..., 2] > 0, 1) & np.all(np.isfinite(uv), (1, 2))
-    ok &= np.all((uv[..., 0] >= margin) & (uv[..., 1] >= margin) & (uv[..., 0] <= width - 1 - margin)
-                 & (uv[..., 1] <= height - 1 - margin), 1)
-    return ok
-
-
-def place(model, params, width, height, board, pose: PlannedPose, *, max_distance_factor: float = 3.0):
-    """The pose moved towards the frame centre (in tenths of the way), then 10 % further away
-    at a time (up to `max_distance_factor`), until the whole board is in view: (pose, R, t),
-    or None if it never fits."""
-    cx, cy = (width - 1) / 2, (height - 1) / 2
-    d = pose.distance_m
-    while d <= pose.distance_m * max_distance_factor + 1e-12:
-        steps = [dataclasses.replace(pose, u=cx + s * (pose.u - cx), v=cy + s * (pose.v - cy), distance_m=d)
-                 for s in np.linspace(1.0, 0.0, 11)]
-        R, t = _poses_batch(model, params, board, steps)
-        ok = np.flatnonzero(_in_view_batch(model, params, width, height, board, R, t))
-        if ok.size:
-            return steps[ok[0]], R[ok[0]], t[ok[0]]
-        d *= 1.1
-    return None
-
-
-def default_poses(width: int, height: int, distance: tuple[float, float], *, tilt_deg: float = 40.0,
-                  corner_tilt_deg: float = 30.0) -> list[PlannedPose]:
-    """The guide's pattern: near and far, each with the frame centre frontal and tilted +/-
-    `tilt_deg` about the board's x and y axes, and the four frame corners tilted
-    `corner_tilt_deg` about both axes; far also the four edge midpoints (22 poses; 13 with
-    one distance). Positions are aims: `place` pulls a pose in until the board is in view."""
-    near, far = distance
-    cx, cy = (width - 1) / 2, (height - 1) / 2
-    ax, ay = 0.42 * width, 0.42 * height
-    out = []
-    dists = [("near", near), ("far", far)] if far > near else [("", near)]
-    for tag, d in dists:
-        pre = f"{tag}-" if tag else ""
-        out.append(PlannedPose(f"{pre}centre", cx, cy, d))
-        for lab, tx, ty in (("tilt+x", tilt_deg, 0), ("tilt-x", -tilt_deg, 0), ("tilt+y", 0, tilt_deg),
-                            ("tilt-y", 0, -tilt_deg)):
-            out.append(PlannedPose(f"{pre}centre-{lab}", cx, cy, d, tx, ty))
-        for lab, sx, sy in (("top-left", -1, -1), ("top-right", 1, -1), ("bottom-left", -1, 1),
-                            ("bottom-right", 1, 1)):
-            # turned to face the frame centre: the far side of the board leans towards the lens
-            out.append(PlannedPose(f"{pre}{lab}", cx + sx * ax, cy + sy * ay, d,
-                                   -sy * corner_tilt_deg, sx * corner_tilt_deg))
-        if tag != "near":
-            for lab, sx, sy in (("left", -1, 0), ("right", 1, 0), ("top", 0, -1), ("bottom", 0, 1)):
-                out.append(PlannedPose(f"{pre}{lab}", cx + sx * ax, cy + sy * ay, d,
-                                       -sy * corner_tilt_deg, sx * corner_tilt_deg))
-    return out
-
-
-def candidate_poses(width: int, height: int, distance: tuple[float, float],
-                    tilt_deg: float = 35.0) -> list[PlannedPose]:
-    """Candidates for the next-best pose: a 3x3 grid of the frame x (near, mid, far) x
-    (frontal, +/- tilt about x, +/- tilt about y)."""
-    near, far = distance
-    out = []
-    for d in sorted({near, 0.5 * (near + far), far}):
-        for gy, fy in enumerate((-0.4, 0.0, 0.4)):
-            for gx, fx in enumerate((-0.4, 0.0, 0.4)):
-                for lab, tx, ty in (("frontal", 0, 0), ("tilt+x", tilt_deg, 0), ("tilt-x", -tilt_deg, 0),
-                                    ("tilt+y", 0, tilt_deg), ("tilt-y", 0, -tilt_deg)):
-                    out.append(PlannedPose(f"d{d:g}-g{gx}{gy}-{lab}", (width - 1) / 2 + fx * width,
-                                           (height - 1) / 2 + fy * height, d, tx, ty))
-    return out
-
-
-def read_poses(path: str | Path) -> list[PlannedPose]:
-    """A poses CSV: header `label,u_px,v_px,distance_m,tilt_x_deg,tilt_y_deg[,roll_deg]`.
-    ValueError naming the file and line otherwise."""
-    path = Path(path)
-    need = ("u_px", "v_px", "distance_m", "tilt_x_deg", "tilt_y_deg")
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-            header = rows[0].keys() if rows else []
-    except OSError as e:
-        raise ValueError(f"--poses {path}: cannot read ({e.strerror or e}).") from None
-    missing = [k for k in need if k not in header]
-    if not rows or missing:
-        raise ValueError(f"--poses {path}: needs a header line with label,{','.join(need)}[,roll_deg] "
-                         f"and at least one row" + (f" (missing {', '.join(missing)})" if rows else "")
-                         + ".")
-    out = []
-    for i, r in enumerate(rows, start=2):
-        try:
-            vals = [float(r[k]) for k in need] + [float(r.get("roll_deg") or 0.0)]
-        except (TypeError, ValueError):
-            raise ValueError(f"--poses {path}:{i}: expected numbers for {', '.join(need)}, got "
-                             f"{[r.get(k) for k in need]}.") from None
-        if not all(math.isfinite(v) for v in vals) or vals[2] <= 0:
-            raise ValueError(f"--poses {path}:{i}: distance_m must be positive and all values finite.")
-        out.append(PlannedPose(r.get("label") or f"pose{i - 1}", *vals))
-    return out
-
-
 def make_plan(model: str, params, width: int, height: int, board: Board, poses: list[PlannedPose], *,
               noise_px: float = 0.2, fix=(), place_poses: bool = True) -> CalibrationPlan:
     """Poses (placed in view when `place_poses`, else checked) -> a CalibrationPlan.
@@ -357,13 +185,6 @@ def make_plan(model: str, params, width: int, height: int, board: Board, poses: 
 
 
 # ----------------------------------------------------------------------------- prediction
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _project_all(model, params, rotation, translation, points):
-    pc = jnp.einsum("vij,pj->vpi", rotation, points) + translation[:, None, :]
-    uv, _ = img_from_cam(model, params, pc)
-    return uv
 
 
 def bundle_problem(plan: CalibrationPlan, pixels=None):
@@ -528,110 +349,6 @@ def next_best_pose(plan: CalibrationPlan, candidates: list[PlannedPose], objecti
     return dict(pose=best[0], R=best[1], t=best[2], before=before, after=float(scores[order[0]]),
                 ranking=[(placed[i][0].label, float(scores[i])) for i in order[:10]],
                 num_candidates=len(placed))
-
-
-# ----------------------------------------------------------------------------- board size, coverage
-
-
-def board_recommendation(plan_or_camera, board: Board, distance: tuple[float, float]) -> dict:
-    """The board size the field of view and working distance call for: its longer side 20-60 %
-    of the image's footprint (at the far distance >= 20 %, at the near one <= 60 %), the
-    recommended size between, and the square that gives with the board's corner count."""
-    model, params, width, height = (plan_or_camera.model, plan_or_camera.params, plan_or_camera.width,
-                                    plan_or_camera.height)
-    m = get_model(model)
-    f = float(params[m.index(m.focal_names[0])])
-    near, far = distance
-    foot_near = (near * width / f, near * height / f)
-    foot_far = (far * width / f, far * height / f)
-    obj = board.object_points()
-    ext = obj.max(0)[:2] - obj.min(0)[:2]
-    if board.pattern in ("chessboard", "charuco"):  # the printed squares reach a square beyond
-        ext = ext + 2 * board.square_m
-    else:
-        ext = ext + board.square_m
-    long_side = float(max(ext))
-    n_long = long_side / board.square_m
-    # the board's long side along the image's long side
-    lo = 0.2 * max(foot_far)
-    hi = 0.6 * max(foot_near)
-    rec = math.sqrt(lo * hi) if lo <= hi else 0.5 * (lo + hi)
-    square = rec / n_long
-    frac = (long_side / max(foot_near), long_side / max(foot_far))
-    square_px_far = board.square_m * f / far
-    out = dict(board_long_side_m=long_side, fraction_of_image=dict(near=frac[0], far=frac[1]),
-               recommended_long_side_m=dict(min=lo, max=hi, suggested=rec),
-               suggested_square_m=square, square_px_at_far=square_px_far, ok=bool(lo <= long_side <= hi),
-               footprint_m=dict(near=list(foot_near), far=list(foot_far)))
-    notes = []
-    if lo > hi:
-        notes.append(f"the distance range {near:g}-{far:g} m is too wide for one board (20 % at far needs "
-                     f"{lo:.3f} m, 60 % at near allows {hi:.3f} m): plan two sessions or narrow --distance")
-    elif long_side < lo:
-        notes.append(f"the board ({long_side:.3f} m) covers only {100 * frac[1]:.0f} % of the image at "
-                     f"{far:g} m (< 20 %): use a board of ~{rec:.3f} m (square ~{1000 * square:.1f} mm)")
-    elif long_side > hi:
-        notes.append(f"the board ({long_side:.3f} m) covers {100 * frac[0]:.0f} % of the image at {near:g} m "
-                     f"(> 60 %): use a board of ~{rec:.3f} m (square ~{1000 * square:.1f} mm)")
-    if square_px_far < 15:
-        notes.append(f"a square is {square_px_far:.1f} px at {far:g} m: corners below ~15 px per square are "
-                     f"hard to detect; use larger squares")
-    out["notes"] = notes
-    sq_mm = round(2 * 1000 * square) / 2
-    if board.pattern in ("chessboard", "charuco"):
-        cmd = (f"jaxcal target --pattern {board.pattern} --squares {board.cols + 1}x{board.rows + 1} "
-               f"--square {sq_mm:g}")
-        if board.pattern == "charuco":
-            ratio = (board.marker_m or 0.75 * board.square_m) / board.square_m
-            cmd += f" --marker {round(2 * sq_mm * ratio) / 2:g} --dictionary {board.dictionary or 'DICT_6X6_250'}"
-    else:
-        cmd = f"jaxcal target --pattern {board.pattern} --squares {board.cols}x{board.rows} --square {sq_mm:g}"
-    out["target_command"] = cmd + " --out board.svg"
-    return out
-
-
-def coverage(plan: CalibrationPlan, nx: int = 32, ny: int = 24) -> np.ndarray:
-    """(ny, nx) corner counts over the frame for all planned views."""
-    uv = plan.pixels().reshape(-1, 2)
-    H, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=(ny, nx), range=((-0.5, plan.height - 0.5),
-                                                                       (-0.5, plan.width - 0.5)))
-    return H
-
-
-def write_coverage_png(plan: CalibrationPlan, path, next_best=None) -> None:
-    """Corner density over the sensor (counts per cell) with each board's outline; the
-    next-best pose's outline dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    H = coverage(plan)
-    fig, ax = plt.subplots(figsize=(8, 8 * plan.height / plan.width + 0.8), dpi=100)
-    im = ax.imshow(H, extent=(-0.5, plan.width - 0.5, plan.height - 0.5, -0.5), cmap="viridis",
-                   interpolation="nearest")
-    fig.colorbar(im, ax=ax, label="corners per cell", shrink=0.8)
-    uv = plan.pixels()
-    b = plan.board
-    ring = [0, b.cols - 1, b.num_points - 1, b.num_points - b.cols, 0]
-    for v in range(plan.num_views):
-        ax.plot(uv[v, ring, 0], uv[v, ring, 1], "w-", lw=0.6, alpha=0.7)
-    if next_best is not None:
-        m = get_model(plan.model)
-        p = np.asarray(_project_all(m, jnp.asarray(plan.params), jnp.asarray(next_best["R"][None]),
-                                    jnp.asarray(next_best["t"][None]), jnp.asarray(b.object_points())))[0]
-        ax.plot(p[ring, 0], p[ring, 1], "r--", lw=1.5, label=f"next best: {next_best['pose'].label}")
-        ax.legend(loc="lower right", fontsize=8)
-    empty = float(np.mean(coverage(plan, 8, 6) == 0))
-    ax.set_title(f"sensor coverage: {plan.num_views} planned views, {100 * (1 - empty):.0f} % of an "
-                 f"8x6 grid covered")
-    ax.set_xlim(-0.5, plan.width - 0.5)
-    ax.set_ylim(plan.height - 0.5, -0.5)
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- Monte Carlo
