@@ -12,7 +12,7 @@ import numpy as np
 from ..geometry.similarity import umeyama
 from ..geometry.triangulate import triangulate_rays
 from .crs import LocalFrame, _horizontal, _linear_unit
-from .gcp_readers import _lookup, _opensfm_pixels
+from .gcp_parse import _lookup, _opensfm_pixels
 
 if TYPE_CHECKING:
     from .gcp import ControlPoints
