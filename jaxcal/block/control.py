@@ -144,36 +144,8 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
     views = np.bincount(control.obs_point[k_ok], minlength=n)
     img_views = np.array([len(set(img_idx[k_ok][control.obs_point[k_ok] == g])) for g in range(n)])
 
-    cands = {}
-    best = ("as given", 1.0, None)
-    best_score = np.inf
-    score_given = np.inf
-    for cname, scale, rot in CANDIDATES:
-        if (scale != 1.0 or rot) and sizes is None:
-            continue
-        W = sizes[:, 0] if sizes is not None else None
-        H = sizes[:, 1] if sizes is not None else None
-        px = transform_pixels(control.obs_pixels[k_ok], scale, rot, W, H)
-        if sizes is not None and np.any((px < 0) | (px > sizes)):
-            cands[cname] = None  # pixels would fall outside the images
-            continue
-        _, rms, _ = triangulate_control(problem, img_idx[k_ok], px, control.obs_point[k_ok], n)
-        r = rms[(img_views >= 2)]
-        score = float(np.median(r)) if r.size else np.inf
-        cands[cname] = score
-        if cname == "as given":
-            score_given = score
-        if score < best_score:
-            best, best_score = (cname, scale, rot), score
-    chosen = ("as given", 1.0, None)
-    if best[0] != "as given" and best_score * min_gain <= score_given:
-        chosen = best
-        warnings.append(f"GCP pixel coordinates: rays meet to {_fmt(score_given)} px (median RMS) as "
-                        f"given but to {_fmt(best_score)} px {best[0]}: the GCPs were probably "
-                        f"measured on {_what(best)}; applied '{best[0]}'")
-    elif best[0] != "as given" and best_score < score_given:
-        warnings.append(f"GCP pixel coordinates: '{best[0]}' fits slightly better ({_fmt(best_score)} "
-                        f"vs {_fmt(score_given)} px median RMS) but not by {min_gain:g}x; kept as given")
+    chosen, cands = _pixel_convention(problem, control, img_idx[k_ok], k_ok, sizes, img_views,
+                                      min_gain, warnings)
     px_all = control.obs_pixels.copy()
     if chosen[0] != "as given":
         px_all[k_ok] = transform_pixels(control.obs_pixels[k_ok], chosen[1], chosen[2],
@@ -181,50 +153,9 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
     fixed = dataclasses.replace(control, obs_pixels=px_all)
     X, rms, _ = triangulate_control(problem, img_idx[k_ok], px_all[k_ok], control.obs_point[k_ok], n)
 
-    status = []
-    finite = rms[(img_views >= 2) & np.isfinite(rms)]
-    med = float(np.median(finite)) if finite.size else np.inf
-    for g in range(n):
-        if views[g] == 0:
-            status.append("not observed in the block's images")
-        elif img_views[g] < 2:
-            status.append("seen in 1 image only: cannot be triangulated")
-        elif not np.isfinite(rms[g]):
-            status.append("rays do not intersect in front of the cameras")
-        elif rms[g] > reject_px and rms[g] > reject_factor * med:
-            status.append(f"rejected: rays meet to {rms[g]:.1f} px RMS (> {reject_px:g} px and > "
-                          f"{reject_factor:g}x the median {med:.1f} px)")
-        else:
-            status.append("ok")
+    status, med = _point_status(views, img_views, rms, reject_px, reject_factor)
     ok = np.array([s == "ok" for s in status])
-    helmert = np.full(n, np.nan)
-    use = np.flatnonzero(ok & gcp)
-    surveyed = np.asarray(control.xyz, np.float64)
-    sigma = np.asarray(control.sigma, np.float64)
-    if len(use) >= 3:
-        s, R, t = similarity_fit(X[use], surveyed[use], flat[use])
-        d = s * X[ok] @ R.T + t - surveyed[ok]
-        d[flat[ok], 2] = 0.0
-        helmert[ok] = np.linalg.norm(d, axis=1)
-        med_h = float(np.median(helmert[use]))
-        sig_use = sigma[use]
-        sig_med = float(np.median(sig_use[np.isfinite(sig_use)]))
-        use3 = use[~flat[use]]
-        if len(use3) >= 3:
-            warnings += _feet_heights(X[use3], surveyed[use3], [names[g] for g in use3],
-                                      getattr(control, "crs", None))
-        if med_h > 10 * sig_med:
-            warnings.append(f"the GCPs' rays fit their surveyed coordinates by a similarity only to "
-                            f"{med_h:.2f} m (median over {len(use)} GCPs) while their sigma is "
-                            f"{sig_med:.3g} m: the coordinates or the image measurements are unreliable "
-                            f"at that level, and the adjustment bends the block to fit them; trust "
-                            f"the check-point figures, not the GCP residuals")
-        for g in np.flatnonzero(ok):
-            sig_g = sigma[g][np.isfinite(sigma[g])]
-            if len(use) >= 4 and helmert[g] > helmert_factor * max(med_h, 3 * float(np.max(sig_g))):
-                warnings.append(f"control point {names[g]}: {helmert[g]:.2f} m from the similarity fit of "
-                                f"the other GCPs' rays (median {med_h:.2f} m): a wrong coordinate or a "
-                                f"mislabelled target? kept; check it")
+    helmert = _helmert_check(X, control, ok & gcp, ok, flat, helmert_factor, warnings)
     one_image = len(k_ok) > 0 and len(np.unique(img_idx[k_ok])) == 1
     if one_image:
         warnings.append(f"all {len(k_ok)} control observations are in one image "
@@ -256,6 +187,110 @@ def diagnose_control(problem, control, *, min_gain: float = 5.0, reject_px: floa
                             skipped=skipped, warnings=warnings,
                             usable=[names[g] for g in np.flatnonzero(ok)])
     return fixed, diag
+
+
+def _pixel_convention(problem, control, img_idx, k_ok, sizes, img_views, min_gain: float,
+                      warnings: list[str]):
+    """The pixel convention (`CANDIDATES`) under which the control rays meet best.
+
+    Each candidate is scored by the median ray RMS (px) of the points seen in >= 2 images; one
+    other than "as given" is chosen only when it beats "as given" by `min_gain` times. `img_idx`
+    and `sizes` (width, height px) are those of the matched observations `k_ok`. Appends the
+    finding to `warnings`; returns ((name, scale, rotation), {name: score px or None when the
+    pixels would fall outside the images}).
+    """
+    n = len(control.names)
+    cands = {}
+    best = ("as given", 1.0, None)
+    best_score = np.inf
+    score_given = np.inf
+    for cname, scale, rot in CANDIDATES:
+        if (scale != 1.0 or rot) and sizes is None:
+            continue
+        W = sizes[:, 0] if sizes is not None else None
+        H = sizes[:, 1] if sizes is not None else None
+        px = transform_pixels(control.obs_pixels[k_ok], scale, rot, W, H)
+        if sizes is not None and np.any((px < 0) | (px > sizes)):
+            cands[cname] = None  # pixels would fall outside the images
+            continue
+        _, rms, _ = triangulate_control(problem, img_idx, px, control.obs_point[k_ok], n)
+        r = rms[(img_views >= 2)]
+        score = float(np.median(r)) if r.size else np.inf
+        cands[cname] = score
+        if cname == "as given":
+            score_given = score
+        if score < best_score:
+            best, best_score = (cname, scale, rot), score
+    chosen = ("as given", 1.0, None)
+    if best[0] != "as given" and best_score * min_gain <= score_given:
+        chosen = best
+        warnings.append(f"GCP pixel coordinates: rays meet to {_fmt(score_given)} px (median RMS) as "
+                        f"given but to {_fmt(best_score)} px {best[0]}: the GCPs were probably "
+                        f"measured on {_what(best)}; applied '{best[0]}'")
+    elif best[0] != "as given" and best_score < score_given:
+        warnings.append(f"GCP pixel coordinates: '{best[0]}' fits slightly better ({_fmt(best_score)} "
+                        f"vs {_fmt(score_given)} px median RMS) but not by {min_gain:g}x; kept as given")
+    return chosen, cands
+
+
+def _point_status(views, img_views, rms, reject_px: float, reject_factor: float):
+    """(status per point: "ok" or why it is not used, median ray RMS px of the triangulable
+    points). A point is rejected when its rays meet worse than `reject_px` px and than
+    `reject_factor` times the median."""
+    status = []
+    finite = rms[(img_views >= 2) & np.isfinite(rms)]
+    med = float(np.median(finite)) if finite.size else np.inf
+    for g in range(len(views)):
+        if views[g] == 0:
+            status.append("not observed in the block's images")
+        elif img_views[g] < 2:
+            status.append("seen in 1 image only: cannot be triangulated")
+        elif not np.isfinite(rms[g]):
+            status.append("rays do not intersect in front of the cameras")
+        elif rms[g] > reject_px and rms[g] > reject_factor * med:
+            status.append(f"rejected: rays meet to {rms[g]:.1f} px RMS (> {reject_px:g} px and > "
+                          f"{reject_factor:g}x the median {med:.1f} px)")
+        else:
+            status.append("ok")
+    return status, med
+
+
+def _helmert_check(X, control, use_mask, ok, flat, helmert_factor: float, warnings: list[str]):
+    """Distance (m; X Y only for 2-D points, NaN where not computed) of each usable point's
+    triangulation `X` (block frame) from its surveyed coordinates after the similarity fitted on
+    the usable GCPs `use_mask` (needs >= 3). Appends to `warnings` a poor overall fit, height
+    unit mix-ups and single points far off the fit."""
+    names = list(control.names)
+    helmert = np.full(len(names), np.nan)
+    use = np.flatnonzero(use_mask)
+    surveyed = np.asarray(control.xyz, np.float64)
+    sigma = np.asarray(control.sigma, np.float64)
+    if len(use) < 3:
+        return helmert
+    s, R, t = similarity_fit(X[use], surveyed[use], flat[use])
+    d = s * X[ok] @ R.T + t - surveyed[ok]
+    d[flat[ok], 2] = 0.0
+    helmert[ok] = np.linalg.norm(d, axis=1)
+    med_h = float(np.median(helmert[use]))
+    sig_use = sigma[use]
+    sig_med = float(np.median(sig_use[np.isfinite(sig_use)]))
+    use3 = use[~flat[use]]
+    if len(use3) >= 3:
+        warnings += _feet_heights(X[use3], surveyed[use3], [names[g] for g in use3],
+                                  getattr(control, "crs", None))
+    if med_h > 10 * sig_med:
+        warnings.append(f"the GCPs' rays fit their surveyed coordinates by a similarity only to "
+                        f"{med_h:.2f} m (median over {len(use)} GCPs) while their sigma is "
+                        f"{sig_med:.3g} m: the coordinates or the image measurements are unreliable "
+                        f"at that level, and the adjustment bends the block to fit them; trust "
+                        f"the check-point figures, not the GCP residuals")
+    for g in np.flatnonzero(ok):
+        sig_g = sigma[g][np.isfinite(sigma[g])]
+        if len(use) >= 4 and helmert[g] > helmert_factor * max(med_h, 3 * float(np.max(sig_g))):
+            warnings.append(f"control point {names[g]}: {helmert[g]:.2f} m from the similarity fit of "
+                            f"the other GCPs' rays (median {med_h:.2f} m): a wrong coordinate or a "
+                            f"mislabelled target? kept; check it")
+    return helmert
 
 
 def _is_2d(control) -> np.ndarray:
