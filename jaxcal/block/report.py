@@ -146,93 +146,16 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     p = res.problem
     prep = block.prep
     n_tie = prep.num_tie_obs
-    from ..ba.result import project_all
-
-    uv, valid = project_all(p)
-    e = uv - np.asarray(p.obs_pixels)
-    tie = np.arange(p.num_observations) < n_tie
-    tie_rms = float(np.sqrt(np.mean(np.sum(e[tie] ** 2, axis=1))))
-    uv0, _ = project_all(prep.initial)
-    e0 = uv0[:n_tie] - np.asarray(prep.initial.obs_pixels)[:n_tie]
-    tie_rms0 = float(np.sqrt(np.mean(np.sum(e0 ** 2, axis=1))))
+    tie_rms, tie_rms0, per_img_n, per_img_rms, track = _tie_statistics(p, prep)
     intr, intr_sig, intr_rows, corr = _intrinsic_tables(block, res)
-    obs_img = np.asarray(p.obs_image)[:n_tie]
-    per_img_n = np.bincount(obs_img, minlength=p.num_images)
-    per_img_rms = np.sqrt(np.bincount(obs_img, weights=np.sum(e[tie] ** 2, axis=1), minlength=p.num_images)
-                          / np.maximum(per_img_n, 1))
-    track = np.bincount(np.asarray(p.obs_point)[:n_tie], minlength=prep.num_tie_points)
     rmse = run.check_rmse_m
     if outcome.get("loo_rmse") is not None and not any(r["role"] == "check" for r in run.control):
         rmse = outcome["loo_rmse"]
-    warnings = (list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes)
-                + list(run.notes) + list(est.notes if est is not None else []))
-    if est is not None:
-        warnings += [f"data snooping rejected the {r.reason}" for r in est.rejections]
-        if est.accuracy == "estimate":  # the diagnosis spoke of the file's sigma
-            cut = " while their sigma is "
-            warnings = [w.split(cut)[0] + ": the file's sigmas are not realistic; the GCP "
-                        "coordinate sigmas were estimated from the data instead (see the "
-                        "accuracies above)" if cut in w and w.startswith("the GCPs' rays fit")
-                        else w for w in warnings]
     cam = _camera_model_section(outcome, res)
-    warnings += list(cam.get("warnings") or [])
-    if s.termination != "converged":
-        warnings.append(f"the adjustment did not converge: {s.termination} ({s.termination_message})")
-    for r in outcome.get("loo_rows") or []:
-        if r.get("termination") != "converged":
-            warnings.append(f"leave-one-out without {r['name']} did not converge ({r.get('termination')}); "
-                            f"its check figure is where the solver stopped")
-    for g in res.intrinsics_report or []:
-        warnings.extend(f"camera {g['camera']}: {w}" for w in g["warnings"])
-    for r in intr_rows:
-        if r["percent"] is not None and abs(r["percent"]) > FAR_PERCENT and r["sigma"] is not None:
-            warnings.append(f"{r['name']} moved {r['percent']:+.1f} % from its initial value "
-                            f"({r['initial']:.6g} -> {r['adjusted']:.6g} +- {r['sigma']:.2g}, "
-                            f"{r['sigmas_from_initial']:.1f} sigma)")
-    ex = getattr(block, "exif_prior", None)
-    if ex and ex.get("focal_px"):
-        for r in intr_rows:
-            if r["name"].split("[")[0] in ("f", "fx", "fy"):
-                pct = 100 * (r["adjusted"] - ex["focal_px"]) / ex["focal_px"]
-                r["exif_prior"] = ex["focal_px"]
-                if abs(pct) > FAR_PERCENT:
-                    z = (f", {abs(r['adjusted'] - ex['focal_px']) / r['sigma']:.0f} sigma"
-                         if r["sigma"] else "")
-                    warnings.append(f"{r['name']} moved from the EXIF prior {ex['focal_px']:.1f} px to "
-                                    f"{r['adjusted']:.1f} px ({pct:+.1f} %{z}): the EXIF focal length "
-                                    f"or sensor size is nominal, or the block cannot separate f from "
-                                    f"the heights (see the correlations)")
+    warnings = _report_warnings(block, outcome, cam, intr_rows)
     shares = _cost_shares(block, res)
-    explain = None
-    if tie_rms > tie_rms0 * 1.01:
-        tot = sum(shares.values())
-        pri = tot - shares["tie_reprojection"]
-        head = f"The tie-point RMS rose from {tie_rms0:.3f} px (the model as read) to {tie_rms:.3f} px"
-        if pri > 0.05 * tot:
-            explain = (f"{head}: the control terms pull the block away from the tie-point-only optimum; "
-                       f"they hold {100 * pri / tot:.1f} % of the final cost ("
-                       + ", ".join(f"{k.replace('_', ' ')} {100 * v / tot:.1f} %" for k, v in shares.items()
-                                   if k != "tie_reprojection") + ").")
-        elif s.termination == "converged":
-            explain = (f"{head}, although the control terms hold only {100 * pri / tot:.1f} % of the final "
-                       f"cost: the adjustment minimises the robust ({res._plan.options.loss if res._plan else 'robust'}) "
-                       f"cost, which down-weights "
-                       f"large residuals, not the plain RMS, and it refines intrinsics the model as read "
-                       f"may have held; its cost fell from {s.initial_cost:.6g} to {s.final_cost:.6g}.")
-    pos = None
-    if p.position_prior_xyz is not None:
-        from ..ba.gauge import projection_centres
-
-        c = projection_centres(p.quat_wxyz, p.translation)
-        ok = np.all(np.isfinite(p.position_prior_sigma), 1)
-        d = c - p.position_prior_xyz
-        if ok.any():
-            dd = d[ok]
-            gcps = any(r["role"] == "gcp" for r in run.control)
-            pos = dict(images=int(ok.sum()), mean_m=dd.mean(0).tolist(),
-                       rmse_m=np.sqrt(np.mean(dd ** 2, axis=0)).tolist(),
-                       note=(block.positions or {}).get("height_note") if gcps else
-                       "the positions are the only datum, so their mean residual is zero by construction")
+    explain = _rms_explanation(res, shares, tie_rms0, tie_rms)
+    pos = _camera_positions(block, run, p)
     if pos is not None and any(r["role"] == "gcp" for r in run.control) and abs(pos["mean_m"][2]) > 1.0:
         warnings.append(f"the adjusted camera positions sit {abs(pos['mean_m'][2]):.2f} m "
                         f"{'above' if pos['mean_m'][2] > 0 else 'below'} their GNSS heights on average: a "
@@ -287,6 +210,119 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     if extra:
         rep.update(extra)
     return to_json(rep)
+
+
+def _tie_statistics(p, prep):
+    """Tie-point reprojection figures of the adjusted problem `p` (its first
+    `prep.num_tie_obs` observations are the tie points): (RMS px, RMS px of the model as read,
+    observations per image, RMS px per image, track length per tie point)."""
+    from ..ba.result import project_all
+
+    n_tie = prep.num_tie_obs
+    uv, valid = project_all(p)
+    e = uv - np.asarray(p.obs_pixels)
+    tie = np.arange(p.num_observations) < n_tie
+    tie_rms = float(np.sqrt(np.mean(np.sum(e[tie] ** 2, axis=1))))
+    uv0, _ = project_all(prep.initial)
+    e0 = uv0[:n_tie] - np.asarray(prep.initial.obs_pixels)[:n_tie]
+    tie_rms0 = float(np.sqrt(np.mean(np.sum(e0 ** 2, axis=1))))
+    obs_img = np.asarray(p.obs_image)[:n_tie]
+    per_img_n = np.bincount(obs_img, minlength=p.num_images)
+    per_img_rms = np.sqrt(np.bincount(obs_img, weights=np.sum(e[tie] ** 2, axis=1), minlength=p.num_images)
+                          / np.maximum(per_img_n, 1))
+    track = np.bincount(np.asarray(p.obs_point)[:n_tie], minlength=prep.num_tie_points)
+    return tie_rms, tie_rms0, per_img_n, per_img_rms, track
+
+
+def _report_warnings(block, outcome, cam: dict, intr_rows: list) -> list:
+    """The report's warnings: the control diagnosis, the workflow's and the estimation's notes,
+    the camera-model choice, non-convergence, and intrinsics far from their initial or EXIF
+    values. Adds the EXIF focal length to the focal rows of `intr_rows` (as "exif_prior", px)."""
+    run = outcome["run"]
+    est = outcome.get("estimation")
+    res = run.result
+    s = res.summary
+    warnings = (list(block.diagnosis.warnings if block.diagnosis else []) + list(block.notes)
+                + list(run.notes) + list(est.notes if est is not None else []))
+    if est is not None:
+        warnings += [f"data snooping rejected the {r.reason}" for r in est.rejections]
+        if est.accuracy == "estimate":  # the diagnosis spoke of the file's sigma
+            cut = " while their sigma is "
+            warnings = [w.split(cut)[0] + ": the file's sigmas are not realistic; the GCP "
+                        "coordinate sigmas were estimated from the data instead (see the "
+                        "accuracies above)" if cut in w and w.startswith("the GCPs' rays fit")
+                        else w for w in warnings]
+    warnings += list(cam.get("warnings") or [])
+    if s.termination != "converged":
+        warnings.append(f"the adjustment did not converge: {s.termination} ({s.termination_message})")
+    for r in outcome.get("loo_rows") or []:
+        if r.get("termination") != "converged":
+            warnings.append(f"leave-one-out without {r['name']} did not converge ({r.get('termination')}); "
+                            f"its check figure is where the solver stopped")
+    for g in res.intrinsics_report or []:
+        warnings.extend(f"camera {g['camera']}: {w}" for w in g["warnings"])
+    for r in intr_rows:
+        if r["percent"] is not None and abs(r["percent"]) > FAR_PERCENT and r["sigma"] is not None:
+            warnings.append(f"{r['name']} moved {r['percent']:+.1f} % from its initial value "
+                            f"({r['initial']:.6g} -> {r['adjusted']:.6g} +- {r['sigma']:.2g}, "
+                            f"{r['sigmas_from_initial']:.1f} sigma)")
+    ex = getattr(block, "exif_prior", None)
+    if ex and ex.get("focal_px"):
+        for r in intr_rows:
+            if r["name"].split("[")[0] in ("f", "fx", "fy"):
+                pct = 100 * (r["adjusted"] - ex["focal_px"]) / ex["focal_px"]
+                r["exif_prior"] = ex["focal_px"]
+                if abs(pct) > FAR_PERCENT:
+                    z = (f", {abs(r['adjusted'] - ex['focal_px']) / r['sigma']:.0f} sigma"
+                         if r["sigma"] else "")
+                    warnings.append(f"{r['name']} moved from the EXIF prior {ex['focal_px']:.1f} px to "
+                                    f"{r['adjusted']:.1f} px ({pct:+.1f} %{z}): the EXIF focal length "
+                                    f"or sensor size is nominal, or the block cannot separate f from "
+                                    f"the heights (see the correlations)")
+    return warnings
+
+
+def _rms_explanation(res, shares: dict, tie_rms0: float, tie_rms: float) -> str | None:
+    """Why the tie-point RMS (px) rose in the adjustment, or None when it did not (by > 1 %):
+    the control terms' share of the final cost `shares`, or the robust cost being minimised."""
+    s = res.summary
+    explain = None
+    if tie_rms > tie_rms0 * 1.01:
+        tot = sum(shares.values())
+        pri = tot - shares["tie_reprojection"]
+        head = f"The tie-point RMS rose from {tie_rms0:.3f} px (the model as read) to {tie_rms:.3f} px"
+        if pri > 0.05 * tot:
+            explain = (f"{head}: the control terms pull the block away from the tie-point-only optimum; "
+                       f"they hold {100 * pri / tot:.1f} % of the final cost ("
+                       + ", ".join(f"{k.replace('_', ' ')} {100 * v / tot:.1f} %" for k, v in shares.items()
+                                   if k != "tie_reprojection") + ").")
+        elif s.termination == "converged":
+            explain = (f"{head}, although the control terms hold only {100 * pri / tot:.1f} % of the final "
+                       f"cost: the adjustment minimises the robust ({res._plan.options.loss if res._plan else 'robust'}) "
+                       f"cost, which down-weights "
+                       f"large residuals, not the plain RMS, and it refines intrinsics the model as read "
+                       f"may have held; its cost fell from {s.initial_cost:.6g} to {s.final_cost:.6g}.")
+    return explain
+
+
+def _camera_positions(block, run, p) -> dict | None:
+    """Adjusted projection centres against their GNSS position priors (mean and RMSE per axis,
+    m), or None when the problem has no position priors."""
+    if p.position_prior_xyz is None:
+        return None
+    from ..ba.gauge import projection_centres
+
+    c = projection_centres(p.quat_wxyz, p.translation)
+    ok = np.all(np.isfinite(p.position_prior_sigma), 1)
+    d = c - p.position_prior_xyz
+    if not ok.any():
+        return None
+    dd = d[ok]
+    gcps = any(r["role"] == "gcp" for r in run.control)
+    return dict(images=int(ok.sum()), mean_m=dd.mean(0).tolist(),
+                rmse_m=np.sqrt(np.mean(dd ** 2, axis=0)).tolist(),
+                note=(block.positions or {}).get("height_note") if gcps else
+                "the positions are the only datum, so their mean residual is zero by construction")
 
 
 def _f(v, fmt="{:.3f}"):
