@@ -188,6 +188,74 @@ def _check_blunder(blunder: Mapping, num_points: int, views: np.ndarray) -> None
         raise ValueError(f"make_control_block(blunder=...): axis must be 0, 1 or 2, got {blunder['axis']}.")
 
 
+def _check_arguments(seed, num_gcp: int, num_check: int, tie_sigma_px: float, marker_sigma_px: float,
+                     gcp_sigma_xy_m: float, gcp_sigma_z_m: float, position_sigma_xy_m: float | None,
+                     position_sigma_z_m: float | None) -> float | None:
+    """ValueError naming the argument of `make_control_block` that is out of range; returns the
+    GNSS height sigma (m), defaulted to 1.5 x the horizontal one (None without positions)."""
+    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise ValueError(f"make_control_block(seed=...) must be a non-negative int, got {seed!r}.")
+    if num_gcp < 0 or num_check < 0 or num_gcp + num_check == 0:
+        raise ValueError(f"make_control_block(num_gcp={num_gcp}, num_check={num_check}) must be >= 0 "
+                         f"with at least one control point.")
+    for name, v in (("tie_sigma_px", tie_sigma_px), ("marker_sigma_px", marker_sigma_px),
+                    ("gcp_sigma_xy_m", gcp_sigma_xy_m), ("gcp_sigma_z_m", gcp_sigma_z_m)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"make_control_block({name}=...) must be positive and finite, got {v}.")
+    if position_sigma_xy_m is None and position_sigma_z_m is not None:
+        raise ValueError("make_control_block(position_sigma_z_m=...) needs position_sigma_xy_m too.")
+    if position_sigma_xy_m is not None:
+        position_sigma_z_m = 1.5 * position_sigma_xy_m if position_sigma_z_m is None else position_sigma_z_m
+        if not (position_sigma_xy_m > 0 and position_sigma_z_m > 0):
+            raise ValueError(f"make_control_block(position_sigma_xy_m={position_sigma_xy_m}, "
+                             f"position_sigma_z_m={position_sigma_z_m}) must be positive.")
+    return position_sigma_z_m
+
+
+def _apply_blunder(blunder: Mapping, views, names, image_names, m_point, m_image, marker_pixels,
+                   surveyed, sigma_ctrl, marker_sigma_px: float, rng) -> dict:
+    """Add the `blunder` (make_control_block's argument) to `marker_pixels` (px) or `surveyed`
+    (m), both changed in place, drawing its direction or sign from `rng`; returns its record."""
+    _check_blunder(blunder, len(names), views)
+    p = int(blunder["point"])
+    size = float(blunder["size_sigma"])
+    if blunder["kind"] == "marker":
+        j = int(blunder["obs"])
+        k = int(np.flatnonzero(m_point == p)[j])
+        a = rng.uniform(0, 2 * np.pi)
+        offset = size * marker_sigma_px * np.array([np.cos(a), np.sin(a)])
+        marker_pixels[k] += offset
+        record = dict(kind="marker", point=p, name=names[p], obs=j, index=k,
+                      image=image_names[m_image[k]], size_sigma=size, offset_px=offset)
+    else:
+        ax = int(blunder["axis"])
+        offset = float(rng.choice([-1.0, 1.0]) * size * sigma_ctrl[p, ax])
+        surveyed[p, ax] += offset
+        record = dict(kind="gcp", point=p, name=names[p], axis=ax, size_sigma=size, offset_m=offset)
+    return record
+
+
+def _initial_state(geo: dict, intrinsics_error: Mapping | None, r, rng_intrinsics):
+    """The adjustment's start: projection centres, attitudes and tie points drawn off the truth
+    from `r`, intrinsics perturbed by `intrinsics_error` from `rng_intrinsics`. Returns
+    (quat_wxyz (n, 4), translation (n, 3) m, points (n_pt, 3) m, intrinsics (num_params,))."""
+    from ..geometry import so3_np
+
+    n_img = len(geo["quat_wxyz"])
+    tie_points = geo["tie_points"]
+    centers0 = geo["centers"] + r.normal(0, INIT_POSITION_SIGMA_M, (n_img, 3))
+    dq = so3_np.quat_from_axis_angle(r.normal(0, np.deg2rad(INIT_ATTITUDE_SIGMA_DEG), (n_img, 3)))
+    R0 = np.einsum("iab,ibc->iac", so3_np.matrix_from_quat(dq),
+                   so3_np.matrix_from_quat(geo["quat_wxyz"]))
+    quat0 = so3_np.quat_from_matrix(R0)
+    trans0 = -np.einsum("iab,ib->ia", R0, centers0)
+    points0 = tie_points + r.normal(0, INIT_POINT_SIGMA_M, tie_points.shape)
+    intr0 = geo["intrinsics"].copy()
+    if intrinsics_error:
+        intr0 = _perturbed_intrinsics(geo["model"], intr0, intrinsics_error, rng_intrinsics)
+    return quat0, trans0, points0, intr0
+
+
 def make_control_block(*, seed: int = 0, design: BlockDesign | None = None, num_gcp: int = 9,
                        num_check: int = 4, tie_sigma_px: float = 1.0, marker_sigma_px: float = 1.0,
                        gcp_sigma_xy_m: float = 0.05, gcp_sigma_z_m: float = 0.1,
@@ -226,26 +294,12 @@ def make_control_block(*, seed: int = 0, design: BlockDesign | None = None, num_
         ValueError: bad counts, sigmas or blunder; a control point seen in fewer than 3 images.
     """
     from ..ba import BundleProblem
-    from ..geometry import so3_np
     from ..io.gcp import ControlPoints
 
-    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
-        raise ValueError(f"make_control_block(seed=...) must be a non-negative int, got {seed!r}.")
-    if num_gcp < 0 or num_check < 0 or num_gcp + num_check == 0:
-        raise ValueError(f"make_control_block(num_gcp={num_gcp}, num_check={num_check}) must be >= 0 "
-                         f"with at least one control point.")
-    for name, v in (("tie_sigma_px", tie_sigma_px), ("marker_sigma_px", marker_sigma_px),
-                    ("gcp_sigma_xy_m", gcp_sigma_xy_m), ("gcp_sigma_z_m", gcp_sigma_z_m)):
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"make_control_block({name}=...) must be positive and finite, got {v}.")
-    if position_sigma_xy_m is None and position_sigma_z_m is not None:
-        raise ValueError("make_control_block(position_sigma_z_m=...) needs position_sigma_xy_m too.")
+    position_sigma_z_m = _check_arguments(seed, num_gcp, num_check, tie_sigma_px, marker_sigma_px,
+                                          gcp_sigma_xy_m, gcp_sigma_z_m, position_sigma_xy_m,
+                                          position_sigma_z_m)
     has_pos = position_sigma_xy_m is not None
-    if has_pos:
-        position_sigma_z_m = 1.5 * position_sigma_xy_m if position_sigma_z_m is None else position_sigma_z_m
-        if not (position_sigma_xy_m > 0 and position_sigma_z_m > 0):
-            raise ValueError(f"make_control_block(position_sigma_xy_m={position_sigma_xy_m}, "
-                             f"position_sigma_z_m={position_sigma_z_m}) must be positive.")
 
     design = design if design is not None else (SMALL_DESIGN if small else LARGE_DESIGN)
     n_ctrl = num_gcp + num_check
@@ -272,35 +326,12 @@ def make_control_block(*, seed: int = 0, design: BlockDesign | None = None, num_
     surveyed = ctrl_xyz + rng[_SURVEY].normal(size=(n_ctrl, 3)) * sigma_ctrl
     record = None
     if blunder is not None:
-        _check_blunder(blunder, n_ctrl, views)
-        p = int(blunder["point"])
-        size = float(blunder["size_sigma"])
-        if blunder["kind"] == "marker":
-            j = int(blunder["obs"])
-            k = int(np.flatnonzero(m_point == p)[j])
-            a = rng[_BLUNDER].uniform(0, 2 * np.pi)
-            offset = size * marker_sigma_px * np.array([np.cos(a), np.sin(a)])
-            marker_pixels[k] += offset
-            record = dict(kind="marker", point=p, name=names[p], obs=j, index=k,
-                          image=image_names[m_image[k]], size_sigma=size, offset_px=offset)
-        else:
-            ax = int(blunder["axis"])
-            offset = float(rng[_BLUNDER].choice([-1.0, 1.0]) * size * sigma_ctrl[p, ax])
-            surveyed[p, ax] += offset
-            record = dict(kind="gcp", point=p, name=names[p], axis=ax, size_sigma=size, offset_m=offset)
+        record = _apply_blunder(blunder, views, names, image_names, m_point, m_image, marker_pixels,
+                                surveyed, sigma_ctrl, marker_sigma_px, rng[_BLUNDER])
 
     # initial state: centres, attitudes and points off the truth, intrinsics slightly wrong
-    r = rng[_INIT]
-    centers0 = geo["centers"] + r.normal(0, INIT_POSITION_SIGMA_M, (n_img, 3))
-    dq = so3_np.quat_from_axis_angle(r.normal(0, np.deg2rad(INIT_ATTITUDE_SIGMA_DEG), (n_img, 3)))
-    R0 = np.einsum("iab,ibc->iac", so3_np.matrix_from_quat(dq),
-                   so3_np.matrix_from_quat(geo["quat_wxyz"]))
-    quat0 = so3_np.quat_from_matrix(R0)
-    trans0 = -np.einsum("iab,ib->ia", R0, centers0)
-    points0 = tie_points + r.normal(0, INIT_POINT_SIGMA_M, tie_points.shape)
-    intr0 = geo["intrinsics"].copy()
-    if intrinsics_error:
-        intr0 = _perturbed_intrinsics(geo["model"], intr0, intrinsics_error, rng[_INTRINSICS])
+    quat0, trans0, points0, intr0 = _initial_state(geo, intrinsics_error, rng[_INIT],
+                                                   rng[_INTRINSICS])
 
     pos = {}
     if has_pos:
