@@ -2,8 +2,8 @@
 conventions: Hamilton quaternions (w, x, y, z), counter-clockwise axis-angle).
 
 File readers and writers run before and after the solve, on whole arrays once; calling the
-jnp versions there eagerly dispatches and compiles one XLA kernel per operation, which cost
-~70 MB of resident memory and ~0.5 s for a 300k-observation BAL file."""
+jnp versions there eagerly dispatches and compiles one XLA kernel per operation, which costs
+resident memory and start-up time that grow with the file and buy nothing."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Hand-eye calibration as a constrained bundle adjustment (issue 13).
+"""Hand-eye calibration as a constrained bundle adjustment.
 
 A camera on a robot arm (eye in hand) or fixed beside it (eye to hand) and a board: one
 adjustment of the board corners' reprojection errors with the robot poses as measured data

@@ -87,7 +87,7 @@ class RigSolution:
 
 
 def _quat(R) -> np.ndarray:
-    return so3_np.quat_from_matrix(R)  # numpy: eager jnp dispatch cost ~40 ms per call here
+    return so3_np.quat_from_matrix(R)  # numpy: eager jnp would dispatch a kernel per call here
 
 
 def adjust_rig(model: str, intrinsics, sensor_from_rig, rig_from_board, obs: RigObservations, *,

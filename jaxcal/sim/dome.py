@@ -433,7 +433,7 @@ def _run_jobs(jobs, say):
     Never from several Python threads: two XLA:CPU executions started concurrently from
     threads (the vmapped Monte Carlo solves of two blocks) can deadlock XLA's intra-op thread
     pool, with both threads waiting in `block_until_ready` forever. Each solve already uses all
-    cores through XLA, so threads bought only overlap of compiles (issue 16)."""
+    cores through XLA, so threads bought only overlap of compiles."""
     n = len(jobs)
     groups: dict = {}
     for k, job in enumerate(jobs):

@@ -2,9 +2,9 @@
 
 The block structure (observations, GCPs, priors) is fixed, only the noise changes, so every
 trial has the same shapes. Three ways to solve them (`solve_trials`): "batched" (the default:
-`ba.batched.solve_batch`, every trial on one shared linearisation and factorisation, 6x faster
-than the loop on the 210-image benchmark block), "vmap" (`jax.vmap(ba.make_core(...))`: 32
-lock-step LM solves, slower than a loop on a CPU) and "loop" (one `ba.solve` per trial).
+`ba.batched.solve_batch`, every trial on one shared linearisation and factorisation, which
+is then paid once rather than per trial), "vmap" (`jax.vmap(ba.make_core(...))`: lock-step LM
+solves, slower than a loop on a CPU) and "loop" (one `ba.solve` per trial).
 """
 
 from __future__ import annotations
