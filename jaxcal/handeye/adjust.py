@@ -264,11 +264,9 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
         ValueError: degenerate stations, millimetres, non-orthonormal rotations, too few
             corners, mismatched names or image size. HandEyeError: no convergence (throw).
     """
-    import jax.numpy as jnp
-
     from .. import ba
     from .._x64 import require_x64
-    from ..calib.calibrate import GAUGE, _normalized, _solve_pnp, resect
+    from ..calib.calibrate import GAUGE
     from ..camera import get_model
 
     require_x64()
@@ -284,34 +282,14 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
     poses = as_robot_poses(robot_poses, names=names)
     check_units(poses)
     unused: dict = {}
-    pairs = _match(poses, cs, unused)
-    kept = []
-    for i, v in pairs:
-        if len(v.pixels) < MIN_CORNERS:
-            unused[v.image] = f"{len(v.pixels)} corners (fewer than {MIN_CORNERS})"
-        else:
-            kept.append((i, v))
-    if not kept:
-        raise ValueError(f"{cs.path}: no view with {MIN_CORNERS} or more corners matches a robot pose.")
-    idx = np.array([i for i, _ in kept])
-    views = [v for _, v in kept]
+    idx, views = _usable_stations(poses, cs, unused)
     names = [v.image for v in views]
     rR, rt = poses.rotation[idx], poses.translation[idx]
     check_rotation_axes(rR, names, where=f"robot poses ({len(names)} stations with corners)")
-    # start: per-view resection (PnP on normalised rays, then pixel LM with intrinsics fixed)
-    R0, t0 = [], []
-    for v in views:
-        xy, ok = _normalized(m, params, v.pixels)
-        if ok.sum() < MIN_CORNERS:
-            xy, ok = _normalized(m, params, v.pixels, min_z=0.05)
-        R, t = _solve_pnp(v.object_points[ok], xy[ok], np.eye(3))
-        R0.append(R)
-        t0.append(t)
-    res = resect(m, params, views, np.array(R0), np.array(t0))
-    cR, ct = res.rotation, res.translation
+    cR, ct, sigma0 = _resect_views(m, params, views)
     if corner_sigma_px is None:
         # floored at MIN_CORNER_SIGMA_PX: noise-free (simulated) corners must not weigh 1e12
-        corner_sigma_px = max(float(res.sigma0), MIN_CORNER_SIGMA_PX) if np.isfinite(res.sigma0) else 1.0
+        corner_sigma_px = max(float(sigma0), MIN_CORNER_SIGMA_PX) if np.isfinite(sigma0) else 1.0
     # units against the views: camera centres in the board frame (eye in hand) or board origins
     # in the camera frame (eye to hand) move like the gripper
     cam_motion = ct if eye_to_hand else -np.einsum("nji,nj->ni", cR, ct)
@@ -328,22 +306,12 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
         raise ValueError("robot poses and board views disagree: no closed form predicts views with "
                          "the board in front of the camera; check the pose convention "
                          "(base_from_gripper) and --eye-to-hand.")
-    xR, xt, yR, yt = best.x_rotation, best.x_translation, best.y_rotation, best.y_translation
     n = len(views)
     sig_rot, sig_t = float(np.radians(robot_sigma[0])), float(robot_sigma[1])
     if not (sig_rot > 0 and sig_t > 0):
         raise ValueError(f"robot_sigma must be positive (rotation deg, translation m), got {robot_sigma}.")
-    # the problem: stations 0..n-1, X = n, Y = n + 1
-    uniq, inverse = np.unique(np.round(obj, 12), axis=0, return_inverse=True)
-    quat = matrix_to_quat(np.concatenate([cR, xR[None], yR[None]]))
-    problem = ba.BundleProblem(
-        model=model, intrinsics=params[None].copy(), image_camera=np.zeros(n + 2, np.int64),
-        quat_wxyz=quat, translation=np.concatenate([ct, xt[None], yt[None]]),
-        points=uniq.astype(np.float64), obs_pixels=pix, obs_image=obs_st.astype(np.int64),
-        obs_point=np.asarray(inverse, np.int64).ravel(),
-        obs_sigma_px=np.full(len(pix), corner_sigma_px),
-        image_names=tuple(names) + ("X", "Y"),
-        camera_sizes=np.array([[cs.width, cs.height]], np.int64))
+    problem = _handeye_problem(model, params, cR, ct, best, obj, pix, obs_st, corner_sigma_px, names,
+                               (cs.width, cs.height))
     free = ()
     if refine_intrinsics:
         gauge_held = (GAUGE[m.name][1],) if m.name in GAUGE else ()
@@ -353,6 +321,89 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
                              f"give sigmas > 0 for those to refine, or leave the intrinsics fixed.")
     refine = ba.Refine(intrinsics=free, points=False)
     opts = ba.SolveOptions(max_steps=max_steps, ftol=1e-12, xtol=1e-12, gtol=1e-14, covariance=True)
+    result, stations = _solve_with_loop(problem, refine, opts, views, names, rR, rt, sig_rot, sig_t,
+                                        corner_sigma_px, eye_to_hand, reject_outliers, log)
+    out = result.problem
+    Rall = so3_np.matrix_from_quat(np.asarray(out.quat_wxyz, np.float64))
+    tall = np.asarray(out.translation, np.float64)
+    cov, intr_sigma = _result_sigmas(result, m, n)
+    hr = HandEyeResult(
+        eye_to_hand=eye_to_hand, x_rotation=Rall[n], x_translation=tall[n], y_rotation=Rall[n + 1],
+        y_translation=tall[n + 1], covariance=cov, stations=stations, unused=unused,
+        rms_px=float(result.summary.rms_px), sigma0=result.summary.sigma0, closed_forms=forms,
+        start=best.method, model=model, params=np.asarray(out.intrinsics[0], np.float64),
+        intrinsics_sigma=intr_sigma, robot_sigma=(float(robot_sigma[0]), sig_t),
+        corner_sigma_px=float(corner_sigma_px), summary=result.summary,
+        view_rotation=Rall[:n], view_translation=tall[:n])
+    if throw and not hr.converged:
+        raise HandEyeError(f"hand-eye adjustment did not converge: {result.summary.brief()}")
+    return hr
+
+
+def _usable_stations(poses: RobotPoses, cs, unused: dict):
+    """(pose index (n,), views) of the stations with a robot pose and >= MIN_CORNERS corners;
+    the others are recorded in `unused` {image: reason}."""
+    pairs = _match(poses, cs, unused)
+    kept = []
+    for i, v in pairs:
+        if len(v.pixels) < MIN_CORNERS:
+            unused[v.image] = f"{len(v.pixels)} corners (fewer than {MIN_CORNERS})"
+        else:
+            kept.append((i, v))
+    if not kept:
+        raise ValueError(f"{cs.path}: no view with {MIN_CORNERS} or more corners matches a robot pose.")
+    return np.array([i for i, _ in kept]), [v for _, v in kept]
+
+
+def _resect_views(m, params, views):
+    """The start: per-view resection (PnP on normalised rays, then pixel LM with intrinsics
+    fixed). Returns cam_from_board rotations (n, 3, 3), translations (n, 3) m and the
+    resection's sigma0 (px)."""
+    from ..calib.calibrate import _normalized, _solve_pnp, resect
+
+    R0, t0 = [], []
+    for v in views:
+        xy, ok = _normalized(m, params, v.pixels)
+        if ok.sum() < MIN_CORNERS:
+            xy, ok = _normalized(m, params, v.pixels, min_z=0.05)
+        R, t = _solve_pnp(v.object_points[ok], xy[ok], np.eye(3))
+        R0.append(R)
+        t0.append(t)
+    res = resect(m, params, views, np.array(R0), np.array(t0))
+    return res.rotation, res.translation, res.sigma0
+
+
+def _handeye_problem(model: str, params, cR, ct, best, obj, pix, obs_st, corner_sigma_px: float,
+                     names, size):
+    """The BundleProblem of the adjustment: images 0..n-1 are the stations' cam_from_board
+    (cR, ct), image n is X and image n + 1 is Y (started from the closed form `best`); the
+    board corners `obj` are its points, `pix` (px) its observations of station `obs_st`."""
+    from .. import ba
+
+    n = len(cR)
+    xR, xt, yR, yt = best.x_rotation, best.x_translation, best.y_rotation, best.y_translation
+    uniq, inverse = np.unique(np.round(obj, 12), axis=0, return_inverse=True)
+    quat = matrix_to_quat(np.concatenate([cR, xR[None], yR[None]]))
+    return ba.BundleProblem(
+        model=model, intrinsics=params[None].copy(), image_camera=np.zeros(n + 2, np.int64),
+        quat_wxyz=quat, translation=np.concatenate([ct, xt[None], yt[None]]),
+        points=uniq.astype(np.float64), obs_pixels=pix, obs_image=obs_st.astype(np.int64),
+        obs_point=np.asarray(inverse, np.int64).ravel(),
+        obs_sigma_px=np.full(len(pix), corner_sigma_px),
+        image_names=tuple(names) + ("X", "Y"),
+        camera_sizes=np.array([[size[0], size[1]]], np.int64))
+
+
+def _solve_with_loop(problem, refine, opts, views, names, rR, rt, sig_rot: float, sig_t: float,
+                     corner_sigma_px: float, eye_to_hand: bool, reject_outliers: bool, log):
+    """Solve with the hand-eye loop term (robot sigmas `sig_rot` rad, `sig_t` m); with
+    `reject_outliers`, once more without the loop rows of the flagged stations (while >= 3
+    remain). Returns (BundleResult, stations, those left out marked flagged)."""
+    import jax.numpy as jnp
+
+    from .. import ba
+
+    n = len(views)
     weights = np.ones(n)
     flagged = np.zeros(n, bool)
     rounds = 2 if reject_outliers else 1
@@ -376,9 +427,12 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
         if f:
             s.flagged = True
             s.reason = "loop rows left out (outlier)"
-    out = result.problem
-    Rall = so3_np.matrix_from_quat(np.asarray(out.quat_wxyz, np.float64))
-    tall = np.asarray(out.translation, np.float64)
+    return result, stations
+
+
+def _result_sigmas(result, m, n: int):
+    """(covariance (12, 12) of X then Y, each (wx, wy, wz rad, tx, ty, tz m), or None; intrinsic
+    sigmas (num_params,) in the model's order, 0 for held ones, or None when not refined)."""
     cov = intr_sigma = None
     try:
         cc = result.camera_covariance()
@@ -393,17 +447,7 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
         intr_sigma = np.zeros(m.num_params)
         for nm, sg in zip(rep["names"], rep["sigma"]):
             intr_sigma[m.index(nm)] = sg
-    hr = HandEyeResult(
-        eye_to_hand=eye_to_hand, x_rotation=Rall[n], x_translation=tall[n], y_rotation=Rall[n + 1],
-        y_translation=tall[n + 1], covariance=cov, stations=stations, unused=unused,
-        rms_px=float(result.summary.rms_px), sigma0=result.summary.sigma0, closed_forms=forms,
-        start=best.method, model=model, params=np.asarray(out.intrinsics[0], np.float64),
-        intrinsics_sigma=intr_sigma, robot_sigma=(float(robot_sigma[0]), sig_t),
-        corner_sigma_px=float(corner_sigma_px), summary=result.summary,
-        view_rotation=Rall[:n], view_translation=tall[:n])
-    if throw and not hr.converged:
-        raise HandEyeError(f"hand-eye adjustment did not converge: {result.summary.brief()}")
-    return hr
+    return cov, intr_sigma
 
 
 def _stations(result, views, names, rR, rt, sig_rot, sig_t, sigma_px, eye_to_hand, used):
