@@ -270,18 +270,8 @@ def compare_calibrations(a: dict, b: dict, *, grid: tuple[int, int] = DEFAULT_GR
                      f"below the relative cut-off dropped): the chi-square test has {dof} dof.")
 
     nx, ny = grid
-    off = _ORIGIN_OFFSET[origin_a]
-    uu, vv = np.meshgrid(np.linspace(0.0, width - 1.0, nx) + off,
-                         np.linspace(0.0, height - 1.0, ny) + off)
-    pixels = np.stack([uu, vv], axis=-1)
-    disp, valid, rays, valid_a = _displacement(model, mean_a, mean_b, pixels)
-    omega, disp_rot, valid_rot = best_rotation(model, mean_b, pixels, rays, valid_a)
-    n_bad = int((~valid).sum())
-    if n_bad:
-        notes.append(f"{n_bad} of {valid.size} grid pixels do not unproject with {name_a} or "
-                     f"reproject with {name_b}; left out of the displacement.")
-    disp = np.where(valid[..., None], disp, np.nan)
-    disp_rot = np.where(valid_rot[..., None], disp_rot, np.nan)
+    pixels, disp, disp_rot, valid, valid_rot, omega = _displacement_grid(
+        model, mean_a, mean_b, width, height, grid, origin_a, name_a, name_b, notes)
     max_d, mean_d = _field_stats(disp, valid)
     max_r, mean_r = _field_stats(disp_rot, valid_rot)
 
@@ -316,6 +306,31 @@ def compare_calibrations(a: dict, b: dict, *, grid: tuple[int, int] = DEFAULT_GR
         "notes": notes,
     }
     return CalibrationDiff(report, pixels, disp, disp_rot)
+
+
+def _displacement_grid(model: str, mean_a, mean_b, width: int, height: int, grid, origin_a: str,
+                       name_a: str, name_b: str, notes: list):
+    """B's projection of A's ray of each pixel of an (nx, ny) `grid` over the sensor, in A's pixel
+    origin, minus that pixel (px), as is and after the camera rotation that best absorbs it.
+
+    Returns (pixels (ny, nx, 2), displacement (ny, nx, 2) px, displacement after the rotation,
+    valid (ny, nx), valid after the rotation, rotation axis-angle (3,) rad); invalid pixels are
+    NaN in the displacements and counted in `notes`.
+    """
+    nx, ny = grid
+    off = _ORIGIN_OFFSET[origin_a]
+    uu, vv = np.meshgrid(np.linspace(0.0, width - 1.0, nx) + off,
+                         np.linspace(0.0, height - 1.0, ny) + off)
+    pixels = np.stack([uu, vv], axis=-1)
+    disp, valid, rays, valid_a = _displacement(model, mean_a, mean_b, pixels)
+    omega, disp_rot, valid_rot = best_rotation(model, mean_b, pixels, rays, valid_a)
+    n_bad = int((~valid).sum())
+    if n_bad:
+        notes.append(f"{n_bad} of {valid.size} grid pixels do not unproject with {name_a} or "
+                     f"reproject with {name_b}; left out of the displacement.")
+    disp = np.where(valid[..., None], disp, np.nan)
+    disp_rot = np.where(valid_rot[..., None], disp_rot, np.nan)
+    return pixels, disp, disp_rot, valid, valid_rot, omega
 
 
 # ----------------------------------------------------------------------------- outputs
