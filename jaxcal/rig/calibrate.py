@@ -28,6 +28,13 @@ import numpy as np
 from .._x64 import require_x64
 from ..camera import get_model
 from .adjust import RigObservations, RigSolution, adjust_rig
+# the checks of a calibrated rig live in their own module; their public names stay importable here
+from .checks import epipolar_distances as epipolar_distances
+from .checks import essential as essential
+from .checks import fundamental as fundamental
+from .checks import holdout_check as holdout_check
+from .checks import ranging_check as ranging_check
+from .checks import triangulate_pair as triangulate_pair
 
 
 @dataclasses.dataclass
@@ -178,136 +185,6 @@ def initial_extrinsics(names, cam_poses: dict, num_frames: int):
     return Rs, ts
 
 
-# ----------------------------------------------------------------------------- validation
-
-
-def _normalized(model, params, pixels):
-    from ..calib._refine import unproject
-
-    xy = unproject(model, params, pixels)
-    return xy[:, :2] / xy[:, 2:3] if xy.shape[1] == 3 else xy
-
-
-def essential(R, t) -> np.ndarray:
-    """E = [t]x R for x2 = R x1 + t (x2^T E x1 = 0 on normalised points)."""
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    return tx @ R
-
-
-def fundamental(K1, K2, R, t) -> np.ndarray:
-    """F = K2^-T E K1^-1 (x2^T F x1 = 0 on undistorted pixels)."""
-    return np.linalg.inv(K2).T @ essential(R, t) @ np.linalg.inv(K1)
-
-
-def _pairs_of(rc: RigCalibration, a: int, b: int):
-    """Corner correspondences (point id, frame, pixel in a, pixel in b) between cameras a, b."""
-    o = rc.obs
-    key_a = {(int(f), int(i)): k for k, (c, f, i) in enumerate(zip(o.camera, o.frame, rc.point_ids)) if c == a}
-    ka, kb = [], []
-    for k, (c, f, i) in enumerate(zip(o.camera, o.frame, rc.point_ids)):
-        if c == b and (int(f), int(i)) in key_a:
-            ka.append(key_a[(int(f), int(i))])
-            kb.append(k)
-    return np.asarray(ka, int), np.asarray(kb, int)
-
-
-def epipolar_distances(rc: RigCalibration, a: int, b: int) -> np.ndarray:
-    """Distances (px, in camera b's undistorted pixels) of corners seen by b from the
-    epipolar lines of the same corners seen by a."""
-    from ..calib.calibrate import pinhole_of
-
-    ka, kb = _pairs_of(rc, a, b)
-    if not len(ka):
-        return np.zeros(0)
-    s = rc.solution
-    Rab = s.sensor_from_rig_R[b] @ s.sensor_from_rig_R[a].T
-    tab = s.sensor_from_rig_t[b] - Rab @ s.sensor_from_rig_t[a]
-    E = essential(Rab, tab)
-    xa = _normalized(rc.model, s.intrinsics[a], rc.obs.pixels[ka])
-    xb = _normalized(rc.model, s.intrinsics[b], rc.obs.pixels[kb])
-    ha = np.concatenate([xa, np.ones((len(xa), 1))], 1)
-    hb = np.concatenate([xb, np.ones((len(xb), 1))], 1)
-    lines = ha @ E.T  # lines in b's normalised plane
-    fx, fy, _, _ = pinhole_of(rc.model, s.intrinsics[b])
-    # distance in b's pixels: scale the normalised line to pixel units
-    num = np.sum(lines * hb, axis=1)
-    den = np.hypot(lines[:, 0] / fx, lines[:, 1] / fy)
-    return np.abs(num) / den
-
-
-def triangulate_pair(rc: RigCalibration, a: int, b: int):
-    """Midpoint triangulation of the corners seen by cameras a and b: (points in the rig
-    frame (n, 3), frame (n,), point id (n,))."""
-    ka, kb = _pairs_of(rc, a, b)
-    s = rc.solution
-    out = []
-    for c, k in ((a, ka), (b, kb)):
-        x = _normalized(rc.model, s.intrinsics[c], rc.obs.pixels[k])
-        d_cam = np.concatenate([x, np.ones((len(x), 1))], 1)
-        R, t = s.sensor_from_rig_R[c], s.sensor_from_rig_t[c]
-        out.append((-R.T @ t, d_cam @ R))  # centre and ray directions in the rig frame
-    (ca, da), (cb, db) = out
-    P = np.zeros((len(ka), 3))
-    for j in range(len(ka)):
-        A = np.stack([da[j], -db[j]], 1)
-        lam = np.linalg.lstsq(A, cb - ca, rcond=None)[0]
-        P[j] = 0.5 * (ca + lam[0] * da[j] + cb + lam[1] * db[j])
-    return P, rc.obs.frame[ka], rc.point_ids[ka]
-
-
-def ranging_check(rc: RigCalibration, a: int = 0, b: int = 1, *, adjusted_frames: bool = True) -> dict:
-    """The board's square size measured by triangulation: per frame, the corners seen by
-    both cameras are triangulated and the board's known geometry fitted to them by a
-    similarity (Umeyama); its scale times the true square is the measured square. Returns the
-    mean and spread over frames (m) and the error of the mean in % of the true square."""
-    from ..geometry.similarity import umeyama
-
-    board = rc.board
-    if board is None or len(rc.names) < 2:
-        return {}
-    P, frames, ids = triangulate_pair(rc, a, b)
-    obj = board.object_points()
-    scales = []
-    for f in np.unique(frames):
-        k = np.flatnonzero(frames == f)
-        if len(k) < 6 or np.linalg.matrix_rank(obj[ids[k], :2] - obj[ids[k], :2].mean(0), tol=1e-9) < 2:
-            continue
-        scales.append(umeyama(obj[ids[k]], P[k])[0])
-    if not scales:
-        return {}
-    scales = np.asarray(scales)
-    sq = board.square_m
-    out = {"cameras": [rc.names[a], rc.names[b]], "num_frames": int(len(scales)),
-           "square_true_m": float(sq), "square_mean_m": float(np.mean(scales) * sq),
-           "square_std_m": float(np.std(scales) * sq),
-           "per_frame_square_m": (scales * sq).tolist(),
-           "error_percent": float((np.mean(scales) - 1.0) * 100.0)}
-    if adjusted_frames:  # multi-view consistency: triangulated corners vs the board at its adjusted pose
-        s = rc.solution
-        known = np.einsum("nij,nj->ni", s.rig_from_board_R[frames], obj[ids]) + s.rig_from_board_t[frames]
-        dist = np.linalg.norm(P - known, axis=1)
-        out.update(triangulated_vs_board_rms_m=float(np.sqrt(np.mean(dist * dist))),
-                   triangulated_vs_board_max_m=float(dist.max()))
-    return out
-
-
-def holdout_check(rc: RigCalibration, obs: RigObservations, point_ids, frames: list[int]) -> dict:
-    """Validation on frames left out of the joint adjustment: the epipolar error of their
-    corners under the calibrated rig (no board pose needed) beside the adjusted frames', and the
-    ranging check (board square by triangulation) on them."""
-    v = dataclasses.replace(rc, obs=obs, point_ids=np.asarray(point_ids))
-    epi = {c: epipolar_distances(v, 0, c) for c in range(1, len(rc.names))}
-    d = np.concatenate([x for x in epi.values() if x.size] or [np.zeros(0)])
-    rms = float(np.sqrt(np.mean(d * d))) if d.size else float("nan")
-    train = rc.epipolar_rms_px
-    return {"frames": [int(f) for f in frames], "num_corners": int(len(obs)),
-            "epipolar_rms_px": rms, "epipolar_rms_px_adjusted_frames": train,
-            "epipolar_ratio": rms / train if train > 0 else float("nan"),
-            "epipolar_rms_px_per_camera": {rc.names[c]: float(np.sqrt(np.mean(x * x)))
-                                           for c, x in epi.items() if x.size},
-            "ranging": ranging_check(v, 0, 1, adjusted_frames=False) if epi.get(1, np.zeros(0)).size else {}}
-
-
 # ----------------------------------------------------------------------------- pipeline
 
 
@@ -413,8 +290,6 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
         ValueError: mismatched frame counts or names, a camera with fewer than 3 views or no
         frame shared with another camera, images of different sizes within one camera.
     """
-    from ..calib.calibrate import calibrate_views
-
     require_x64()
     log = log or (lambda s: None)
     m = get_model(model)
@@ -426,83 +301,17 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
     dets = {n: _detections(n, cameras[n], board, detector, log) for n in names}
     frames = pair_frames({n: [d.image for d in dets[n]] for n in names}, pairs)
     _check_shared_frames(names, dets, frames)
-    mono, size_of = [], []
-    for n in names:
-        found = [d for d in dets[n] if getattr(d, "found", True)]
-        if sizes and n in sizes:
-            w, h = sizes[n]
-        elif found and getattr(found[0], "width", 0):
-            w, h = found[0].width, found[0].height
-        else:
-            raise ValueError(f"camera {n!r}: the board was found in none of its "
-                             f"{len(dets[n])} images; check --inner-corners and --pattern.")
-        log(f"camera {n}: mono calibration from {len(found)} of {len(dets[n])} images")
-        try:
-            res = calibrate_views(dets[n], w, h, model=m.name, fix=fix, engine=engine, board=board,
-                                  image_names=[d.image for d in dets[n]])
-        except ValueError as e:
-            raise ValueError(f"camera {n!r}: {e}") from None
-        mono.append(res)
-        size_of.append((int(w), int(h)))
-    # cam_from_board per (camera, frame) from the mono calibrations
-    poses, view_of = {}, {}
-    for c, n in enumerate(names):
-        by_name = {v.image: v for v in mono[c].views if v.used}
-        for f, row in enumerate(frames):
-            v = by_name.get(row.get(n))
-            if v is not None:
-                poses[(c, f)] = (v.rotation, v.translation)
-                view_of[(c, f)] = v
+    mono, size_of = _mono_calibrations(names, dets, board, m.name, fix, sizes, engine, log)
+    poses, view_of = _board_poses(names, mono, frames)
     Rs, ts = initial_extrinsics(names, poses, len(frames))
     flipped = _align_grid_order(board, names, poses, view_of, Rs, ts, len(frames))
     if flipped:
         log("board corner order reversed (180-degree grid ambiguity of the detector) to agree with "
             "the other cameras in: " + ", ".join(flipped))
         Rs, ts = initial_extrinsics(names, poses, len(frames))
-    seen = {f: sorted(c for (c, ff) in poses if ff == f) for f in range(len(frames))}
-    used_frames = [f for f in range(len(frames)) if seen[f]]
-    skipped = []
-    for f, row in enumerate(frames):
-        if len(seen[f]) < 2:
-            reason = ("board seen by one camera only: used for its intrinsics, not for the "
-                      "extrinsics") if seen[f] else "board not found (or view rejected) in any camera"
-            skipped.append({"frame": f, "images": dict(row), "reason": reason})
-    common = [f for f in used_frames if len(seen[f]) >= 2]
-    held_frames = []
-    if holdout:
-        if holdout < 0 or len(common) - holdout < 3:
-            raise ValueError(f"--holdout {holdout}: {len(common)} frames are seen by >= 2 cameras; "
-                             f"at least 3 must stay in the adjustment (use --holdout <= {max(len(common) - 3, 0)}).")
-        held_frames = sorted({common[int(round(x))] for x in np.linspace(0, len(common) - 1, holdout + 2)[1:-1]})
-        used_frames = [f for f in used_frames if f not in held_frames]
-    frame_index = {f: j for j, f in enumerate(used_frames)}
-    Rf = np.zeros((len(used_frames), 3, 3))
-    tf = np.zeros((len(used_frames), 3))
-    cam, frm, pts, pix, ids = [], [], [], [], []
-    for f in used_frames:
-        c0 = seen[f][0]
-        Rc, tc = poses[(c0, f)]
-        # rig_from_board = inv(sensor_from_rig_c0) @ cam_c0_from_board
-        Rf[frame_index[f]] = Rs[c0].T @ Rc
-        tf[frame_index[f]] = Rs[c0].T @ (tc - ts[c0])
-        for c in seen[f]:
-            v = view_of[(c, f)]
-            cam.append(np.full(len(v.pixels), c))
-            frm.append(np.full(len(v.pixels), frame_index[f]))
-            pts.append(v.object_points)
-            pix.append(v.pixels)
-            ids.append(v.point_ids)
-    obs = RigObservations(np.concatenate(cam), np.concatenate(frm), np.concatenate(pts),
-                          np.concatenate(pix))
-    h_cam, h_frm, h_pts, h_pix, h_ids = [], [], [], [], []
-    for j, f in enumerate(held_frames):
-        for c in seen[f]:
-            v = view_of[(c, f)]
-            h_cam.append(np.full(len(v.pixels), c))
-            h_frm.append(np.full(len(v.pixels), j))
-            h_pts.append(v.object_points)
-            h_pix.append(v.pixels)
-            h_ids.append(v.point_ids)
+    seen, used_frames, held_frames, skipped = _split_frames(frames, poses, holdout)
+    Rf, tf = _frame_poses(used_frames, seen, poses, Rs, ts)
+    obs, ids = _rig_observations(used_frames, seen, view_of)
     K0 = np.stack([r.params for r in mono])
     priors = tuple((names.index(a), names.index(b), float(d), float(s))
                    for a, b, d, s in baseline_priors)
@@ -521,17 +330,110 @@ def calibrate_rig(cameras: dict, board, *, model: str = "OPENCV", fix_intrinsics
         rms_c.append(float(np.sqrt(np.sum(r * r) / max(len(r), 1))))
     rc = RigCalibration(names, m.name, size_of, sol, mono, frames,
                         [f for f in used_frames if len(seen[f]) >= 2], skipped, obs,
-                        np.concatenate(ids), board, fix_intrinsics, rms_c, {}, {})
+                        ids, board, fix_intrinsics, rms_c, {}, {})
     for c in range(1, len(names)):
         d = epipolar_distances(rc, 0, c)
         if d.size:
             rc.epipolar[c] = d
     rc.ranging = ranging_check(rc, 0, 1) if 1 in rc.epipolar else {}
     if held_frames:
-        rc.holdout = holdout_check(rc, RigObservations(np.concatenate(h_cam), np.concatenate(h_frm),
-                                                       np.concatenate(h_pts), np.concatenate(h_pix)),
-                                   np.concatenate(h_ids), held_frames)
+        h_obs, h_ids = _rig_observations(held_frames, seen, view_of)
+        rc.holdout = holdout_check(rc, h_obs, h_ids, held_frames)
     return rc
+
+
+def _mono_calibrations(names, dets: dict, board, model: str, fix, sizes: dict | None, engine: str,
+                       log):
+    """Each camera's own calibration from its detections: (results in `names` order, image
+    sizes [(width, height)] px)."""
+    from ..calib.calibrate import calibrate_views
+
+    mono, size_of = [], []
+    for n in names:
+        found = [d for d in dets[n] if getattr(d, "found", True)]
+        if sizes and n in sizes:
+            w, h = sizes[n]
+        elif found and getattr(found[0], "width", 0):
+            w, h = found[0].width, found[0].height
+        else:
+            raise ValueError(f"camera {n!r}: the board was found in none of its "
+                             f"{len(dets[n])} images; check --inner-corners and --pattern.")
+        log(f"camera {n}: mono calibration from {len(found)} of {len(dets[n])} images")
+        try:
+            res = calibrate_views(dets[n], w, h, model=model, fix=fix, engine=engine, board=board,
+                                  image_names=[d.image for d in dets[n]])
+        except ValueError as e:
+            raise ValueError(f"camera {n!r}: {e}") from None
+        mono.append(res)
+        size_of.append((int(w), int(h)))
+    return mono, size_of
+
+
+def _board_poses(names, mono, frames):
+    """cam_from_board (R, t m) and the view of every (camera index, frame index) whose view the
+    mono calibration used: ({(c, f): (R, t)}, {(c, f): view})."""
+    poses, view_of = {}, {}
+    for c, n in enumerate(names):
+        by_name = {v.image: v for v in mono[c].views if v.used}
+        for f, row in enumerate(frames):
+            v = by_name.get(row.get(n))
+            if v is not None:
+                poses[(c, f)] = (v.rotation, v.translation)
+                view_of[(c, f)] = v
+    return poses, view_of
+
+
+def _split_frames(frames, poses: dict, holdout: int):
+    """Which frames the joint adjustment uses: ({frame: cameras that see it}, frames adjusted,
+    frames held out for validation (`holdout` of those seen by >= 2 cameras, evenly spaced),
+    [{frame, images, reason}] of the frames that do not constrain the extrinsics)."""
+    seen = {f: sorted(c for (c, ff) in poses if ff == f) for f in range(len(frames))}
+    used_frames = [f for f in range(len(frames)) if seen[f]]
+    skipped = []
+    for f, row in enumerate(frames):
+        if len(seen[f]) < 2:
+            reason = ("board seen by one camera only: used for its intrinsics, not for the "
+                      "extrinsics") if seen[f] else "board not found (or view rejected) in any camera"
+            skipped.append({"frame": f, "images": dict(row), "reason": reason})
+    common = [f for f in used_frames if len(seen[f]) >= 2]
+    held_frames = []
+    if holdout:
+        if holdout < 0 or len(common) - holdout < 3:
+            raise ValueError(f"--holdout {holdout}: {len(common)} frames are seen by >= 2 cameras; "
+                             f"at least 3 must stay in the adjustment (use --holdout <= {max(len(common) - 3, 0)}).")
+        held_frames = sorted({common[int(round(x))] for x in np.linspace(0, len(common) - 1, holdout + 2)[1:-1]})
+        used_frames = [f for f in used_frames if f not in held_frames]
+    return seen, used_frames, held_frames, skipped
+
+
+def _frame_poses(used_frames, seen: dict, poses: dict, Rs, ts):
+    """Initial rig_from_board (R (n, 3, 3), t (n, 3) m) of each adjusted frame, from the first
+    camera that sees it and its initial sensor_from_rig (Rs, ts)."""
+    Rf = np.zeros((len(used_frames), 3, 3))
+    tf = np.zeros((len(used_frames), 3))
+    for j, f in enumerate(used_frames):
+        c0 = seen[f][0]
+        Rc, tc = poses[(c0, f)]
+        # rig_from_board = inv(sensor_from_rig_c0) @ cam_c0_from_board
+        Rf[j] = Rs[c0].T @ Rc
+        tf[j] = Rs[c0].T @ (tc - ts[c0])
+    return Rf, tf
+
+
+def _rig_observations(frame_list, seen: dict, view_of: dict):
+    """(RigObservations of the corners of `frame_list`, frame k of the list being frame index k,
+    their board point ids)."""
+    cam, frm, pts, pix, ids = [], [], [], [], []
+    for j, f in enumerate(frame_list):
+        for c in seen[f]:
+            v = view_of[(c, f)]
+            cam.append(np.full(len(v.pixels), c))
+            frm.append(np.full(len(v.pixels), j))
+            pts.append(v.object_points)
+            pix.append(v.pixels)
+            ids.append(v.point_ids)
+    return (RigObservations(np.concatenate(cam), np.concatenate(frm), np.concatenate(pts),
+                            np.concatenate(pix)), np.concatenate(ids))
 
 
 def rig_dict(rc: RigCalibration) -> dict:
