@@ -218,26 +218,13 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
                          f"{image_size[0]}x{image_size[1]} px; rescale the calibration first.")
     K = len(views)
     names = [v.image for v in views] if names is None else list(names)
-    enc = None
-    if angle_deg is not None:
-        angle_deg = np.asarray(angle_deg, np.float64).ravel()
-        if angle_deg.shape != (K,) or not np.all(np.isfinite(angle_deg)):
-            raise ValueError(f"angle_deg must hold {K} finite angles (one per position), got "
-                             f"{angle_deg.shape[0]}.")
-        if not angle_sigma_deg > 0:
-            raise ValueError(f"angle_sigma_deg must be positive, got {angle_sigma_deg}.")
-        enc = angle_deg - angle_deg[0]
+    enc = _encoder_angles(angle_deg, angle_sigma_deg, K)
     if not sigma_px > 0:
         raise ValueError(f"sigma_px must be positive, got {sigma_px}.")
     base = circle_pca_axis(model, params, views, angle_deg, min_span_deg=min_span_deg)
     Ra0, ta0 = axis_frame(base.direction, base.point_m)
     theta0 = np.radians(enc if enc is not None else base.angle_deg)
-    # points: the board's distinct corners (fixed)
-    allobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in views])
-    uniq, inverse = np.unique(np.round(allobj, 12), axis=0, return_inverse=True)
-    inverse = np.asarray(inverse).ravel()
-    sizes = np.cumsum([0] + [len(v.pixels) for v in views])
-    pt_of = [inverse[sizes[k]:sizes[k + 1]] for k in range(K)]
+    uniq, pt_of = _board_points(views)
     Rblocks = [base.rotation[0], Ra0] + [rot_z(a) for a in theta0[1:]]
     tblocks = [base.translation[0], ta0] + [np.zeros(3)] * (K - 1)
     intrinsics = params[None]
@@ -248,70 +235,21 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     obs_pt = pt_of[0].astype(np.int64)
     extra_terms = []
     if bridge is not None:
-        wl, ml, mcal = bridge
-        mmodel, mparams, _, _ = _calibration(mcal)
-        if mmodel != model:
-            raise ValueError(f"the mounted camera's model {mmodel} differs from the watching camera's "
-                             f"{model}; calibrate both with one model.")
-        (RL,), (tL,) = board_poses(model, params, [wl])
-        ml0 = next((v for v in ml if v.image == names[0]), ml[0]) if isinstance(ml, (list, tuple)) else ml
-        (RM,), (tM,) = board_poses(model, mparams, [ml0])
-        RT, tT = RM @ RL.T, tM - RM @ RL.T @ tL  # mounted_from_watcher = M inv(L)
-        Rblocks += [RL, RT]
-        tblocks += [tL, tT]
-        intrinsics = np.stack([params, mparams])
-        image_camera = np.concatenate([image_camera, [0, 1]])
-        lobj = np.asarray(wl.object_points, np.float64)
-        points = np.concatenate([uniq, lobj])
-        obs_px = np.concatenate([obs_px, np.asarray(wl.pixels, np.float64)])
-        obs_img = np.concatenate([obs_img, np.full(len(lobj), K + 1)])
-        obs_pt = np.concatenate([obs_pt, len(uniq) + np.arange(len(lobj))])
-        # the mounted camera's views of the large board: one (position 0) or one per position,
-        # named as the positions
-        mviews = list(ml) if isinstance(ml, (list, tuple)) else [ml]
-        pos = {n: k for k, n in enumerate(names)}
-        ks = [0] if len(mviews) == 1 and not isinstance(ml, (list, tuple)) else []
-        for v in mviews[len(ks):]:
-            if v.image not in pos:
-                raise ValueError(f"mounted camera's large-board view {v.image!r} names no position "
-                                 f"(positions: {', '.join(names[:4])}, ...).")
-            ks.append(pos[v.image])
-        if 0 not in ks:
-            raise ValueError("the mounted camera's large-board views must include position 0 "
-                             f"({names[0]}), where the watching camera saw the large board.")
-        mpx = np.concatenate([np.asarray(v.pixels, np.float64) for v in mviews])
-        mobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in mviews])
-        kk = np.concatenate([np.full(len(v.pixels), k) for v, k in zip(mviews, ks)])
-        nm = len(mpx)
-        extra_terms.append(MountedReprojectionTerm(
-            pixels=jnp.asarray(mpx), points=jnp.asarray(mobj), weight=jnp.full(nm, 1.0 / sigma_px),
-            theta_img=jnp.asarray(np.where(kk > 0, 1 + kk, AXIS), jnp.int32),
-            has_theta=jnp.asarray((kk > 0).astype(np.float64)),
-            t_img=jnp.full(nm, K + 2, jnp.int32), l_img=jnp.full(nm, K + 1, jnp.int32)))
+        (R_lt, t_lt, intrinsics, image_camera, points, obs_px, obs_img, obs_pt,
+         mounted_term) = _bridge_blocks(bridge, model, params, names, K, sigma_px, image_camera,
+                                        points, obs_px, obs_img, obs_pt)
+        Rblocks += R_lt
+        tblocks += t_lt
+        extra_terms.append(mounted_term)
     quat = so3_np.quat_from_matrix(Rblocks)
     problem = ba.BundleProblem(
         model=model, intrinsics=intrinsics, image_camera=image_camera,
         quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=points,
         obs_pixels=obs_px, obs_image=obs_img, obs_point=obs_pt,
         obs_sigma_px=np.full(len(obs_px), float(sigma_px)))
-    term = AxisReprojectionTerm(
-        pixels=jnp.asarray(np.concatenate([np.asarray(v.pixels, np.float64) for v in views[1:]])),
-        weight=jnp.full(int(sizes[-1] - sizes[1]), 1.0 / sigma_px),
-        obs_img=jnp.asarray(np.concatenate([np.full(len(views[k].pixels), 1 + k) for k in range(1, K)]),
-                            jnp.int32),
-        obs_pt=jnp.asarray(np.concatenate(pt_of[1:]), jnp.int32))
-    # the encoder term is there without encoder angles too (weight 0: no information), so
-    # both share one compiled solve
-    prior = EncoderPrior(image=jnp.arange(2, K + 1, dtype=jnp.int32),
-                         angle=jnp.asarray(np.radians(enc[1:]) if enc is not None else np.zeros(K - 1)),
-                         weight=jnp.full(K - 1, 1.0 / np.radians(angle_sigma_deg) if enc is not None else 0.0))
-    terms = [term, prior, *extra_terms]
+    terms = [*_axis_terms(views, pt_of, sigma_px, enc, angle_sigma_deg), *extra_terms]
     held = [(AXIS, 2), (AXIS, 5)] + [(1 + k, d) for k in range(1, K) for d in (0, 1, 3, 4, 5)]
-    intr = ()
-    if refine_intrinsics:
-        sig = calibration.get("sigma") or {}
-        names_m = get_model(model).param_names
-        intr = tuple(n for n in names_m if float(sig.get(n, 0.0) or 0.0) > 0) or "all"
+    intr = _refined_intrinsics(calibration, model) if refine_intrinsics else ()
     result = ba.solve(problem, ba.Refine(intrinsics=intr, points=False,
                                          fixed_pose_dofs=tuple(held)),
                       gauge=ba.Gauge.controlled(),
@@ -326,6 +264,167 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     tf = np.asarray(out.translation, np.float64)
     params_f = np.asarray(out.intrinsics[0], np.float64)
     R0 = so3_np.matrix_from_quat(np.asarray(quat, np.float64))
+    dp, cov_d, cov_p, lab, C = _axis_posterior(result, Rf, tf, R0)
+    mounted = None
+    if bridge is not None:
+        mounted = _mounted_axis(result, Rf, tf, R0, K, lab, C)
+        # the paper's chain: the circle + PCA axis carried over by the two PnP poses of the large board
+        db = R0[K + 2] @ base.direction
+        mounted["baseline_circle_pca"] = {
+            "direction": db.tolist(), "angle_to_optical_axis_deg": line_angle_deg(db, [0.0, 0.0, 1.0]),
+            "angle_to_adjusted_deg": line_angle_deg(db, mounted["direction"])}
+    theta, sig_theta = _stage_angles(Rf, theta0, lab, C)
+    Rb, tb = predict_board_poses(dp[:3], dp[3:], Rf[BOARD0], tf[BOARD0], np.degrees(theta))
+    rms, per = _position_rms(_pixels_per_position(model, params_f, Rb, tb, views))
+    pnames = get_model(model).param_names
+    isig, warnings = _intrinsics_report(result, base.warnings)
+    return AxisResult(direction=dp[:3], point_m=dp[3:],
+                      sigma_direction_deg=float(np.degrees(np.sqrt(max(np.trace(cov_d), 0.0)))),
+                      sigma_point_m=np.sqrt(np.maximum(np.diag(cov_p), 0.0)), cov_direction=cov_d,
+                      cov_point=cov_p, rms_px=rms, rms_px_per_position=per,
+                      angle_deg=np.degrees(theta), sigma_angle_deg=np.degrees(sig_theta),
+                      encoder_deg=enc, board0_R=Rf[BOARD0], board0_t=tf[BOARD0], baseline=base,
+                      names=names, summary=s, sigma0=float(s.sigma0 or np.nan), warnings=warnings,
+                      intrinsics={n: float(v) for n, v in zip(pnames, params_f)},
+                      intrinsics_sigma=isig, mounted=mounted)
+
+
+def _refined_intrinsics(calibration: dict, model: str):
+    """The intrinsics `refine_intrinsics` adjusts: those with a sigma > 0 in the calibration,
+    or "all" when it gives none."""
+    from ..camera import get_model
+
+    sig = calibration.get("sigma") or {}
+    names_m = get_model(model).param_names
+    return tuple(n for n in names_m if float(sig.get(n, 0.0) or 0.0) > 0) or "all"
+
+
+def _intrinsics_report(result, base_warnings) -> tuple[dict, list]:
+    """({intrinsic: posterior sigma} of the refined intrinsics, the warnings: the start's
+    `base_warnings` and the intrinsics report's)."""
+    warnings = list(base_warnings)
+    isig = {}
+    for g in result.intrinsics_report or []:
+        isig = {n: float(v) for n, v in zip(g["names"], g["sigma"])}
+        warnings += [f"intrinsics: {w}" for w in g["warnings"]]
+    return isig, warnings
+
+
+def _board_points(views):
+    """The board's distinct corners (n_pt, 3) m, held as the problem's points, and for each
+    position the point index of each of its corners."""
+    allobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in views])
+    uniq, inverse = np.unique(np.round(allobj, 12), axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).ravel()
+    sizes = np.cumsum([0] + [len(v.pixels) for v in views])
+    return uniq, [inverse[sizes[k]:sizes[k + 1]] for k in range(len(views))]
+
+
+def _axis_terms(views, pt_of, sigma_px: float, enc, angle_sigma_deg: float):
+    """(AxisReprojectionTerm of the corners at positions 1..K-1, EncoderPrior on their stage
+    angles)."""
+    K = len(views)
+    n_obs = sum(len(v.pixels) for v in views[1:])
+    term = AxisReprojectionTerm(
+        pixels=jnp.asarray(np.concatenate([np.asarray(v.pixels, np.float64) for v in views[1:]])),
+        weight=jnp.full(int(n_obs), 1.0 / sigma_px),
+        obs_img=jnp.asarray(np.concatenate([np.full(len(views[k].pixels), 1 + k) for k in range(1, K)]),
+                            jnp.int32),
+        obs_pt=jnp.asarray(np.concatenate(pt_of[1:]), jnp.int32))
+    # the encoder term is there without encoder angles too (weight 0: no information), so
+    # both share one compiled solve
+    prior = EncoderPrior(image=jnp.arange(2, K + 1, dtype=jnp.int32),
+                         angle=jnp.asarray(np.radians(enc[1:]) if enc is not None else np.zeros(K - 1)),
+                         weight=jnp.full(K - 1, 1.0 / np.radians(angle_sigma_deg) if enc is not None else 0.0))
+    return term, prior
+
+
+def _stage_angles(Rf, theta0, lab: dict, C):
+    """Adjusted stage angles (K,) rad, on the start's winding `theta0`, and their sigmas (K,) rad
+    from the covariance `C` (labels `lab`); position 0 is 0 by definition."""
+    K = len(theta0)
+    theta = np.array([0.0] + [float(np.arctan2(Rf[1 + k][1, 0], Rf[1 + k][0, 0])) for k in range(1, K)])
+    theta = theta0 + (theta - theta0 + np.pi) % (2 * np.pi) - np.pi  # the start's winding
+    sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"image{1 + k}.wz"], lab[f"image{1 + k}.wz"]], 0.0)))
+                                  for k in range(1, K)])
+    return theta, sig_theta
+
+
+def _position_rms(resid):
+    """(RMS px over all corners, RMS px per position) of per-position residuals (n_k, 2)."""
+    n_all = sum(len(r) for r in resid)
+    rms = float(np.sqrt(sum(float(np.sum(r**2)) for r in resid) / n_all))
+    per = np.array([float(np.sqrt(np.mean(np.sum(r**2, 1)))) for r in resid])
+    return rms, per
+
+
+def _encoder_angles(angle_deg, angle_sigma_deg: float, K: int):
+    """Encoder angles relative to position 0 (K,) deg, or None without encoder angles;
+    ValueError for a wrong count, non-finite angles or a non-positive sigma."""
+    if angle_deg is None:
+        return None
+    angle_deg = np.asarray(angle_deg, np.float64).ravel()
+    if angle_deg.shape != (K,) or not np.all(np.isfinite(angle_deg)):
+        raise ValueError(f"angle_deg must hold {K} finite angles (one per position), got "
+                         f"{angle_deg.shape[0]}.")
+    if not angle_sigma_deg > 0:
+        raise ValueError(f"angle_sigma_deg must be positive, got {angle_sigma_deg}.")
+    return angle_deg - angle_deg[0]
+
+
+def _bridge_blocks(bridge, model: str, params, names, K: int, sigma_px: float, image_camera,
+                   points, obs_px, obs_img, obs_pt):
+    """Niu et al.'s bridge (`calibrate_axis`'s `bridge`) added to the problem: blocks L =
+    watcher_from_large (image K + 1) and T = mounted_from_watcher (image K + 2) started from the
+    PnP poses of the large board, the mounted camera's intrinsics as group 1, the large board's
+    corners as points observed by this camera at position 0, and the mounted camera's views as a
+    `MountedReprojectionTerm`. Returns ([R_L, R_T], [t_L, t_T], intrinsics, image_camera,
+    points, obs_px, obs_img, obs_pt, the term)."""
+    n_board = len(points)
+    wl, ml, mcal = bridge
+    mmodel, mparams, _, _ = _calibration(mcal)
+    if mmodel != model:
+        raise ValueError(f"the mounted camera's model {mmodel} differs from the watching camera's "
+                         f"{model}; calibrate both with one model.")
+    (RL,), (tL,) = board_poses(model, params, [wl])
+    ml0 = next((v for v in ml if v.image == names[0]), ml[0]) if isinstance(ml, (list, tuple)) else ml
+    (RM,), (tM,) = board_poses(model, mparams, [ml0])
+    RT, tT = RM @ RL.T, tM - RM @ RL.T @ tL  # mounted_from_watcher = M inv(L)
+    intrinsics = np.stack([params, mparams])
+    image_camera = np.concatenate([image_camera, [0, 1]])
+    lobj = np.asarray(wl.object_points, np.float64)
+    points = np.concatenate([points, lobj])
+    obs_px = np.concatenate([obs_px, np.asarray(wl.pixels, np.float64)])
+    obs_img = np.concatenate([obs_img, np.full(len(lobj), K + 1)])
+    obs_pt = np.concatenate([obs_pt, n_board + np.arange(len(lobj))])
+    # the mounted camera's views of the large board: one (position 0) or one per position,
+    # named as the positions
+    mviews = list(ml) if isinstance(ml, (list, tuple)) else [ml]
+    pos = {n: k for k, n in enumerate(names)}
+    ks = [0] if len(mviews) == 1 and not isinstance(ml, (list, tuple)) else []
+    for v in mviews[len(ks):]:
+        if v.image not in pos:
+            raise ValueError(f"mounted camera's large-board view {v.image!r} names no position "
+                             f"(positions: {', '.join(names[:4])}, ...).")
+        ks.append(pos[v.image])
+    if 0 not in ks:
+        raise ValueError("the mounted camera's large-board views must include position 0 "
+                         f"({names[0]}), where the watching camera saw the large board.")
+    mpx = np.concatenate([np.asarray(v.pixels, np.float64) for v in mviews])
+    mobj = np.concatenate([np.asarray(v.object_points, np.float64) for v in mviews])
+    kk = np.concatenate([np.full(len(v.pixels), k) for v, k in zip(mviews, ks)])
+    nm = len(mpx)
+    term = MountedReprojectionTerm(
+        pixels=jnp.asarray(mpx), points=jnp.asarray(mobj), weight=jnp.full(nm, 1.0 / sigma_px),
+        theta_img=jnp.asarray(np.where(kk > 0, 1 + kk, AXIS), jnp.int32),
+        has_theta=jnp.asarray((kk > 0).astype(np.float64)),
+        t_img=jnp.full(nm, K + 2, jnp.int32), l_img=jnp.full(nm, K + 1, jnp.int32))
+    return [RL, RT], [tL, tT], intrinsics, image_camera, points, obs_px, obs_img, obs_pt, term
+
+
+def _axis_posterior(result, Rf, tf, R0):
+    """The adjusted axis (direction (3,), closest point to the camera centre (3,) m) with the
+    covariances of the direction and the point, plus the solve's covariance labels and matrix."""
     # the axis and its posterior: propagate the A block's (omega, t) covariance (omega: the
     # solver's increment about the start rotation, R = exp(omega) R0) through
     # (direction, point) = (R_A^T e_z, closest point of -R_A^T t_A)
@@ -345,39 +444,7 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     C = np.asarray(cov["cov"])
     ia = [lab[f"image{AXIS}.{n}"] for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
     Cdp = J @ C[np.ix_(ia, ia)] @ J.T
-    cov_d, cov_p = Cdp[:3, :3], Cdp[3:, 3:]
-    mounted = None
-    if bridge is not None:
-        mounted = _mounted_axis(result, Rf, tf, R0, K, lab, C)
-        # the paper's chain: the circle + PCA axis carried over by the two PnP poses of the large board
-        db = R0[K + 2] @ base.direction
-        mounted["baseline_circle_pca"] = {
-            "direction": db.tolist(), "angle_to_optical_axis_deg": line_angle_deg(db, [0.0, 0.0, 1.0]),
-            "angle_to_adjusted_deg": line_angle_deg(db, mounted["direction"])}
-    theta = np.array([0.0] + [float(np.arctan2(Rf[1 + k][1, 0], Rf[1 + k][0, 0])) for k in range(1, K)])
-    theta = theta0 + (theta - theta0 + np.pi) % (2 * np.pi) - np.pi  # the start's winding
-    sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"image{1 + k}.wz"], lab[f"image{1 + k}.wz"]], 0.0)))
-                                  for k in range(1, K)])
-    Rb, tb = predict_board_poses(dp[:3], dp[3:], Rf[BOARD0], tf[BOARD0], np.degrees(theta))
-    resid = _pixels_per_position(model, params_f, Rb, tb, views)
-    n_all = sum(len(r) for r in resid)
-    rms = float(np.sqrt(sum(float(np.sum(r**2)) for r in resid) / n_all))
-    per = np.array([float(np.sqrt(np.mean(np.sum(r**2, 1)))) for r in resid])
-    warnings = list(base.warnings)
-    pnames = get_model(model).param_names
-    isig = {}
-    for g in result.intrinsics_report or []:
-        isig = {n: float(v) for n, v in zip(g["names"], g["sigma"])}
-        warnings += [f"intrinsics: {w}" for w in g["warnings"]]
-    return AxisResult(direction=dp[:3], point_m=dp[3:],
-                      sigma_direction_deg=float(np.degrees(np.sqrt(max(np.trace(cov_d), 0.0)))),
-                      sigma_point_m=np.sqrt(np.maximum(np.diag(cov_p), 0.0)), cov_direction=cov_d,
-                      cov_point=cov_p, rms_px=rms, rms_px_per_position=per,
-                      angle_deg=np.degrees(theta), sigma_angle_deg=np.degrees(sig_theta),
-                      encoder_deg=enc, board0_R=Rf[BOARD0], board0_t=tf[BOARD0], baseline=base,
-                      names=names, summary=s, sigma0=float(s.sigma0 or np.nan), warnings=warnings,
-                      intrinsics={n: float(v) for n, v in zip(pnames, params_f)},
-                      intrinsics_sigma=isig, mounted=mounted)
+    return dp, Cdp[:3, :3], Cdp[3:, 3:], lab, C
 
 
 def _mounted_axis(result, Rf, tf, R0, K, lab, C) -> dict:
