@@ -32,6 +32,10 @@ from .._fileio import atomic_write_json, atomic_write_text
 from .._json import to_json
 from ..geometry.similarity import umeyama
 
+# the extras (GCPs, a model change) live in their own module; their names stay importable here
+from .colmap_extras import check_options as check_options
+from .colmap_extras import extras as extras
+
 TOLERANCES = {
     "cost": 1e-8,  # relative
     "rms": 1e-8,  # relative
@@ -261,48 +265,12 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     adj = result.problem
 
     # --- comparisons
-    qs = []
-    qs.append(_q("initial cost (0.5 sum rho, px^2)", sj.initial_cost, cs.initial_cost,
-                 _rel(sj.initial_cost, cs.initial_cost), TOLERANCES["cost"],
-                 "same input, same cost function: checks the conventions match"))
-    qs.append(_q("final cost (0.5 sum rho, px^2)", sj.final_cost, cs.final_cost,
-                 _rel(sj.final_cost, cs.final_cost), TOLERANCES["cost"]))
-    rms_c, mean_c = reprojection_rms(rec_c)
-    rms_j, mean_j = _jaxcal_rms(adj)
-    qs.append(_q("RMS reprojection error sqrt(mean |r|^2) (px)", rms_j, rms_c, _rel(rms_j, rms_c),
-                 TOLERANCES["rms"], "each from its own final state: jaxcal projection vs pycolmap img_from_cam"))
-    qs.append(_q("mean reprojection error mean |r| (px)", mean_j, mean_c, _rel(mean_j, mean_c),
-                 TOLERANCES["rms"], "over observations"))
-
+    qs = _compare_costs(sj, cs, rec_c, adj)
     intr_c, quat_c, trans_c, pts_c = _state_from_rec(rec_c, problem)
-    free_cols = [jm.index(n) for n in refine.intrinsics]
-    cam_ids = problem.meta["colmap"]["camera_ids"]
-    for c, cid in enumerate(cam_ids):
-        for j in free_cols:
-            qs.append(_q(f"camera {int(cid)} {jm.param_names[j]}", adj.intrinsics[c, j], intr_c[c, j],
-                         abs(adj.intrinsics[c, j] - intr_c[c, j]) / max(abs(intr_c[c, j]), 1.0),
-                         TOLERANCES["intrinsics"], "relative (to max(|value|, 1))"))
-    fixed_cols = [j for j in range(jm.num_params) if j not in free_cols]
-    if fixed_cols:
-        d = float(np.max(np.abs(adj.intrinsics[:, fixed_cols] - intr_c[:, fixed_cols])))
-        qs.append(_q("fixed intrinsics (principal point) unchanged", 0.0, 0.0, d, 0.0, "bitwise in both"))
-
-    Cj, Rj = _centres(adj.quat_wxyz, adj.translation)
-    Cc, Rc = _centres(quat_c, trans_c)
-    s, R, t = umeyama(Cj, Cc)  # colmap ~ s R jaxcal + t
-    spread = float(np.sqrt(np.mean(np.sum((Cc - Cc.mean(0)) ** 2, 1))))
-    Cj_al = s * Cj @ R.T + t
-    Rj_al = Rj @ R.T
-    ang = np.array([_angle(Rj_al[i] @ Rc[i].T) for i in range(len(Rc))])
-    note = f"after Sim3 alignment jaxcal->COLMAP (scale {s:.12f}); relative to centre spread {spread:.4g}"
-    qs.append(_q("pose rotation max angle (rad)", float(ang.max()), 0.0, float(ang.max()),
-                 TOLERANCES["rotation_rad"], note))
-    dpos = float(np.max(np.linalg.norm(Cj_al - Cc, axis=1)) / spread)
-    qs.append(_q("pose centre max difference / spread", dpos, 0.0, dpos, TOLERANCES["position"], note))
-    P_al = s * adj.points @ R.T + t
-    dpt = np.linalg.norm(P_al - pts_c, axis=1) / spread
-    qs.append(_q("points max difference / spread", float(dpt.max()), 0.0, float(dpt.max()),
-                 TOLERANCES["points"], note + f"; median {np.median(dpt):.2e}"))
+    free_cols, q_intr = _compare_intrinsics(problem, adj, intr_c, jm, refine)
+    qs += q_intr
+    (s, R, t), q_poses = _compare_poses(adj, quat_c, trans_c, pts_c)
+    qs += q_poses
 
     if rig:
         qs += _compare_sensors(problem, adj, rec_c, s)
@@ -345,6 +313,65 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     n_fail = sum(not q["pass"] for q in qs)
     progress(f"{len(qs) - n_fail}/{len(qs)} quantities within tolerance -> {out}/crosscheck.md")
     return report
+
+
+def _compare_costs(sj, cs, rec_c, adj) -> list:
+    """Quantities: initial and final cost (jaxcal summary `sj` vs Ceres summary `cs`, px^2) and
+    the RMS and mean reprojection errors (px), each from its own final state."""
+    qs = []
+    qs.append(_q("initial cost (0.5 sum rho, px^2)", sj.initial_cost, cs.initial_cost,
+                 _rel(sj.initial_cost, cs.initial_cost), TOLERANCES["cost"],
+                 "same input, same cost function: checks the conventions match"))
+    qs.append(_q("final cost (0.5 sum rho, px^2)", sj.final_cost, cs.final_cost,
+                 _rel(sj.final_cost, cs.final_cost), TOLERANCES["cost"]))
+    rms_c, mean_c = reprojection_rms(rec_c)
+    rms_j, mean_j = _jaxcal_rms(adj)
+    qs.append(_q("RMS reprojection error sqrt(mean |r|^2) (px)", rms_j, rms_c, _rel(rms_j, rms_c),
+                 TOLERANCES["rms"], "each from its own final state: jaxcal projection vs pycolmap img_from_cam"))
+    qs.append(_q("mean reprojection error mean |r| (px)", mean_j, mean_c, _rel(mean_j, mean_c),
+                 TOLERANCES["rms"], "over observations"))
+    return qs
+
+
+def _compare_intrinsics(problem, adj, intr_c, jm, refine):
+    """(columns of the refined intrinsics, quantities: each refined intrinsic of each camera,
+    relative to max(|value|, 1), and the held ones unchanged)."""
+    qs = []
+    free_cols = [jm.index(n) for n in refine.intrinsics]
+    cam_ids = problem.meta["colmap"]["camera_ids"]
+    for c, cid in enumerate(cam_ids):
+        for j in free_cols:
+            qs.append(_q(f"camera {int(cid)} {jm.param_names[j]}", adj.intrinsics[c, j], intr_c[c, j],
+                         abs(adj.intrinsics[c, j] - intr_c[c, j]) / max(abs(intr_c[c, j]), 1.0),
+                         TOLERANCES["intrinsics"], "relative (to max(|value|, 1))"))
+    fixed_cols = [j for j in range(jm.num_params) if j not in free_cols]
+    if fixed_cols:
+        d = float(np.max(np.abs(adj.intrinsics[:, fixed_cols] - intr_c[:, fixed_cols])))
+        qs.append(_q("fixed intrinsics (principal point) unchanged", 0.0, 0.0, d, 0.0, "bitwise in both"))
+    return free_cols, qs
+
+
+def _compare_poses(adj, quat_c, trans_c, pts_c):
+    """((s, R, t) of the Sim3 that takes jaxcal's datum to COLMAP's, quantities: pose rotations
+    (rad), projection centres and points after it, relative to the centres' spread)."""
+    qs = []
+    Cj, Rj = _centres(adj.quat_wxyz, adj.translation)
+    Cc, Rc = _centres(quat_c, trans_c)
+    s, R, t = umeyama(Cj, Cc)  # colmap ~ s R jaxcal + t
+    spread = float(np.sqrt(np.mean(np.sum((Cc - Cc.mean(0)) ** 2, 1))))
+    Cj_al = s * Cj @ R.T + t
+    Rj_al = Rj @ R.T
+    ang = np.array([_angle(Rj_al[i] @ Rc[i].T) for i in range(len(Rc))])
+    note = f"after Sim3 alignment jaxcal->COLMAP (scale {s:.12f}); relative to centre spread {spread:.4g}"
+    qs.append(_q("pose rotation max angle (rad)", float(ang.max()), 0.0, float(ang.max()),
+                 TOLERANCES["rotation_rad"], note))
+    dpos = float(np.max(np.linalg.norm(Cj_al - Cc, axis=1)) / spread)
+    qs.append(_q("pose centre max difference / spread", dpos, 0.0, dpos, TOLERANCES["position"], note))
+    P_al = s * adj.points @ R.T + t
+    dpt = np.linalg.norm(P_al - pts_c, axis=1) / spread
+    qs.append(_q("points max difference / spread", float(dpt.max()), 0.0, float(dpt.max()),
+                 TOLERANCES["points"], note + f"; median {np.median(dpt):.2e}"))
+    return (s, R, t), qs
 
 
 def _compare_sensors(problem, adj, rec_c, scale):
@@ -514,81 +541,3 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.12g}"
     return str(v)
-
-
-# ----------------------------------------------------------------------------- extras
-
-
-def check_options(model_dir, *, loss_scale=1.0, max_steps=100, model=None, gcp=None, check=(),
-                  model_change=None) -> None:
-    """Validate `crosscheck`'s and `extras`' inputs before any work (ValueError, one line): the
-    model folder, --model / --model-change names, --loss-scale, --max-iterations and the GCP
-    file against the model (COLMAP would otherwise stop in a Ceres "Check failed" after the
-    whole cross-check)."""
-    import math
-
-    from ..camera import get_model
-    from ..io.colmap import load_reconstruction
-
-    if not (isinstance(max_steps, int) and max_steps > 0):
-        raise ValueError(f"--max-iterations must be a positive integer, got {max_steps}.")
-    if not (math.isfinite(loss_scale) and loss_scale > 0):
-        raise ValueError(f"--loss-scale must be a positive number of pixels, got {loss_scale:g}.")
-    for flag, name in (("--model", model), ("--model-change", model_change)):
-        if name is not None and not (flag == "--model" and name == "auto"):
-            try:
-                get_model(name)
-            except ValueError as e:
-                raise ValueError(f"{flag}: {e}") from None
-    if check and not gcp:
-        raise ValueError("--check needs --gcp FILE.")
-    rec0, _ = load_reconstruction(model_dir)
-    if gcp or model_change:
-        _extras_problem(rec0, model_dir, gcp=gcp, check=check, model=model, model_change=model_change)
-
-
-def _extras_problem(rec0, model_dir, *, gcp, check, model, model_change):
-    """(problem, gauge) of `extras`: the model read as `model_change`, GCPs attached."""
-    from .. import ba
-    from ..io.colmap import read_colmap
-    from ..io.gcp import attach_control, read_control_file
-
-    problem = read_colmap(rec0, model=model_change or model)
-    problem = problem.replace(meta={**problem.meta, "colmap": {**problem.meta["colmap"],
-                                                              "model_dir": str(Path(model_dir).resolve())}})
-    gauge = ba.Gauge.first_pose_and_scale(0, 1)
-    if gcp:
-        cp = read_control_file(gcp)
-        if check:
-            unknown = sorted(set(check) - set(cp.names))
-            if unknown:
-                raise ValueError(f"--check {','.join(unknown)}: not in {gcp} (its points: "
-                                 f"{', '.join(list(cp.names)[:10])}).")
-            cp = cp.as_check(set(check))
-        problem = attach_control(problem, cp)
-        gauge = ba.Gauge.controlled()
-    return problem, gauge
-
-
-def extras(model_dir, out_dir, *, gcp=None, check=(), model=None, model_change=None, loss="trivial",
-           loss_scale=1.0, max_steps=100, progress=None) -> dict:
-    """Photogrammetric re-adjustment: optional model change (exact embedding, all parameters of
-    the new model refined) and GCP/check points (controlled gauge). Writes out_dir/model/ and
-    out_dir/report.json; returns the report. `progress(msg)` as in `crosscheck`."""
-    from .. import ba
-    from ..io.colmap import load_reconstruction, write_colmap
-
-    progress = progress or (lambda msg: None)
-    out = Path(out_dir)
-    rec0, fmt = load_reconstruction(model_dir)
-    problem, gauge = _extras_problem(rec0, model_dir, gcp=gcp, check=check, model=model,
-                                     model_change=model_change)
-    progress(f"extras: {problem.model}, gauge {gauge.kind}, {0 if problem.gcp_point is None else len(problem.gcp_point)} GCPs")
-    result = ba.solve(problem, refine=ba.Refine(intrinsics="all"), gauge=gauge,
-                      options=ba.SolveOptions(loss=loss, loss_scale_px=loss_scale, max_steps=max_steps),
-                      throw=False)
-    write_colmap(result.problem, out / "model", fmt, reference=rec0)
-    report = result.report()
-    atomic_write_json(out / "report.json", report)
-    progress(f"extras: {result.summary.brief()} -> {out}/model")
-    return report
