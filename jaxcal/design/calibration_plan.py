@@ -142,6 +142,9 @@ def parse_target(text: str) -> Board:
                          f"`jaxcal target`; got {text!r} ({e}).") from None
 
 
+# ----------------------------------------------------------------------------- the plan
+
+
 def make_plan(model: str, params, width: int, height: int, board: Board, poses: list[PlannedPose], *,
               noise_px: float = 0.2, fix=(), place_poses: bool = True) -> CalibrationPlan:
     """Poses (placed in view when `place_poses`, else checked) -> a CalibrationPlan.
