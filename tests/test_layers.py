@@ -139,3 +139,9 @@ def _long_functions(root: Path, limit: int = 120) -> list[str]:
 @pytest.mark.parametrize("package", ["model", "workflows", "commands"])
 def test_layer_functions_fit_on_a_screen(package):
     assert _long_functions(PACKAGE / package) == []
+
+
+def test_no_module_over_600_lines_and_no_function_over_120():
+    long_files = [f"{p.relative_to(PACKAGE)} ({p.read_text().count(chr(10))} lines)"
+                  for p in sorted(PACKAGE.rglob("*.py")) if p.read_text().count("\n") > 600]
+    assert long_files == [] and _long_functions(PACKAGE) == []
