@@ -65,13 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     name = f"jaxcal {args.command}"
     if argv is None:
         _sigint_watchdog(name)
-    from ._x64 import enable_x64_and_cache
+    from .runtime.x64 import enable_x64_and_cache
 
     enable_x64_and_cache()
     from .commands._common import CLIError
 
     try:
-        from ._device import use_device
+        from .runtime.device import use_device
 
         use_device(getattr(args, "device", "auto"))
     except ValueError as e:

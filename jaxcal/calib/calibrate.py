@@ -18,7 +18,7 @@ import datetime
 
 import numpy as np
 
-from .._x64 import require_x64
+from ..runtime.x64 import require_x64
 from ..camera import get_model
 from ..io.calibration import PIXEL_ORIGIN as PIXEL_ORIGIN
 from . import zhang

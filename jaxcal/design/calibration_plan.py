@@ -392,7 +392,7 @@ def plan_calibration(*, width: int, height: int, focal_px: float | None = None,
     """Plan a calibration session and (with `out`) write plan.json, report.md, coverage.png.
 
     Returns the plan.json dict. Raises ValueError for bad input (what, where, how to fix)."""
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
 
     require_x64()
     near, far = distance

@@ -135,7 +135,7 @@ class HandEyeResult:
                 else ("gripper_from_camera", "base_from_board"))
 
     def to_dict(self) -> dict:
-        """handeye.json: the issue's contract keys (for eye to hand, X and Y under their own
+        """handeye.json: its documented keys (for eye to hand, X and Y under their own
         names, see `frame_names`) plus sigmas per block, correlation, stations, start."""
         from .._json import to_json
 
@@ -265,7 +265,7 @@ def calibrate_handeye(robot_poses, corners, calibration, *, eye_to_hand: bool = 
             corners, mismatched names or image size. HandEyeError: no convergence (throw).
     """
     from .. import ba
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
     from ..calib.calibrate import GAUGE
     from ..camera import get_model
 
@@ -414,7 +414,8 @@ def _solve_with_loop(problem, refine, opts, views, names, rR, rt, sig_rot: float
                                trans_weight=jnp.asarray(weights / sig_t),
                                eye_to_hand=jnp.asarray(1.0 if eye_to_hand else 0.0),
                                x_img=n, y_img=n + 1)
-        result = ba.solve(problem, refine, ba.Gauge.controlled(), opts, throw=False, terms=(term,))
+        result = ba.solve(problem, refine=refine, gauge=ba.Gauge.controlled(), options=opts,
+                          throw=False, terms=(term,))
         stations, flagged_now = _stations(result, views, names, rR, rt, sig_rot, sig_t,
                                           corner_sigma_px, eye_to_hand, weights > 0)
         if rnd + 1 < rounds and flagged_now.any() and (weights > 0).sum() - flagged_now.sum() >= 3:

@@ -80,7 +80,7 @@ def summarize(mc: dict) -> dict:
 
     cr = {m: float(np.mean(v)) for m, v in mc["closed_rot_deg"].items()}
     ct = {m: float(np.mean(v)) for m, v in mc["closed_trans_m"].items()}
-    # the comparison: the five closed forms of cv2.calibrateHandEye (Shah and Li of
+    # the comparison users make: the five closed forms of cv2.calibrateHandEye (Shah and Li of
     # cv2.calibrateRobotWorldHandEye are reported beside them)
     best_r = min(METHODS, key=cr.get)
     best_t = min(METHODS, key=ct.get)

@@ -214,7 +214,7 @@ def problem_from_bal_arrays(cameras, points, camera_index, point_index, pixels):
         points: (n_pt, 3) world points. camera_index, point_index: (n_obs,) ints.
         pixels: (n_obs, 2) observed BAL pixels (origin at the image centre, y up).
     """
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
     from ..model.problem import BundleProblem
     from ..geometry import so3_np
 

@@ -20,7 +20,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
-from .._x64 import require_x64
+from ..runtime.x64 import require_x64
 from ..camera import get_model
 from ..geometry import so3_np
 from .term import BaselinePrior, RigReprojection

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._x64 import require_x64
+from ..runtime.x64 import require_x64
 from ..camera import get_model
 from .adjust import RigObservations, RigSolution, adjust_rig
 # the checks of a calibrated rig live in their own module; their public names stay importable here

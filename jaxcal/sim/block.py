@@ -377,7 +377,7 @@ def simulate_block(design: BlockDesign = BlockDesign()) -> SimBlock:
 
     Raises ValueError when a GCP or check point is seen in fewer than 2 images.
     """
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
     from ..geometry import so3_np
 
     require_x64()

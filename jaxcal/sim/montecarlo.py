@@ -52,7 +52,7 @@ def vmapped(core, in_axes):
     `solve`'s executables (`jaxcal.runtime.compile.compiler_options`)."""
     import jax
 
-    from .._compile import compiler_options
+    from ..runtime.compile import compiler_options
 
     return jax.jit(jax.vmap(core, in_axes=(in_axes,)),
                    compiler_options=compiler_options(jax.default_backend()))

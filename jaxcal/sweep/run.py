@@ -140,7 +140,7 @@ def _solve_together(problems, names, loss, design, method):
 
 def run_task(task: Task) -> list[dict]:
     """Solve the task's trials; one row per trial (the table's columns, see `columns`)."""
-    from .._x64 import enable_x64_and_cache
+    from ..runtime.x64 import enable_x64_and_cache
 
     enable_x64_and_cache()
     _kill_once_hook()

@@ -207,7 +207,7 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
         jaxcal.ba.SolveError: the adjustment did not converge.
     """
     from .. import ba
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
     from ..camera import get_model
 
     require_x64()
@@ -250,8 +250,8 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
     terms = [*_axis_terms(views, pt_of, sigma_px, enc, angle_sigma_deg), *extra_terms]
     held = [(AXIS, 2), (AXIS, 5)] + [(1 + k, d) for k in range(1, K) for d in (0, 1, 3, 4, 5)]
     intr = _refined_intrinsics(calibration, model) if refine_intrinsics else ()
-    result = ba.solve(problem, ba.Refine(intrinsics=intr, points=False,
-                                         fixed_pose_dofs=tuple(held)),
+    result = ba.solve(problem, refine=ba.Refine(intrinsics=intr, points=False,
+                                                fixed_pose_dofs=tuple(held)),
                       gauge=ba.Gauge.controlled(),
                       options=ba.SolveOptions(covariance=True, ftol=1e-12, xtol=1e-12,
                                               max_steps=max_steps),

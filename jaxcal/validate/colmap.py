@@ -217,7 +217,7 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     import pycolmap
 
     from .. import ba
-    from .._x64 import require_x64
+    from ..runtime.x64 import require_x64
     from ..camera import get_model
     from ..io.colmap import load_reconstruction, read_colmap, write_colmap
 
