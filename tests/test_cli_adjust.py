@@ -192,3 +192,15 @@ def test_adjust_colmap_model_with_fixed_calibration_keeps_it_exactly(tmp_path):
     want = shift_pixel_origin(problem.model, np.array(list(calib["params"].values())), 0.5)  # OpenCV -> COLMAP
     np.testing.assert_array_equal(adjusted.intrinsics, np.tile(want, (problem.num_cameras, 1)))
     assert report["final_cost"] < report["initial_cost"]
+
+
+@pytest.mark.parametrize("name, path", [("sparse", "sparse_cholesky"), ("banded", "banded_cholesky")])
+def test_every_factorisation_is_on_the_command_line_and_reaches_the_same_cost(
+        name, path, adjusted, tmp_path):
+    out = tmp_path / name
+    assert cli(["adjust", str(BLOCK), "--out", str(out), "--max-iterations", "50", "--quiet",
+                "--linear-solver", name]) == 0
+    rep = json.loads((out / "report.json").read_text())["solver"]
+    ref = json.loads((adjusted[1] / "report.json").read_text())["solver"]
+    assert rep["linear_solver"] == path
+    assert rep["final_cost"] == pytest.approx(ref["final_cost"], rel=1e-8)

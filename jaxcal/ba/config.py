@@ -14,6 +14,9 @@ METHODS = ("lm", "gn")
 EXECUTIONS = ("auto", "fused", "stepped", "sharded")
 LINEAR_SOLVERS = ("auto", "cholesky", "dense_cholesky", "banded_cholesky", "sparse_cholesky",
                   "pcg")
+# the command line's short names (`jaxcal adjust --linear-solver dense|banded|sparse`)
+LINEAR_SOLVER_ALIASES = {"dense": "dense_cholesky", "banded": "banded_cholesky",
+                         "sparse": "sparse_cholesky"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,8 +105,9 @@ class SolveOptions:
         Cuthill-McKee order), "sparse_cholesky" (supernodal sparse Cholesky of the
         block-sparse S on the host, jaxcal.ba.sparse), "pcg" (Schur-Jacobi PCG), "cholesky"
         (banded where the camera graph's band makes that clearly cheaper, else dense) or
-        "auto" (banded where so, else dense up to 3000 camera-side unknowns and sparse above;
-        thresholds measured in benchmarks/bal.py).
+        "auto" (banded where so, else dense up to `plan.AUTO_DENSE_MAX` camera-side unknowns
+        and sparse above; thresholds measured in benchmarks/bal.py). "dense", "banded" and
+        "sparse" are short names of the three Cholesky paths (the command line's).
     outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.
@@ -143,6 +147,8 @@ class SolveOptions:
             raise ValueError(f"SolveOptions(method={self.method!r}) must be one of {METHODS}.")
         if self.loss not in LOSSES:
             raise ValueError(f"SolveOptions(loss={self.loss!r}) must be one of {LOSSES}.")
+        if self.linear_solver in LINEAR_SOLVER_ALIASES:
+            object.__setattr__(self, "linear_solver", LINEAR_SOLVER_ALIASES[self.linear_solver])
         if self.linear_solver not in LINEAR_SOLVERS:
             raise ValueError(f"SolveOptions(linear_solver={self.linear_solver!r}) must be one of {LINEAR_SOLVERS}.")
         if self.execution not in EXECUTIONS:

@@ -35,8 +35,11 @@ def register(sub) -> None:
                         "Huber at 3 sigma unless a loss is given, and the markers none)")
     p.add_argument("--loss-scale", type=_positive_float, default=1.0, metavar="PX",
                    help="robust loss scale in pixels (default 1)")
-    p.add_argument("--linear-solver", choices=("auto", "cholesky", "pcg"), default="auto",
-                   help="reduced camera system: dense Cholesky, Schur-Jacobi PCG, or auto (default)")
+    p.add_argument("--linear-solver", choices=("auto", "dense", "banded", "sparse", "pcg", "cholesky"),
+                   default="auto",
+                   help="reduced camera system: dense, banded (block-tridiagonal) or sparse "
+                        "(supernodal) Cholesky, Schur-Jacobi PCG, cholesky (banded where the "
+                        "band is narrow, else dense) or auto (default)")
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--calibration", metavar="calib.json",
                    help="jaxcal calibration.json (from `jaxcal calibrate`) for the problem's cameras")
