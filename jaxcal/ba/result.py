@@ -122,6 +122,35 @@ class BundleResult:
         C = self.covariance.sigma0_sq * self.covariance.camera_cov_unscaled
         return dict(cov=C[np.ix_(cols, cols)], labels=labels)
 
+    def pose_sigmas(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Per image, from the posterior covariance: the sigma of its projection centre
+        C = -R^T t along the world axes (n_img, 3) in m, and of its rotation (n_img, 3) in
+        degrees about the camera's own axes (the left perturbation R = exp(omega) R_hat);
+        NaN for an image whose pose is held. None without a covariance, or for a rig problem
+        (its pose blocks are sensors and frames, `camera_covariance` labels them)."""
+        if self.covariance is None or self.problem.rig is not None:
+            return None
+        n = self.problem.num_images
+        c = self.covariance
+        idx = 6 * np.arange(n)[:, None] + np.arange(6)
+        C6 = c.sigma0_sq * np.asarray(c.camera_cov_unscaled)[idx[:, :, None], idx[:, None, :]]
+        q = np.asarray(self.problem.quat_wxyz, np.float64)
+        from ..geometry.so3_np import matrix_from_quat
+
+        Rt = np.swapaxes(matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True)), 1, 2)
+        t = np.asarray(self.problem.translation, np.float64)
+        tx = np.zeros((n, 3, 3))
+        tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+        tx -= np.swapaxes(tx, 1, 2)
+        # C = -R^T t with R = exp(omega) R_hat: dC/domega = -R_hat^T [t]x, dC/dt = -R_hat^T
+        J = np.concatenate([-Rt @ tx, -Rt], axis=2)
+        cov_c = J @ C6 @ np.swapaxes(J, 1, 2)
+        pos = np.sqrt(np.maximum(np.einsum("nii->ni", cov_c), 0.0))
+        rot = np.degrees(np.sqrt(np.maximum(np.einsum("nii->ni", C6[:, :3, :3]), 0.0)))
+        held = ~np.any(np.asarray(c.cmask)[idx] > 0, axis=1)
+        pos[held] = rot[held] = np.nan
+        return pos, rot
+
     def point_covariance(self, idx) -> np.ndarray:
         """(len(idx), 3, 3) posterior covariance of points idx (held points: zeros):
         V^-1 + V^-1 W^T Sigma_c W V^-1, times sigma0^2."""
@@ -152,6 +181,9 @@ class BundleResult:
         s = self.summary
         d = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
         d["per_image"] = {k: np.asarray(v).tolist() for k, v in self.per_image.items()}
+        sig = self.pose_sigmas()
+        if sig is not None:  # per image, null where the pose is held
+            d["per_image"]["sigma_position_m"], d["per_image"]["sigma_rotation_deg"] = sig
         d["intrinsics"] = self.intrinsics_report
         d["check_points"] = None if self.check_points is None else {
             k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)

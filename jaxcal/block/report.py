@@ -196,8 +196,7 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
         "observations_per_image": {"mean": float(per_img_n.mean()), "min": int(per_img_n.min()),
                                    "max": int(per_img_n.max())},
         "mean_track_length": float(track[track > 0].mean()) if np.any(track > 0) else 0.0,
-        "per_image": [{"name": n, "rms_px": float(r), "num_obs": int(k)}
-                      for n, r, k in zip(p.image_names, per_img_rms, per_img_n)],
+        "per_image": _per_image_rows(p, res, per_img_rms, per_img_n),
         "intrinsics_table": intr_rows,
         "correlation": {str(c): {"names": v[0], "matrix": v[1].tolist()} for c, v in corr.items()},
         "camera_positions": pos,
@@ -210,6 +209,42 @@ def block_report(block, outcome, *, title="jaxcal block report", extra=None) -> 
     if extra:
         rep.update(extra)
     return to_json(rep)
+
+
+def _per_image_rows(p, res, rms, num_obs) -> list[dict]:
+    """report.json's per-image rows: name, tie RMS (px), observations, and from the posterior
+    covariance the sigma of the projection centre along the block frame's axes (m) and of the
+    rotation about the camera's axes (deg); null where there is no covariance or the pose is
+    held."""
+    sig = res.pose_sigmas()
+    rows = []
+    for i, (n, r, k) in enumerate(zip(p.image_names, rms, num_obs)):
+        row = {"name": n, "rms_px": float(r), "num_obs": int(k),
+               "sigma_position_m": None, "sigma_rotation_deg": None}
+        if sig is not None and np.all(np.isfinite(sig[0][i])):
+            row["sigma_position_m"] = sig[0][i].tolist()
+            row["sigma_rotation_deg"] = sig[1][i].tolist()
+        rows.append(row)
+    return rows
+
+
+def _pose_precision_lines(rep: dict, figures: dict) -> list[str]:
+    """report.md's camera-precision section: the posterior sigmas of the projection centres
+    (median and largest per axis, with the image), when the solve had a covariance."""
+    rows = [r for r in rep["per_image"] if r.get("sigma_position_m") is not None]
+    if not rows:
+        return []
+    sig = np.array([r["sigma_position_m"] for r in rows])
+    rot = np.array([r["sigma_rotation_deg"] for r in rows])
+    worst = int(np.argmax(sig[:, 2]))
+    L = ["## Camera precision", "",
+         f"Posterior sigma of the {len(rows)} estimated projection centres (block frame): median "
+         f"X {np.median(sig[:, 0]):.4f}, Y {np.median(sig[:, 1]):.4f}, Z {np.median(sig[:, 2]):.4f} m; "
+         f"largest Z sigma {sig[worst, 2]:.4f} m at {rows[worst]['name']}. Rotation sigma about the "
+         f"camera axes: median {np.median(rot):.4f} deg.", ""]
+    if "pose_precision" in figures:
+        L += [f"![camera precision]({figures['pose_precision']})", ""]
+    return L
 
 
 def _tie_statistics(p, prep):
@@ -440,6 +475,7 @@ def report_markdown(rep: dict, figures: dict) -> str:
             L += [cp["note"] + ".", ""]
         if "positions" in figures:
             L += [f"![camera position residuals]({figures['positions']})", ""]
+    L += _pose_precision_lines(rep, figures)
     L += ["## Residuals", ""]
     for k, alt in (("residual_field", "reprojection residuals over the sensor"),
                    ("per_image", "RMS per image"), ("overlap", "overlap map")):
@@ -489,6 +525,11 @@ def write_block_figures(block, outcome, rep: dict, out: Path) -> dict:
                                   np.array([[r["dx_m"], r["dy_m"], r["dz_m"]] for r in ctrl]),
                                   out / "control_residuals.png")
         figs["control"] = "control_residuals.png"
+    sig = [r["sigma_position_m"] for r in rep["per_image"]]
+    if any(v is not None for v in sig):
+        bp.plot_pose_precision(cams[:, :2], np.array([v if v is not None else [np.nan] * 3
+                                                      for v in sig]), out / "pose_precision.png")
+        figs["pose_precision"] = "pose_precision.png"
     if p.position_prior_xyz is not None:
         ok = np.all(np.isfinite(p.position_prior_sigma), 1)
         if ok.any():

@@ -408,6 +408,33 @@ def plot_position_residuals(camera_xy, d_xyz, path) -> Path:
     return _save(fig, path)
 
 
+def plot_pose_precision(camera_xy, sigma_xyz, path) -> Path:
+    """Posterior precision of the projection centres in plan: left the horizontal sigma
+    sqrt(sx^2 + sy^2), right the height sigma sz, as marker colour (m); held poses (NaN) grey."""
+    plt = _plt()
+    xy = np.asarray(camera_xy, np.float64).reshape(-1, 2)
+    sig = np.asarray(sigma_xyz, np.float64).reshape(-1, 3)
+    if len(xy) != len(sig):
+        raise ValueError(f"plot_pose_precision: {len(xy)} positions but {len(sig)} sigmas.")
+    ok = np.all(np.isfinite(sig), axis=1)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    for ax, vals, what in ((axes[0], np.hypot(sig[:, 0], sig[:, 1]), "horizontal sigma (m)"),
+                           (axes[1], sig[:, 2], "height sigma (m)")):
+        ax.scatter(xy[~ok, 0], xy[~ok, 1], c="0.7", s=14, marker="s",
+                   label=f"held ({int((~ok).sum())})")
+        if ok.any():
+            sc = ax.scatter(xy[ok, 0], xy[ok, 1], c=vals[ok], cmap="viridis", s=22,
+                            edgecolors="k", linewidths=0.3, label=f"estimated ({int(ok.sum())})")
+            fig.colorbar(sc, ax=ax, shrink=0.85, label=what)
+            ax.set_title(f"{what[0].upper() + what[1:-4]}: median {_len_txt(np.median(vals[ok]))}, "
+                         f"largest {_len_txt(np.max(vals[ok]))}", fontsize=9)
+        ax.set_xlabel("X (m)")
+        ax.set_ylabel("Y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7, loc="lower right", framealpha=0.85)
+    return _save(fig, path)
+
+
 def plot_height_difference(xy, dz, path, title, cell_m=None) -> Path:
     """Height difference between two strategies at the tie points, gridded by cell median;
     symmetric diverging colours in m (mm when every |dz| < 0.1 m), contours if enough cells."""

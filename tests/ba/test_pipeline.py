@@ -91,3 +91,31 @@ def test_the_result_pieces_are_typed_records_that_serialise_as_before(block):
     assert rep["intrinsics"][0]["names"] == list(grp.names)
     assert to_json(grp)["sigma"] == pytest.approx(np.asarray(grp.sigma).tolist())
     assert rep["execution"] == "stepped"
+
+
+def test_pose_sigmas_propagate_the_pose_covariance_to_centres_and_rotations(block):
+    from scipy.spatial.transform import Rotation
+
+    res = ba.solve(block, refine=REFINE, gauge=GAUGE, options=ba.SolveOptions(ftol=1e-12))
+    pos, rot = res.pose_sigmas()
+    cc = res.camera_covariance()
+    p = res.problem
+    q = np.asarray(p.quat_wxyz)
+    for i in range(p.num_images):
+        lab = [f"image{i}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+        if lab[0] not in cc["labels"]:
+            assert np.all(np.isnan(pos[i])) and np.all(np.isnan(rot[i]))  # the held image
+            continue
+        j = [cc["labels"].index(s) for s in lab]
+        S = cc["cov"][np.ix_(j, j)]
+        R0 = Rotation.from_quat(np.r_[q[i, 1:], q[i, 0]]).as_matrix()
+
+        def centre(z):
+            R = Rotation.from_rotvec(z[:3]).as_matrix() @ R0
+            return -R.T @ (p.translation[i] + z[3:])
+
+        h = 1e-6
+        J = np.stack([(centre(h * e) - centre(-h * e)) / (2 * h) for e in np.eye(6)], axis=1)
+        np.testing.assert_allclose(pos[i], np.sqrt(np.diag(J @ S @ J.T)), rtol=1e-6)
+        np.testing.assert_allclose(rot[i], np.degrees(np.sqrt(np.diag(S)[:3])), rtol=1e-12)
+    assert np.sum(np.isnan(pos[:, 0])) >= 1  # the gauge holds the first pose

@@ -93,9 +93,17 @@ def test_adjust_with_gcps_and_a_check_point_hits_the_truth(block, tmp_path, caps
          if p in adj.points3D]
     assert np.median(d) < 0.05
     for f in ("report.md", "report.html", "residual_field.png", "overlap.png", "control_residuals.png",
-              "exports/calibration.json", "exports/points.ply"):
+              "pose_precision.png", "exports/calibration.json", "exports/points.ply"):
         assert (out / f).is_file(), f
     assert "data:image/png;base64," in (out / "report.html").read_text()
+    # every camera has its posterior sigmas, and the centres' true errors are of that size
+    rows = {r["name"]: r for r in rep["per_image"]}
+    assert all(min(r["sigma_position_m"]) > 0 and min(r["sigma_rotation_deg"]) > 0 for r in rows.values())
+    true_c = {im.name: im.projection_center() + SHIFT for im in truth.images.values()}
+    z = np.concatenate([(im.projection_center() - true_c[im.name]) / rows[im.name]["sigma_position_m"]
+                        for im in adj.images.values()])
+    assert 0.05 < np.sqrt(np.mean(z ** 2)) < 6, z
+    assert "## Camera precision" in (out / "report.md").read_text()
 
 
 @pytest.mark.colmap
