@@ -39,6 +39,17 @@ def atomic_write_json(path: str | os.PathLike, obj) -> None:
     atomic_write_text(path, json.dumps(to_json(obj), indent=2, allow_nan=False) + "\n")
 
 
+def atomic_write_npy(path: str | os.PathLike, array) -> None:
+    """Write `array` as a .npy file atomically (numpy's format, no pickles)."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(array), allow_pickle=False)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 class OutputFolder:
     """Build an output folder aside and swap it in whole.
 

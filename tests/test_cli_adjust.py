@@ -204,3 +204,19 @@ def test_every_factorisation_is_on_the_command_line_and_reaches_the_same_cost(
     ref = json.loads((adjusted[1] / "report.json").read_text())["solver"]
     assert rep["linear_solver"] == path
     assert rep["final_cost"] == pytest.approx(ref["final_cost"], rel=1e-8)
+
+
+def test_point_covariance_writes_every_points_sigmas_beside_the_report(tmp_path, capsys):
+    out = tmp_path / "pc"
+    assert cli(["adjust", str(BLOCK), "--out", str(out), "--max-iterations", "50", "--quiet",
+                "--point-covariance"]) == 0
+    sig = np.load(out / "point_sigmas.npy")
+    _, (_, n_pt, _) = _numpy_bal_cost(BLOCK)
+    assert sig.shape == (n_pt, 3) and np.isfinite(sig).mean() > 0.9 and np.nanmin(sig) > 0
+    rep = json.loads((out / "report.json").read_text())["solver"]
+    assert len(rep["per_image"]["sigma_position_m"]) == rep["num_images"]
+    capsys.readouterr()
+    assert cli(["adjust", str(BLOCK), "--out", str(tmp_path / "no"), "--point-covariance",
+                "--no-covariance", "--quiet"]) == 2
+    assert "posterior covariance" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()

@@ -151,6 +151,31 @@ class BundleResult:
         pos[held] = rot[held] = np.nan
         return pos, rot
 
+    def point_sigmas(self, chunk_pairs: int = 1 << 18) -> np.ndarray | None:
+        """(n_pt, 3) posterior sigma of every point along the world axes (m): the square roots
+        of the diagonal of `point_covariance` for all points at once, NaN for held or
+        inestimable points; None without a covariance. Summed over each point's observation
+        pairs in chunks of `chunk_pairs`, so memory stays bounded on large blocks."""
+        if self.covariance is None:
+            return None
+        c = self.covariance
+        index = self.plan.index
+        cols, obs_pt = np.asarray(index["obs_cols"]), np.asarray(index["obs_pt"])
+        n_pt = self.problem.num_points
+        Sc = np.pad(np.asarray(c.camera_cov_unscaled), ((0, 1), (0, 1)))
+        W = np.asarray(c.W)
+        a, b = _point_pairs(obs_pt, n_pt)
+        M = np.zeros((n_pt, 3, 3))
+        for k in range(0, len(a), chunk_pairs):
+            ia, ib = a[k:k + chunk_pairs], b[k:k + chunk_pairs]
+            G = Sc[cols[ia][:, :, None], cols[ib][:, None, :]]  # (chunk, m, m)
+            np.add.at(M, obs_pt[ia], np.einsum("kmi,kmn,knj->kij", W[ia], G, W[ib]))
+        Vi = np.asarray(c.Vinv)
+        cov = c.sigma0_sq * (Vi + Vi @ M @ Vi)
+        out = np.sqrt(np.maximum(np.einsum("pii->pi", cov), 0.0))
+        out[~(np.asarray(c.active) > 0)] = np.nan
+        return out
+
     def point_covariance(self, idx) -> np.ndarray:
         """(len(idx), 3, 3) posterior covariance of points idx (held points: zeros):
         V^-1 + V^-1 W^T Sigma_c W V^-1, times sigma0^2."""
@@ -189,6 +214,19 @@ class BundleResult:
             k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
             for k, v in self.check_points.items()}
         return to_json(d)
+
+
+def _point_pairs(obs_pt, n_pt) -> tuple[np.ndarray, np.ndarray]:
+    """Every ordered pair (a, b) of observations of one point, a == b included: (P,) int64
+    each, P = sum over points of (observations)^2."""
+    order = np.argsort(obs_pt, kind="stable")
+    cnt = np.bincount(obs_pt, minlength=n_pt)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    per_obs = cnt[obs_pt[order]]  # for each (sorted) observation a: its point's track length
+    a = np.repeat(order, per_obs)
+    first = np.repeat(start[obs_pt[order]], per_obs)
+    offset = np.arange(len(a)) - np.repeat(np.cumsum(per_obs) - per_obs, per_obs)
+    return a, order[first + offset]
 
 
 def termination_of(plan: Plan, out) -> tuple[str, str]:

@@ -49,6 +49,9 @@ def register(sub) -> None:
                    help="BAL points behind all their cameras at the start: drop them (default, reported), "
                         "refuse the file, or keep them")
     p.add_argument("--no-covariance", action="store_true", help="skip posterior intrinsic covariance")
+    p.add_argument("--point-covariance", action="store_true",
+                   help="also write point_sigmas.npy beside report.json: (n_points, 3), each "
+                        "point's posterior sigma along X, Y, Z in m (NaN where held)")
     p.add_argument("--quiet", action="store_true", help="no per-iteration progress")
     g = p.add_argument_group("ground control (COLMAP models; writes report.md/.html/.json, PNGs, "
                              "adjusted/ georeferenced, exports/)")
@@ -114,7 +117,7 @@ def run(args) -> int:
                            loss_scale_px=args.loss_scale, linear_solver=args.linear_solver,
                            calibration=args.calibration, calibration_mode=args.calibration_mode,
                            points_behind=args.points_behind, covariance=not args.no_covariance,
-                           verbose=not args.quiet,
+                           verbose=not args.quiet, point_covariance=args.point_covariance,
                            log=lambda msg: print(f"jaxcal adjust: {msg}", flush=True),
                            note=lambda msg: print(f"jaxcal adjust: note: {msg}", flush=True))
     except ValueError as e:  # FormatError included: one line naming the file
@@ -150,6 +153,7 @@ def _run_block(args) -> int:
             overwrite=args.overwrite,
             gcp_accuracy=args.gcp_accuracy, snooping=not args.no_snooping,
             snooping_alpha=args.snooping_alpha, camera_model=args.camera_model,
+            point_covariance=args.point_covariance,
             progress=lambda msg: print(f"jaxcal adjust: {msg}", flush=True))
     except ValueError as e:  # FormatError included: one line naming file:line
         raise CLIError(str(e)) from None

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .._fileio import OutputFolder, atomic_write_json, atomic_write_text
+from .._fileio import OutputFolder, atomic_write_json, atomic_write_npy, atomic_write_text
 from .._json import to_json
 from ..io import FormatError
 from ..io.calibration import apply_calibration, load_calibration
@@ -206,7 +206,8 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
                 linear_solver: str = "auto", calibration=None, calibration_mode: str | None = None,
                 points_behind: str = "drop", covariance: bool = True, verbose: bool = True,
                 overwrite: bool = False, log: Callable[[str], None] | None = None,
-                note: Callable[[str], None] | None = None) -> AdjustOutcome:
+                note: Callable[[str], None] | None = None,
+                point_covariance: bool = False) -> AdjustOutcome:
     """Read, adjust and write one problem (see the module docstring).
 
     Args:
@@ -221,10 +222,13 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
             neither), applied to every intrinsic group.
         points_behind: BAL points behind all their cameras at the start: "drop", "error", "keep".
         log: receives the problem's size line before the solve; note: each reader note.
+        point_covariance: also write point_sigmas.npy (n_points, 3): every point's posterior
+            sigma along X, Y, Z (m; NaN for held or inestimable points), beside report.json.
     Returns:
         AdjustOutcome. Raises ValueError (one line) for bad input, options or datum.
     """
     from .. import ba
+    from ..ba.covariance import COV_DENSE_MAX
     from ..report.summary import format_summary
 
     if (calibration is None) != (calibration_mode is None) or calibration_mode not in (None, "fixed", "prior"):
@@ -258,11 +262,22 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
     options = ba.SolveOptions(loss=loss or "trivial", loss_scale_px=loss_scale_px,
                               max_steps=MAX_STEPS if max_steps is None else max_steps,
                               linear_solver=linear_solver, covariance=covariance, verbose=verbose)
+    if point_covariance and not covariance:
+        raise ValueError("point sigmas need the posterior covariance: leave covariance on "
+                         "(no --no-covariance) with --point-covariance.")
+    try:
+        plan = ba.analyze(problem, refine, gauge, options)
+    except ValueError as e:  # datum / rank / option problems named by the solver
+        raise ValueError(f"cannot adjust {path}: {e}") from None
+    if point_covariance and plan.structure.n_c > COV_DENSE_MAX:
+        raise ValueError(f"cannot give point sigmas for {path}: the posterior covariance is dense "
+                         f"up to {COV_DENSE_MAX} camera-side unknowns and this problem has "
+                         f"{plan.structure.n_c}; leave out --point-covariance.")
     if verbose:
         log("compiling the solver (cached after the first run) ...")
     try:
-        result = ba.solve(problem, refine=refine, gauge=gauge, options=options, throw=False)
-    except ValueError as e:  # datum / rank / option problems named by the solver
+        result = ba.solve(problem, plan=plan, throw=False)
+    except ValueError as e:
         raise ValueError(f"cannot adjust {path}: {e}") from None
 
     report = build_report(result, problem, path=path, kind=kind, refine_intrinsics=refine_intrinsics,
@@ -270,6 +285,8 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
     with folder as tmp:
         adjusted = write_problem(result.problem, tmp, kind)
         atomic_write_json(tmp / "report.json", report)
+        if point_covariance:
+            atomic_write_npy(tmp / "point_sigmas.npy", result.point_sigmas())
         atomic_write_text(tmp / "summary.txt", format_summary(report, result.summary.full()))
     return AdjustOutcome(result, report, out / "report.json", out / adjusted.relative_to(tmp),
                          out / "summary.txt")

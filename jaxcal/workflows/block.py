@@ -338,11 +338,19 @@ def adjust_block(block: LoadedBlock, *, refine_intrinsics=None, check_loo=False,
 
 def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: str,
                         extra: dict | None = None, exif: dict | None = None,
-                        model_dirname: str = "adjusted") -> dict:
+                        model_dirname: str = "adjusted", point_covariance: bool = False) -> dict:
     """Write report.json/.md/.html, PNGs, the adjusted COLMAP model (georeferenced) in
-    out/`model_dirname` and exports/ into `out` (an empty folder: the caller swaps it in).
-    Returns the report dict."""
-    from .._fileio import atomic_write_json, atomic_write_text
+    out/`model_dirname` and exports/ into `out` (an empty folder: the caller swaps it in);
+    with `point_covariance` also point_sigmas.npy (n_points, 3), every point's posterior sigma
+    along X, Y, Z in the block frame (m; NaN where held or inestimable; tie points first, then
+    the control points). Returns the report dict."""
+    from .._fileio import atomic_write_json, atomic_write_npy, atomic_write_text
+
+    sig = outcome["run"].result.point_sigmas() if point_covariance else None
+    if point_covariance and sig is None:
+        raise ValueError("point sigmas need the posterior covariance, which this adjustment "
+                         "skipped (more camera-side unknowns than its dense limit); leave out "
+                         "--point-covariance.")
     from ..io.colmap import write_colmap
     from ..io.exports import write_block_exports
     from ..report.html import write_html
@@ -385,6 +393,8 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
         rep["exports"] = {"error": str(e)}
     rep["times_s"]["report"] = time.perf_counter() - t0
     atomic_write_json(out / "report.json", rep)
+    if point_covariance:
+        atomic_write_npy(out / "point_sigmas.npy", sig)
     atomic_write_text(out / "report.md", md)
     write_html(out / "report.html", md, out, title)
     return rep
@@ -396,7 +406,7 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
                         loss=None, loss_scale_px=None, max_steps=None, overwrite=False,
                         title="jaxcal adjust: block report", extra=None, exif=None,
                         images_total=None, progress=None, gcp_accuracy=None, snooping=True,
-                        snooping_alpha=0.001, camera_model=None) -> dict:
+                        snooping_alpha=0.001, camera_model=None, point_covariance=False) -> dict:
     """`jaxcal adjust MODEL_DIR --gcp FILE ...`: load, adjust (and leave-one-out), write the
     outputs into `out_dir` built aside and swapped in whole. Returns the report dict.
 
@@ -404,7 +414,8 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
     --loss) keeps the block's (`jaxcal.block.adjust.BLOCK_LOSS`, scale in sigmas, so
     `loss_scale_px` is then unused).
     max_steps None: the block's. calibration_mode "fixed" holds the intrinsics whatever
-    `refine_intrinsics` says."""
+    `refine_intrinsics` says. point_covariance: also write point_sigmas.npy
+    (`write_block_outputs`)."""
     from .._fileio import OutputFolder
 
     folder = OutputFolder(out_dir, overwrite)
@@ -424,5 +435,6 @@ def adjust_with_control(model_dir, out_dir, *, gcp=None, check=(), check_loo=Fal
                            options=options, progress=progress, snooping=snooping,
                            alpha=snooping_alpha, camera_model=camera_model)
     with folder as tmp:
-        rep = write_block_outputs(block, outcome, tmp, title=title, extra=extra, exif=exif)
+        rep = write_block_outputs(block, outcome, tmp, title=title, extra=extra, exif=exif,
+                                  point_covariance=point_covariance)
     return rep

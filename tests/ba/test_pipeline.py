@@ -119,3 +119,12 @@ def test_pose_sigmas_propagate_the_pose_covariance_to_centres_and_rotations(bloc
         np.testing.assert_allclose(pos[i], np.sqrt(np.diag(J @ S @ J.T)), rtol=1e-6)
         np.testing.assert_allclose(rot[i], np.degrees(np.sqrt(np.diag(S)[:3])), rtol=1e-12)
     assert np.sum(np.isnan(pos[:, 0])) >= 1  # the gauge holds the first pose
+
+
+def test_point_sigmas_equal_the_per_point_covariance_for_every_point(block):
+    res = ba.solve(block, refine=REFINE, gauge=GAUGE, options=ba.SolveOptions(ftol=1e-12))
+    sig = res.point_sigmas(chunk_pairs=37)  # several chunks
+    ref = np.sqrt(np.einsum("pii->pi", res.point_covariance(np.arange(block.num_points))))
+    ok = np.isfinite(sig[:, 0])
+    assert ok.sum() >= block.num_points - 2
+    np.testing.assert_allclose(sig[ok], ref[ok], rtol=1e-10)

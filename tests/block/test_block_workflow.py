@@ -187,8 +187,12 @@ def test_overwrite_replaces_the_folder_never_merges(block, tmp_path):
     assert cli(["adjust", str(block[0]), "--gcp", str(gcp), "--out", str(out), "--quiet"]) == 2
     assert (out / "stale.txt").is_file()  # refused, untouched
     assert cli(["adjust", str(block[0]), "--gcp", str(gcp), "--out", str(out), "--overwrite",
-                "--quiet"]) == 0
+                "--quiet", "--point-covariance"]) == 0
     assert not (out / "stale.txt").exists() and (out / "report.json").is_file()
+    sig = np.load(out / "point_sigmas.npy")  # tie points, then the control points
+    rep = _report(out)
+    assert sig.shape == (rep["num_points"] + len(rep["control"]), 3)
+    assert np.nanmedian(sig) < 0.05 and np.isfinite(sig[:rep["num_points"]]).mean() > 0.9
 
 
 @pytest.mark.colmap
