@@ -22,7 +22,25 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--trials", type=int, default=None,
                    help="Monte Carlo trials per scenario (default: each scenario's own)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=WORKERS_HELP)
     p.set_defaults(func=run)
+
+
+WORKERS_HELP = ("processes that run the scenarios, one block's scenarios in each (default: the "
+                "number of cores; 1: one after another in this process); the report is the same for any N")
+
+
+def check_workers(workers: int | None) -> int:
+    """--workers N as a count (None: the number of cores); CLIError below 1."""
+    from ..sim.workers import default_workers
+    from ._common import CLIError
+
+    if workers is None:
+        return default_workers()
+    if workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {workers}.")
+    return workers
 
 
 def progress_printer():
@@ -42,6 +60,7 @@ def run(args) -> int:
 
     if args.trials is not None and args.trials < 1:
         raise CLIError(f"--trials must be >= 1, got {args.trials}.")
+    workers = check_workers(args.workers)
     folder = output_folder(args.out, args.overwrite)
     out = folder.out
     if args.quick:  # few solves per compile: unoptimised compiles win; with trials they lose
@@ -50,7 +69,7 @@ def run(args) -> int:
     suite = demo_suite(quick=args.quick)
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks"
         f"{' (quick)' if args.quick else ''}")
-    res = run_suite(suite, progress=say, trials=args.trials)
+    res = run_suite(suite, progress=say, trials=args.trials, workers=workers)
     say("writing report and plots")
     with folder as tmp:
         write_report(tmp, res)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 def register(sub) -> None:
     from ._common import OVERWRITE_HELP
+    from .demo import WORKERS_HELP
 
     p = sub.add_parser("simulate", help="run a TOML scenario set through the block simulator",
                        description="Simulate every [[scenario]] (a UAV block adjusted by jaxcal, "
@@ -18,6 +19,8 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     p.add_argument("--trials", type=int, default=None,
                    help="override every scenario's trial count (default: the file's)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help=WORKERS_HELP)
     p.set_defaults(func=run)
 
 
@@ -26,10 +29,11 @@ def run(args) -> int:
     from ..sim.dome import run_suite
     from ..sim.report import write_report
     from ._common import CLIError, output_folder
-    from .demo import print_summary, progress_printer
+    from .demo import check_workers, print_summary, progress_printer
 
     if args.trials is not None and args.trials < 1:
         raise CLIError(f"--trials must be >= 1, got {args.trials}.")
+    workers = check_workers(args.workers)
     folder = output_folder(args.out, args.overwrite)
     out = folder.out
     try:
@@ -39,7 +43,7 @@ def run(args) -> int:
     say = progress_printer()
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks")
     try:
-        res = run_suite(suite, progress=say, trials=args.trials)
+        res = run_suite(suite, progress=say, trials=args.trials, workers=workers)
         with folder as tmp:
             write_report(tmp, res)
     except ValueError as e:

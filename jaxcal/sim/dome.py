@@ -426,31 +426,37 @@ def findings(scen: dict, law: list) -> dict:
     return f
 
 
-def _run_jobs(jobs, say):
-    """Run scenarios one after another, grouped by block (those on the same block share one
-    compiled solve, so they run back to back).
+def _run_jobs(jobs, say, workers: int = 1):
+    """Run the jobs, grouped by block (those on the same block share one compiled solve, so
+    they run back to back); returns (results in job order, compiled solver count).
 
+    workers 1 (or one group, or a GPU): one after another in this process. More: the groups
+    in that many spawned worker processes (`jaxcal.sim.workers`), with the same numbers.
     Never from several Python threads: two XLA:CPU executions started concurrently from
     threads (the vmapped Monte Carlo solves of two blocks) can deadlock XLA's intra-op thread
-    pool, with both threads waiting in `block_until_ready` forever. Each solve already uses all
-    cores through XLA, so threads bought only overlap of compiles."""
+    pool, with both threads waiting in `block_until_ready` forever."""
+    from . import workers as W
+
     n = len(jobs)
-    groups: dict = {}
-    for k, job in enumerate(jobs):
-        groups.setdefault(job[0].design, []).append(k)
+    groups = W.group_jobs(jobs)
+    if workers > 1 and len(groups) > 1 and W.device_platform() == "cpu":
+        out, keys = W.run_parallel(jobs, groups, say, workers)
+        return out, len(keys)  # a structure two workers both compiled counts once, as in serial
+    before = W.compiled_keys()
     out = [None] * n
-    for ks in groups.values():
+    for ks in groups:
         for k in ks:
             sc, pc, mc, what = jobs[k]
             say(f"[{k + 1}/{n}] {sc.name}: {what}")
             out[k] = run_scenario(sc, precal=pc, progress=say, monte_carlo=mc)
-    return out
+    return out, len(W.compiled_keys() - before)
 
 
-def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict:
-    """Run every scenario of `suite`, one after another; returns {"report": JSON-able dict,
-    "results": [...], "dome_results": [...], "blocks": {...}}. `trials` overrides each
-    scenario's trial count."""
+def run_suite(suite: Suite, *, progress=None, trials: int | None = None, workers: int = 1) -> dict:
+    """Run every scenario of `suite`; returns {"report": JSON-able dict, "results": [...],
+    "dome_results": [...], "blocks": {...}}. `trials` overrides each scenario's trial count.
+    workers: processes for the scenario groups (1: one after another in this process; the
+    report's numbers are the same for any count, see `_run_jobs`)."""
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     scen = list(suite.scenarios)
@@ -464,13 +470,10 @@ def run_suite(suite: Suite, *, progress=None, trials: int | None = None) -> dict
         say(f"  lab calibration rms {precal.rms_px:.3f} px")
     jobs = [(sc, precal, True, f"{sc.description}") for sc in scen]
     jobs += [(sc, None, False, f"dome law, dk1 = {sc.dk1:+g}") for sc in suite.dome_law]
-    from ..ba.adjustment import num_compiled
-
-    compiled_before = num_compiled()
-    done = _run_jobs(jobs, say)
+    done, compiled = _run_jobs(jobs, say, workers)
     results, dome_results = done[:len(scen)], done[len(scen):]
     compiles = dict(adjustments=len(jobs), blocks=len({sc.design for sc, *_ in jobs}),
-                    compiled_solvers=num_compiled() - compiled_before)
+                    compiled_solvers=compiled)
     say(f"solver compiles: {compiles['compiled_solvers']} for {compiles['adjustments']} "
         f"adjustments of {compiles['blocks']} blocks (fix patterns share a block's compile)")
     from .report import block_warnings
