@@ -56,6 +56,7 @@ def run(args) -> int:
     from .._compile import fast_compile
     from ..sim.dome import demo_suite, run_suite
     from ..sim.report import write_report
+    from ..sim.workers import backend_started
     from ._common import CLIError, output_folder
 
     if args.trials is not None and args.trials < 1:
@@ -63,7 +64,11 @@ def run(args) -> int:
     workers = check_workers(args.workers)
     folder = output_folder(args.out, args.overwrite)
     out = folder.out
-    if args.quick:  # few solves per compile: unoptimised compiles win; with trials they lose
+    # quick: few solves per compile, so unoptimised compiles win (with trials they lose). XLA
+    # reads XLA_FLAGS when its backend starts, and under the jaxcal program --device has started
+    # it by now: flags set now would reach only the --workers processes, which would then
+    # compile otherwise than this process and give other numbers
+    if args.quick and not backend_started():
         fast_compile()
     say = progress_printer()
     suite = demo_suite(quick=args.quick)

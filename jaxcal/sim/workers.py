@@ -11,7 +11,9 @@ Same numbers as the serial run: a spawned worker inherits this process's environ
 makes (`enable_x64_and_cache`: x64, synchronous CPU dispatch, the shared persistent
 compilation cache) and puts the default device on the same platform, and each job is the
 same computation with the same seeds. XLA:CPU sizes its thread pool from the machine, so
-every worker has the serial run's pool. Results are put back in the serial order.
+every worker has the serial run's pool. XLA reads XLA_FLAGS once, when a backend starts: a
+worker gets them as they are when it starts, so they must not change after this process's
+backend started (`backend_started`). Results are put back in the serial order.
 
 Ctrl-C: the terminal sends SIGINT to the workers too. They take the default action (the
 kernel ends them at once, even inside a compile, and Python prints nothing), and this
@@ -51,6 +53,18 @@ def device_platform() -> str:
     dev = jax.config.jax_default_device
     platform = dev.platform if dev is not None and not isinstance(dev, str) else jax.default_backend()
     return "cpu" if platform == "cpu" else "gpu"
+
+
+def backend_started() -> bool:
+    """Whether this process's XLA backend has started (and so has read XLA_FLAGS). A worker
+    reads XLA_FLAGS as they are when it starts: flags changed after this process's backend
+    started would make the workers compile otherwise than this process."""
+    try:
+        from jax._src import xla_bridge  # jax has no public query for this
+    except ImportError:  # pragma: no cover
+        return True
+    check = getattr(xla_bridge, "backends_are_initialized", None)
+    return True if check is None else bool(check())
 
 
 def compiled_keys() -> set:
