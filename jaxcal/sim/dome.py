@@ -440,7 +440,7 @@ def _run_jobs(jobs, say, workers: int = 1):
     n = len(jobs)
     groups = W.group_jobs(jobs)
     if workers > 1 and len(groups) > 1 and W.device_platform() == "cpu":
-        out, keys = W.run_parallel(jobs, groups, say, workers)
+        out, keys = W.run_parallel(run_scenario, jobs, groups, say, workers)
         return out, len(keys)  # a structure two workers both compiled counts once, as in serial
     before = W.compiled_keys()
     out = [None] * n

@@ -86,11 +86,10 @@ def _init_worker(queue, platform: str) -> None:
     use_device(platform)
 
 
-def _run_group(ks, jobs) -> tuple[list, list]:
-    """In a worker: run one group's jobs in order; returns (results, the compile keys this
-    group added). Progress goes to the parent through the queue."""
-    from .dome import run_scenario
-
+def _run_group(run_scenario, ks, jobs) -> tuple[list, list]:
+    """In a worker: run one group's jobs in order with `run_scenario` (`jaxcal.sim.dome`'s,
+    passed by name); returns (results, the compile keys this group added). Progress goes to
+    the parent through the queue."""
     before = compiled_keys()
     results = []
     for k, (sc, pc, mc, what) in zip(ks, jobs):
@@ -145,9 +144,11 @@ def _release_semaphores(*queues) -> None:
             fin()
 
 
-def run_parallel(jobs, groups, say, workers: int) -> tuple[list, set]:
-    """Run `groups` (lists of indices into `jobs`) in up to `workers` spawned processes;
-    returns (results in the order of `jobs`, the solver compile keys of all workers).
+def run_parallel(run_scenario, jobs, groups, say, workers: int) -> tuple[list, set]:
+    """Run `groups` (lists of indices into `jobs`, each job `run_scenario`'s arguments: the
+    scenario, pre-calibration, Monte Carlo flag and what to say) in up to `workers` spawned
+    processes; returns (results in the order of `jobs`, the solver compile keys of all
+    workers).
 
     Progress: a worker's own lines as they come, and "[k/n] name: done (m left)" in
     completion order. An exception in a worker (a ValueError of a scenario) is raised here.
@@ -162,7 +163,7 @@ def run_parallel(jobs, groups, say, workers: int) -> tuple[list, set]:
     with _children_ignore_sigint():  # the pool starts its processes in submit
         pool = ProcessPoolExecutor(max_workers=min(workers, len(groups)), mp_context=ctx,
                                    initializer=_init_worker, initargs=(q, device_platform()))
-        futures = {pool.submit(_run_group, ks, [jobs[k] for k in ks]): ks for ks in order}
+        futures = {pool.submit(_run_group, run_scenario, ks, [jobs[k] for k in ks]): ks for ks in order}
     out, keys, finished = [None] * n, set(), 0
 
     def drain(block_s: float) -> None:

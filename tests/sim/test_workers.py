@@ -144,9 +144,22 @@ def test_ctrl_c_ends_the_command_and_every_worker_at_once(tmp_path, to):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    print(f"SIGINT to the {to}: exit after {exit_s:.2f} s, every worker gone after {gone_s:.2f} s")
     assert rc == 130, stderr
     assert stderr == "jaxcal simulate: interrupted\n"
     assert not _live_group_members(proc.pid)
     # 1 s on a quiet machine; the margin is for a loaded one
     assert exit_s < 2.0 and gone_s < 2.0, (exit_s, gone_s)
     assert not out.exists() and not list(tmp_path.glob(".out*")), list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command", [["demo", "--quick"], ["simulate", "--config", "s.toml"]])
+def test_workers_below_one_is_refused_in_one_line(tmp_path, capsys, command):
+    from jaxcal.cli import main
+
+    (tmp_path / "s.toml").write_text(TOML)
+    argv = [tmp_path / a if a.endswith(".toml") else a for a in command]
+    assert main([str(a) for a in argv] + ["--out", str(tmp_path / "out"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"jaxcal {command[0]}: error: --workers must be >= 1, got 0.\n"
+    assert not (tmp_path / "out").exists()
