@@ -65,6 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     name = f"jaxcal {args.command}"
     if argv is None:
         _sigint_watchdog(name)
+    before_backend = getattr(args, "before_backend", None)
+    if before_backend is not None:  # settings XLA reads only when its backend starts
+        before_backend(args)
     from .runtime.x64 import enable_x64_and_cache
 
     enable_x64_and_cache()

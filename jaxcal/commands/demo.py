@@ -24,7 +24,21 @@ def register(sub) -> None:
                    help="Monte Carlo trials per scenario (default: each scenario's own)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help=WORKERS_HELP)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, before_backend=_quick_compiles)
+
+
+def _quick_compiles(args) -> None:
+    """--quick: unoptimised XLA compiles (few solves per compile, so they win; with trials
+    they lose). Called by `jaxcal.cli` before JAX's backend starts, the only moment XLA reads
+    its flags; the --workers processes inherit them, so every process compiles alike. Where the
+    backend runs already (`main([...])` inside a Python process that used JAX) nothing is
+    changed: the flags would reach only the workers, which would then compute otherwise."""
+    from ..sim.workers import backend_started
+
+    if args.quick and not backend_started():
+        from ..runtime.compile import fast_compile
+
+        fast_compile()
 
 
 WORKERS_HELP = ("processes that run the scenarios, one block's scenarios in each (default: the "
@@ -53,10 +67,8 @@ def progress_printer():
 
 
 def run(args) -> int:
-    from .._compile import fast_compile
     from ..sim.dome import demo_suite, run_suite
     from ..sim.report import write_report
-    from ..sim.workers import backend_started
     from ._common import CLIError, output_folder
 
     if args.trials is not None and args.trials < 1:
@@ -64,12 +76,6 @@ def run(args) -> int:
     workers = check_workers(args.workers)
     folder = output_folder(args.out, args.overwrite)
     out = folder.out
-    # quick: few solves per compile, so unoptimised compiles win (with trials they lose). XLA
-    # reads XLA_FLAGS when its backend starts, and under the jaxcal program --device has started
-    # it by now: flags set now would reach only the --workers processes, which would then
-    # compile otherwise than this process and give other numbers
-    if args.quick and not backend_started():
-        fast_compile()
     say = progress_printer()
     suite = demo_suite(quick=args.quick)
     say(f"{suite.title}: {len(suite.scenarios)} scenarios + {len(suite.dome_law)} dome-law checks"
