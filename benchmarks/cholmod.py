@@ -9,17 +9,19 @@ eliminated with Marquardt damping, `ReducedCameraSystem(...).coo()`. For every p
 the symbolic analysis and the numeric factorisation + solve of
 
 * jaxcal: `SymbolicCholesky(n, rows, cols)` (cached per pattern in a solve), then `.solve`;
-* cholmod-host: `sparsax_cpp.solve_np`, CHOLMOD on numpy arrays (what `jaxcal.ba.cholmod`
-  calls from its `pure_callback`); its symbolic analysis is the first call less a numeric one;
+  jaxcal-blas1 the same with OpenBLAS at one thread, as a solve runs it (CHOLMOD's ATLAS, as
+  sparsax bundles it, is single-threaded);
+* cholmod-host: `sparsax_cpp.solve_np`, CHOLMOD on numpy arrays (what the drop-in,
+  `benchmarks/_cholmod_dropin.py`, calls from its `pure_callback`); its symbolic analysis is the first call less a numeric one;
 * cholmod-jit: `sparsax.solve` inside `jax.jit`, the XLA FFI custom call;
-* cholmod-dropin: `jaxcal.ba.cholmod.CholmodCholesky().compute` inside `jax.jit`, the path a
-  solve would take;
+* cholmod-dropin: `CholmodCholesky().compute` inside `jax.jit`, the path a solve would take;
 * dense: scipy `cho_factor` + `cho_solve` of the dense S (small systems only), the reference;
 
 checks that the solutions agree (relative residual against the dense S, relative difference to
 jaxcal's), and times CHOLMOD's selected inverse (`sparsax` `selinv`) with its camera blocks
-checked against the dense inverse (`jaxcal.ba.cholmod.selected_inverse`). The values are perturbed in the last bits between repeats:
-sparsax keys a numeric-factor cache on the values and would otherwise skip the factorisation.
+checked against the dense inverse. With --solve, one whole `ba.solve` per UAV grid on each
+factorisation. The values are perturbed in the last bits between repeats: sparsax keys a
+numeric-factor cache on the values and would otherwise skip the factorisation.
 
 The machine these run on may be shared: every figure is the minimum of the repeats (and the
 median is kept beside it), with the process CPU time of the fastest call, which load from other
@@ -140,11 +142,17 @@ def _repeat(fn, vals, b, repeats):
     return {"min_s": walls[i], "median_s": statistics.median(walls), "cpu_s": cpus[i], "x": x}
 
 
-def time_jaxcal(n, rows, cols, vals, b, repeats):
+def time_jaxcal(n, rows, cols, vals, b, repeats, blas1=False):
+    """blas1: OpenBLAS at one thread, as a solve runs it (`execution.fused.run`)."""
     from jaxcal.ba.sparse import SymbolicCholesky
+    from jaxcal.runtime.blas import blas_threads
 
     an, sym_s, sym_cpu = _timed(SymbolicCholesky, n, rows, cols)
-    num = _repeat(an.solve, vals, b, repeats)
+    if blas1:
+        with blas_threads(1):
+            num = _repeat(an.solve, vals, b, repeats)
+    else:
+        num = _repeat(an.solve, vals, b, repeats)
     stats = {"flops": an.flops, "nnz_factor": an.nnz_factor, "supernodes": an.num_supernodes,
              "supervariables": an.num_nodes}
     return dict(num, symbolic_s=sym_s, symbolic_cpu_s=sym_cpu, **stats)
@@ -181,7 +189,7 @@ def time_cholmod_dropin(n, rows, cols, vals, b, repeats):
     import jax
     import jax.numpy as jnp
 
-    from jaxcal.ba.cholmod import CholmodCholesky
+    from ._cholmod_dropin import CholmodCholesky
 
     solver = CholmodCholesky()
     r, c = jnp.asarray(rows), jnp.asarray(cols)
@@ -202,7 +210,7 @@ def selected_inverse(n, rows, cols, vals, S_dense, repeats):
     its entries on S's pattern (every camera's diagonal block among them) against the dense
     inverse, relative to
     sqrt(Sinv_ii Sinv_jj) (a correlation-scale error, invariant to the unknowns' units)."""
-    from jaxcal.ba.cholmod import selected_inverse as selinv
+    from ._cholmod_dropin import selected_inverse as selinv
 
     walls = []
     for k in range(repeats):
@@ -231,14 +239,18 @@ def _check(S, x, b, ref):
             "rel_diff_to_jaxcal": float(np.linalg.norm(x - ref) / np.linalg.norm(ref))}
 
 
-def end_to_end(problem) -> dict:
+def end_to_end(problem, jaxcal_first=False) -> dict:
     """One `ba.solve` (as benchmarks/bal.py: free gauge, all intrinsics, trivial loss) with
     linear_solver="sparse_cholesky" on jaxcal's host factorisation and on CHOLMOD, the latter by
     substituting `CholmodCholesky` where `lm.make_linear_solver` returns `SparseCholesky` (the
-    hook the package itself would need)."""
+    hook the package itself would need); jaxcal_first: the order of the two (load on a shared
+    machine drifts between them)."""
+    import jax
+
     import jaxcal.ba as ba
     from jaxcal.ba import lm, sparse
-    from jaxcal.ba.cholmod import CholmodCholesky
+    from ._cholmod_dropin import CholmodCholesky
+    from jaxcal.runtime import executables
 
     from .bal import FTOL, MAX_ITERATIONS
 
@@ -250,8 +262,13 @@ def end_to_end(problem) -> dict:
     opts = ba.SolveOptions(loss="trivial", max_steps=MAX_ITERATIONS, ftol=FTOL, covariance=False,
                            linear_solver="sparse_cholesky")
     out = {}
-    for path, make in (("jaxcal", stock), ("cholmod", with_cholmod)):
+    order = (("cholmod", with_cholmod), ("jaxcal", stock))
+    for path, make in order[::-1] if jaxcal_first else order:
         sparse._CACHE.clear()
+        # the compiled solve is kept per (structure, options), which do not name the linear
+        # solver's class: drop it (and jax's trace caches) so each path compiles its own
+        executables._COMPILED.clear()
+        jax.clear_caches()
         lm.make_linear_solver = make
         try:
             t0 = time.perf_counter()
@@ -264,14 +281,14 @@ def end_to_end(problem) -> dict:
         out[path] = {"wall_s": wall, "solve_s": float(s.solve_time_s),
                      "compile_s": float(s.compile_time_s), "iterations": int(s.iterations),
                      "final_cost": float(s.final_cost), "termination": str(s.termination),
-                     "host_sparse_analyses": len(sparse._CACHE)}
+                     "host_sparse_analyses": len(sparse._CACHE)}  # 0: SparseCholesky unused
     return out
 
 
 # ----------------------------------------------------------------------------- driver
 
 
-def run_problem(name, repeats, selinv_repeats, solve=False):
+def run_problem(name, repeats, selinv_repeats, solve=False, jaxcal_first=False):
     """One results row (None when the problem's data is missing); `solve`: also
     `end_to_end` (UAV grids only)."""
     t0 = time.perf_counter()
@@ -287,6 +304,7 @@ def run_problem(name, repeats, selinv_repeats, solve=False):
            "nnz_S_lower": int((S.nnz + n) // 2), "build_s": time.perf_counter() - t0}
     b = np.random.default_rng(0).standard_normal(n)
     paths = {"jaxcal": time_jaxcal(n, rows, cols, vals, b, repeats),
+             "jaxcal-blas1": time_jaxcal(n, rows, cols, vals, b, repeats, blas1=True),
              "cholmod-host": time_cholmod_host(n, rows, cols, vals, b, repeats),
              "cholmod-jit": time_cholmod_jit(n, rows, cols, vals, b, repeats),
              "cholmod-dropin": time_cholmod_dropin(n, rows, cols, vals, b, repeats)}
@@ -303,7 +321,7 @@ def run_problem(name, repeats, selinv_repeats, solve=False):
     row["speedup_numeric_jaxcal_over_cholmod_host"] = (paths["jaxcal"]["min_s"]
                                                        / paths["cholmod-host"]["min_s"])
     if solve and name.startswith("uav-grid"):
-        row["end_to_end"] = end_to_end(problem)
+        row["end_to_end"] = end_to_end(problem, jaxcal_first)
     return row
 
 
@@ -363,6 +381,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats (5; quick: 3)")
     ap.add_argument("--solve", action="store_true",
                     help="also one full ba.solve per UAV grid with each factorisation")
+    ap.add_argument("--jaxcal-first", action="store_true", help="--solve: jaxcal's before CHOLMOD's")
     ap.add_argument("--selinv-repeats", type=int, default=2, help="0: no selected inverse")
     ap.add_argument("--label", default=None, help="results file suffix (default: the date)")
     args = ap.parse_args(argv)
@@ -372,7 +391,8 @@ def main(argv=None) -> None:
     jax.config.update("jax_enable_x64", True)
     names = args.problems or (QUICK if args.quick else FULL)
     meta = _meta(args)
-    rows = [r for r in (run_problem(nm, args.repeats, args.selinv_repeats, args.solve) for nm in names)
+    rows = [r for r in (run_problem(nm, args.repeats, args.selinv_repeats, args.solve,
+                                     args.jaxcal_first) for nm in names)
             if r is not None]
     meta["loadavg_end"] = os.getloadavg()
     if "ladybug-49" in names and not any(r["problem"] == "ladybug-49" for r in rows):
@@ -381,7 +401,7 @@ def main(argv=None) -> None:
     RESULTS.mkdir(exist_ok=True)
     label = args.label or datetime.date.today().isoformat()
     out = RESULTS / f"cholmod-{label}.json"
-    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    out.write_text(json.dumps({"date": meta["date"], "meta": meta, "rows": rows}, indent=1) + "\n")
     print(f"wrote {out}")
 
 

@@ -24,6 +24,7 @@ PAGE = ROOT / "docs" / "benchmarks.md"
 
 # benchmarks whose results hold no jaxcal-against-peer timing: listed, not tabulated
 UNTABULATED = {
+    "cholmod": "CHOLMOD (sparsax) against jaxcal's host sparse Cholesky on reduced camera systems (no Ceres)",
     "compile_memory": "compile memory of XLA programs (no peer)",
     "control_statistics": "Monte Carlo of variance components and data snooping (no peer)",
     "design": "gradient design against a grid search (no peer timing)",

@@ -1,4 +1,4 @@
-"""CHOLMOD through sparsax (`jaxcal.ba.cholmod`) solves the reduced camera system like numpy,
+"""CHOLMOD through sparsax (the drop-in `benchmarks/_cholmod_dropin.py` evaluates) solves the reduced camera system like numpy,
 like the dense Cholesky and like jaxcal's own host sparse Cholesky, returns NaNs on a matrix
 that is not positive definite, and its selected inverse equals the dense inverse on S's
 pattern."""
@@ -16,7 +16,8 @@ import pytest
 pytest.importorskip("sparsax")
 
 import jaxcal.ba as ba  # noqa: E402
-from jaxcal.ba import cholmod, linear, lm, normal, sparse  # noqa: E402
+from benchmarks import _cholmod_dropin as cholmod  # noqa: E402
+from jaxcal.ba import linear, lm, normal, sparse  # noqa: E402
 from jaxcal.ba.adjustment import problem_data  # noqa: E402
 from jaxcal.ba.data import initial_unknowns  # noqa: E402
 from jaxcal.ba.plan import analyze  # noqa: E402
@@ -125,3 +126,12 @@ def test_cholmod_step_equals_dense_and_host_sparse_steps(collection):
             dc1, dp1 = steps[k](blocks, data, lam)
             np.testing.assert_allclose(dc1, dc0, rtol=0, atol=1e-9 * float(np.abs(dc0).max()))
             np.testing.assert_allclose(dp1, dp0, rtol=0, atol=1e-9 * float(np.abs(dp0).max()))
+
+
+def test_sparsax_cache_stays_bounded():
+    import sparsax_cpp
+
+    for n in range(3, 3 + 3 * cholmod.CACHE_SIZE):
+        r = np.arange(n, dtype=np.int32)
+        np.testing.assert_allclose(cholmod._host_solve(r, r, np.full(n, 2.0), np.ones(n)), 0.5)
+        assert sparsax_cpp.cache_size() <= cholmod.CACHE_SIZE

@@ -1,10 +1,15 @@
 """`CholmodCholesky`: SuiteSparse's CHOLMOD (through `sparsax`) for the reduced camera system,
 a drop-in for `jaxcal.ba.sparse.SparseCholesky` (the same lineax interface, the same COO input,
-the same failure contract).
+the same failure contract), as `benchmarks/cholmod.py` evaluates it.
 
-CHOLMOD is the field's sparse factor (Ceres's SPARSE_SCHUR uses it): a fill-reducing ordering
-and a supernodal factorisation on BLAS-3 in C, where `sparse.py` drives LAPACK from a Python
-loop over the supernodes with a numpy extend-add between them. sparsax keeps CHOLMOD's
+It lives here, not in `jaxcal.ba`, because it is not adopted: the CHOLMOD that sparsax's
+wheel bundles (on a single-threaded ATLAS, without METIS) factorises the UAV grids' systems
+more slowly than `sparse.py` does as a solve runs it (`python -m benchmarks.cholmod`). A
+CHOLMOD build on a tuned, threaded BLAS could change that; then this module moves to
+`jaxcal/ba/cholmod.py` as it is (the import of `linear` becoming relative) and
+`lm.make_linear_solver` returns it for "sparse_cholesky".
+
+CHOLMOD is the field's sparse factor (Ceres's SPARSE_SCHUR uses it). sparsax keeps its
 symbolic analysis per sparsity pattern (every LM trial of a solve has the same pattern, only
 the values change), and its numeric factor per value set.
 
@@ -21,6 +26,9 @@ the entries of S^-1 on S's pattern, among them every camera's covariance block.
 
 from __future__ import annotations
 
+import threading
+import zlib
+from collections import OrderedDict
 from typing import Any
 
 import jax
@@ -28,7 +36,14 @@ import jax.numpy as jnp
 import lineax as lx
 import numpy as np
 
-from .linear import ReducedCameraSystem, _SymmetricSolver
+from jaxcal.ba.linear import ReducedCameraSystem, _SymmetricSolver
+
+# sparsax keeps every sparsity pattern's analysis and factor for the life of the process; a
+# process that adjusts many blocks of different structure (a sweep) would grow without bound,
+# so its cache is dropped when more patterns than this have been seen (as jaxcal.ba.sparse's)
+CACHE_SIZE = 2
+_PATTERNS: OrderedDict = OrderedDict()
+_LOCK = threading.Lock()
 
 
 class CholmodCholesky(_SymmetricSolver):
@@ -52,10 +67,25 @@ class CholmodCholesky(_SymmetricSolver):
 
 
 def _as_cholmod(rows, cols, vals):
+    """(sparsax's extension, its int32 / float64 arrays), its cache bounded to the last
+    CACHE_SIZE patterns."""
     import sparsax_cpp
 
-    return (sparsax_cpp, np.ascontiguousarray(rows, np.int32),
-            np.ascontiguousarray(cols, np.int32), np.ascontiguousarray(vals, np.float64))
+    r, c = np.ascontiguousarray(rows, np.int32), np.ascontiguousarray(cols, np.int32)
+    # a sampled checksum is enough: a collision only skips a clear (sparsax itself keys on the
+    # whole pattern), and hashing all of a large block's entries on every trial is not free
+    key = (r.shape[0], zlib.crc32(np.ascontiguousarray(r[::61])),
+           zlib.crc32(np.ascontiguousarray(c[::61])))
+    with _LOCK:
+        if key in _PATTERNS:
+            _PATTERNS.move_to_end(key)
+        else:
+            _PATTERNS[key] = None
+            if len(_PATTERNS) > CACHE_SIZE:
+                sparsax_cpp.clear_cache()
+                _PATTERNS.clear()
+                _PATTERNS[key] = None
+    return sparsax_cpp, r, c, np.ascontiguousarray(vals, np.float64)
 
 
 def _host_solve(rows, cols, vals, b):
