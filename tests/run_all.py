@@ -1,15 +1,14 @@
 """The test suite, one pytest process per test folder (and one for the files at tests/'s top),
 two processes at a time.
 
-Why fresh processes: inside one long process, XLA:CPU's compiler hung for good three times on
-this machine (jax 0.10.2, OpenCV 5.1; py-spy: the main thread in backend_compile_and_load or
-executable.serialize, waiting on a futex; CPU time flat), each time in a different test that
-passes in seconds on its own or after its neighbours. Some earlier test leaves XLA in a state
-where a later compile never returns; until that is found, folders run in fresh processes.
-Separate processes share no XLA state, so two run at once (JAXCAL_TEST_JOBS, default
-min(2, CPU count)): on the 2-core CI machine each group runs ~1.6x slower beside another, and
-the groups took 623 / 692 s two at a time against 780-800 s serially. A group's output is printed
-whole when it ends; the slowest groups start first (SECONDS: their serial time on that machine,
+Why fresh processes: inside one long process, XLA:CPU's compiler has hung for good (py-spy:
+the main thread in backend_compile_and_load or executable.serialize, waiting on a futex; CPU
+time flat), each time in a different test that passes on its own or after its neighbours.
+Some earlier test leaves XLA in a state where a later compile never returns; until that is
+found, folders run in fresh processes. Separate processes share no XLA state, so two run at
+once (JAXCAL_TEST_JOBS, default min(2, CPU count)), which on a 2-core machine finishes the
+suite sooner than one at a time. A group's output is printed whole when it ends; the slowest
+groups start first (SECONDS: their wall time beside another group on the 2-core CI machine;
 only the order depends on it).
 
 Usage: python -m tests.run_all [pytest args...]  (e.g. -m slow); exit status 1 if any failed.
@@ -25,10 +24,10 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-# serial wall time (s) of each group on the 2-core machine, 2026-12-24: the start order
-SECONDS = {"ba": 180, "camera": 100, "design": 75, "tests/*.py": 65, "rig": 55, "turntable": 50,
-           "sim": 50, "calib": 47, "block": 40, "io": 40, "handeye": 25, "geometry": 18,
-           "sweep": 17, "report": 7}
+# wall time (s) of each group beside another on the 2-core CI machine: the start order
+SECONDS = {"ba": 354, "block": 210, "tests/*.py": 191, "sim": 156, "camera": 119, "rig": 110,
+           "turntable": 90, "design": 88, "calib": 64, "io": 51, "handeye": 39, "geometry": 29,
+           "sweep": 27, "report": 8}
 
 
 def groups() -> list[list[str]]:

@@ -86,3 +86,17 @@ def make_block(seed=0, n_img=8, n_pt=120, noise_px=0.5, model="RADIAL", intrinsi
     for n in model_o.extra_names:
         start.intrinsics[0, model_o.index(n)] = 0.0
     return truth, start
+
+
+def shuffled_collection():
+    """An unordered collection (a BundleProblem): benchmarks/synthetic_bal.py's 30-camera
+    sequence with its cameras shuffled, so no 1-D order of the images has a narrow band."""
+    from benchmarks.bal import ARRAY_KEYS
+    from benchmarks.synthetic_bal import make_synthetic_bal
+    from jaxcal.io.bal import problem_from_bal_arrays
+
+    a = make_synthetic_bal(30, 600, 1800, seed=3)
+    perm = np.random.default_rng(0).permutation(len(a["cameras"]))
+    inv = np.argsort(perm)
+    a = dict(a, cameras=a["cameras"][perm], camera_index=inv[a["camera_index"]])
+    return problem_from_bal_arrays(*(a[k] for k in ARRAY_KEYS))

@@ -21,6 +21,7 @@ from jaxcal.ba import linear, lm, normal, sparse  # noqa: E402
 from jaxcal.ba.adjustment import problem_data  # noqa: E402
 from jaxcal.ba.data import initial_unknowns  # noqa: E402
 from jaxcal.ba.plan import analyze  # noqa: E402
+from tests.ba.synth import shuffled_collection  # noqa: E402
 
 
 def _random_spd_coo(seed, sizes, density=0.08):
@@ -97,15 +98,7 @@ def test_selected_inverse_equals_the_dense_inverse_on_the_pattern():
 @pytest.fixture(scope="module")
 def collection():
     """An unordered collection: the synthetic sequence with its cameras shuffled."""
-    from benchmarks.bal import ARRAY_KEYS
-    from benchmarks.synthetic_bal import make_synthetic_bal
-    from jaxcal.io.bal import problem_from_bal_arrays
-
-    a = make_synthetic_bal(30, 600, 1800, seed=3)
-    perm = np.random.default_rng(0).permutation(len(a["cameras"]))
-    inv = np.argsort(perm)
-    a = dict(a, cameras=a["cameras"][perm], camera_index=inv[a["camera_index"]])
-    return problem_from_bal_arrays(*(a[k] for k in ARRAY_KEYS))
+    return shuffled_collection()
 
 
 def test_cholmod_step_equals_dense_and_host_sparse_steps(collection):

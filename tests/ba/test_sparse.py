@@ -14,21 +14,13 @@ from jaxcal.ba import linear, lm, normal, sparse
 from jaxcal.ba.adjustment import problem_data
 from jaxcal.ba.data import initial_unknowns
 from jaxcal.ba.plan import analyze
-from tests.ba.synth import make_block
+from tests.ba.synth import make_block, shuffled_collection
 
 
 @pytest.fixture(scope="module")
 def collection():
     """An unordered collection: the synthetic sequence with its cameras shuffled."""
-    from benchmarks.bal import ARRAY_KEYS
-    from benchmarks.synthetic_bal import make_synthetic_bal
-    from jaxcal.io.bal import problem_from_bal_arrays
-
-    a = make_synthetic_bal(30, 600, 1800, seed=3)
-    perm = np.random.default_rng(0).permutation(len(a["cameras"]))
-    inv = np.argsort(perm)
-    a = dict(a, cameras=a["cameras"][perm], camera_index=inv[a["camera_index"]])
-    return problem_from_bal_arrays(*(a[k] for k in ARRAY_KEYS))
+    return shuffled_collection()
 
 
 def test_sparse_cholesky_step_equals_dense_cholesky_step(collection, monkeypatch):
