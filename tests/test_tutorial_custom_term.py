@@ -1,9 +1,12 @@
 """docs/tutorials/custom-term.md runs as written: its term (blocks and a row, no Jacobian)
 plugs into ba.solve, and the solve equals the one with a hand-coded Jacobian of the same
-rows; the scale bar it shows is refused with the reason."""
+rows; its scale bar (two points in one row, kept on the camera side) equals the same rows
+with a hand-written Jacobian too."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 import sys
 import types
@@ -12,6 +15,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxcal import ba
 from jaxcal.ba import residuals as res
@@ -21,19 +25,23 @@ from jaxcal.geometry import so3
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "custom-term.md"
 
 
-def _run_page(capsys):
+@pytest.fixture(scope="module")
+def page():
     """Execute the page's python code blocks in order, as one module (dataclasses, so
-    equinox, look their class's module up; this file's __future__ flags stay out)."""
+    equinox, look their class's module up; this file's __future__ flags stay out); once for
+    the module's tests. Returns (namespace, printed output)."""
     module = types.ModuleType("custom_term_tutorial")
     sys.modules[module.__name__] = module
     blocks = re.findall(r"```python\n(.*?)```", PAGE.read_text(), re.S)
     assert len(blocks) >= 3
+    out = io.StringIO()
     try:
-        for code in blocks:
-            exec(compile(code, str(PAGE), "exec", dont_inherit=True), module.__dict__)
+        with contextlib.redirect_stdout(out):
+            for code in blocks:
+                exec(compile(code, str(PAGE), "exec", dont_inherit=True), module.__dict__)
     finally:
         del sys.modules[module.__name__]
-    return module.__dict__, capsys.readouterr().out
+    return module.__dict__, out.getvalue()
 
 
 def _hand_coded(term_cls):
@@ -72,9 +80,9 @@ def _hand_coded(term_cls):
     return HandCodedDistance
 
 
-def test_the_tutorial_term_solves_as_its_hand_coded_jacobian(capsys):
-    ns, out = _run_page(capsys)
-    assert "ScaleBar couples 2 points in one row" in out
+def test_the_tutorial_term_solves_as_its_hand_coded_jacobian(page):
+    ns, out = page
+    assert "adjusted targets" in out
     assert "adjusted distance" in out
     term_cls, tape, result = ns["StationDistance"], ns["tape"], ns["result"]
     assert result.summary.success
@@ -99,3 +107,21 @@ def test_the_tutorial_term_solves_as_its_hand_coded_jacobian(capsys):
     for name in ("quat_wxyz", "translation", "points", "intrinsics"):
         np.testing.assert_allclose(getattr(got.problem, name), getattr(result.problem, name),
                                    rtol=0, atol=1e-10, err_msg=name)
+
+
+def test_the_tutorial_scale_bar_solves_as_its_hand_coded_jacobian(page):
+    from tests.ba.test_kept_points import HandScaleBar
+
+    ns, _ = page
+    bar, barred = ns["bar"], ns["barred"]
+    assert barred.summary.success
+    assert barred.plan.structure.kept_points == (0, 1)
+    hand = HandScaleBar(a=bar.a, b=bar.b, length=bar.length, sigma=bar.sigma)
+    got = ba.solve(ns["problem"], refine=ns["refine"], gauge=ba.Gauge.controlled(),
+                   terms=(hand,), options=ns["options"])
+    for name in ("quat_wxyz", "translation", "points"):
+        np.testing.assert_allclose(getattr(got.problem, name), getattr(barred.problem, name),
+                                   rtol=0, atol=1e-10, err_msg=name)
+    # the bar, much tighter than the rays, sets the targets' distance
+    X = barred.problem.points
+    assert abs(np.linalg.norm(X[0] - X[1]) - float(bar.length[0])) < 1e-3

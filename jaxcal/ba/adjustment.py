@@ -12,6 +12,7 @@ plus 0.5 * |prior residual|^2 for every prior term (GCPs, camera positions, intr
 from __future__ import annotations
 
 import dataclasses
+import time
 import warnings
 
 import jax
@@ -22,8 +23,8 @@ from ..runtime.x64 import require_x64
 from . import execution
 from .config import Gauge, Refine, SolveOptions
 from ..model.problem import BundleProblem
-from .covariance import COV_DENSE_MAX
-from .data import PlanIndex, ProblemData
+from .covariance import COV_DENSE_MAX, covariance_inverse, finish_selected
+from .data import ProblemData
 from .execution.fused import JITTED
 from .lm import Termination
 from .plan import Plan, analyze, check_plan
@@ -87,7 +88,7 @@ def problem_data(plan: Plan, problem: BundleProblem, obs_inlier=None,
     w = 1.0 / sigma
     if obs_inlier is not None:
         w = np.where(obs_inlier, w, 0.0)
-    index = PlanIndex(**{k: jax.device_put(a) for k, a in plan.index.items()})
+    index = jax.tree_util.tree_map(jax.device_put, plan.index)
     opts = plan.options
     robust = (None if problem.obs_robust is None or opts.loss == "trivial"
               else f(np.asarray(problem.obs_robust, bool)))
@@ -242,9 +243,11 @@ def solve(problem: BundleProblem, *, plan: Plan | None = None, refine: Refine | 
     execution.resolve(options)
     st = plan.structure
     core_opts = _core_options(options)
-    if options.covariance and st.n_c > COV_DENSE_MAX:
+    dense_cov = covariance_inverse(st, options) == "dense"
+    if options.covariance and not dense_cov and options.devices > 1:
         warnings.warn(f"covariance skipped: {st.n_c} camera-side unknowns exceed the dense "
-                      f"limit {COV_DENSE_MAX}", RuntimeWarning, stacklevel=2)
+                      f"limit {COV_DENSE_MAX}, and the selected inverse runs on one device "
+                      "(SolveOptions(devices=1))", RuntimeWarning, stacklevel=2)
         core_opts = dataclasses.replace(core_opts, covariance=False)
     inlier = np.ones(st.n_obs, bool)
     cur = problem
@@ -253,22 +256,33 @@ def solve(problem: BundleProblem, *, plan: Plan | None = None, refine: Refine | 
     initial_cost = None
     rounds = max(0, int(options.outlier_rounds)) if options.outlier_sigma > 0 else 0
     from .result import apply_solution, normalized_residuals, sigma0_plain, similarity_to_initial
-    st_run = st
+    execution.check_memory(st, bool(core_opts.covariance) and dense_cov)
+    st_run, null = st, None
     for rnd in range(rounds + 1):
         data = problem_data(plan, cur, inlier, terms)
         if execution.resolve(options) == "sharded":
             from .execution.sharded import shard
 
             st_run, data = shard(st, data, options.devices)
-        out, c_s, s_s = execution.run("solve", st_run, core_opts, data)
+        # (how the covariance is inverted does not shape the solve: one executable for both)
+        out, c_s, s_s = execution.run("solve", st_run, dataclasses.replace(
+            core_opts, covariance_inverse="auto"), data)
         compile_s += c_s
         solve_s += s_s
         if core_opts.covariance and st.n_c:  # (each round: its sigma0 sets the next threshold)
             cov, c_s, v_s = execution.run("covariance", st_run, core_opts, out["y"], data,
                                           out["final_cost"])
+            if cov.reduced_coo is not None:  # the selected inverse, on the host
+                t_host = time.perf_counter()
+                cov = finish_selected(st_run, jax.tree_util.tree_map(np.asarray, cov))
+                v_s += time.perf_counter() - t_host
             compile_s += c_s
             cov_s += v_s
-            out.update(cov)
+            out = out.with_covariance(cov)
+            if not bool(cov.pd):  # name what the singular system leaves free (rare: compiled here)
+                from .covariance import null_direction
+
+                null = np.asarray(null_direction(st_run, out.y, data)[0])
         out = jax.tree_util.tree_map(np.asarray, out)
         steps += int(out["num_steps"]) - 1
         accepted += int(out["num_accepted"]) - 1
@@ -286,7 +300,7 @@ def solve(problem: BundleProblem, *, plan: Plan | None = None, refine: Refine | 
     if plan.gauge.similarity_to_initial:
         cur = similarity_to_initial(cur, problem)
     result = build_result(plan, problem, cur, out, inlier, initial_cost, steps, accepted,
-                          compile_s, solve_s, cov_s)
+                          compile_s, solve_s, cov_s, null)
     if throw and not result.summary.success:
         raise SolveError(f"bundle adjustment did not converge: {result.summary.brief()}")
     return result

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
 
 class PlanIndex(eqx.Module):
-    """The plan's index maps (see plan.analyze); dump index = size (n_c, n_pt, ...)."""
+    """The plan's index maps (see plan.analyze), int32; dump index = size (n_c, n_pt, ...)."""
 
     obs_img: Int[Array, " n_obs"]
     obs_pt: Int[Array, " n_obs"]
@@ -37,6 +37,12 @@ class PlanIndex(eqx.Module):
     ip_a: Int[Array, " n_ip"]  # image pairs
     ip_b: Int[Array, " n_ip"]
     band_perm: Int[Array, " n_band"]  # column order of the banded Cholesky (or empty)
+    kept_obs: Int[Array, " n_kobs"]  # observations of points kept on the camera side
+
+    def __getitem__(self, name: str):
+        """index["obs_cols"]: the field, the read of the earlier dict (`Plan.index` holds
+        the host (numpy) instance, `ProblemData.index` the device one)."""
+        return getattr(self, name)
 
 
 class Unknowns(eqx.Module):

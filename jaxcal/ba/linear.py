@@ -172,6 +172,9 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         PIt = jnp.swapaxes(PI, 2, 3).transpose(1, 2, 0, 3).reshape(ng * k, 6 * nb)
         bottom = jnp.concatenate([PIt, II.transpose(0, 2, 1, 3).reshape(ng * k, ng * k)], axis=1)
         S = jnp.concatenate([top, bottom], axis=0)
+        if st.kept_points:  # their columns are reached by the camera-side term blocks only
+            pad = st.n_c - st.kept_col0
+            S = jnp.pad(S, ((0, pad), (0, pad)))
         if terms:
             n = st.n_c + 1
             flat = jnp.zeros(n * n, dtype)
@@ -313,7 +316,7 @@ def _dump_columns(st: Structure):
     block tensors."""
     k = st.k
     return jnp.concatenate([jnp.full(6 * st.view_blocks, 6 * st.n_img, jnp.int32),
-                            jnp.full(k, st.n_c, jnp.int32)])
+                            jnp.full(k, st.kept_col0, jnp.int32)])
 
 
 def _add_blocks(st: Structure, acc, vals, rows, cols):

@@ -375,7 +375,10 @@ def make_solver(st: Structure, data: ProblemData, options) -> SchurLevenbergMarq
 
 
 def run_solve(st: Structure, options, data: ProblemData):
-    """The whole solve for one problem (pure; jit- and vmap-able). Returns a dict."""
+    """The whole solve for one problem (pure; jit- and vmap-able): a `SolveOutput` without
+    the solution's parameters (`data.solution` fills them)."""
+    from .solve_output import SolveOutput
+
     y0 = initial_unknowns(st, data)
     fn = loop_fn(st)
     solver = make_solver(st, data, options)
@@ -384,10 +387,11 @@ def run_solve(st: Structure, options, data: ProblemData):
                              has_aux=True, throw=False)
     # the costs of the start and of sol.value come from residuals the loop evaluated (a second
     # evaluation here would put two more copies of every residual kernel in the program)
-    return dict(y=sol.value, initial_cost=sol.state.initial_cost,
-                final_cost=cost_of(sol.state.residual),
-                num_steps=sol.stats["num_steps"], num_accepted=sol.state.num_accepted_steps,
-                termination=sol.state.termination,
-                max_steps_reached=sol.result == optx.RESULTS.nonlinear_max_steps_reached,
-                nonfinite=sol.result == optx.RESULTS.nonfinite,
-                successful=sol.result == optx.RESULTS.successful)
+    return SolveOutput(y=sol.value, initial_cost=sol.state.initial_cost,
+                       final_cost=cost_of(sol.state.residual),
+                       num_steps=sol.stats["num_steps"],
+                       num_accepted=sol.state.num_accepted_steps,
+                       termination=sol.state.termination,
+                       max_steps_reached=sol.result == optx.RESULTS.nonlinear_max_steps_reached,
+                       nonfinite=sol.result == optx.RESULTS.nonfinite,
+                       successful=sol.result == optx.RESULTS.successful)

@@ -15,8 +15,8 @@ from jaxtyping import Array, Bool, Float, Int
 
 from . import _kernels as K
 from .data import ProblemData, Unknowns, frame
-from .plan import Structure
-from .terms import TermBlocks
+from .plan import CHUNKED_MIN_OBS, Structure
+from .terms import TermBlocks, kept_point_cols
 
 MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32  # Ceres LM diagonal clamp
 
@@ -101,7 +101,44 @@ def cost_of(r) -> Float[Array, ""]:
 
 
 def camera_mask(st: Structure, data: ProblemData, pose_mask) -> Float[Array, " n_c"]:
-    return jnp.concatenate([pose_mask.reshape(-1), data.intr_mask.reshape(-1)])
+    parts = [pose_mask.reshape(-1), data.intr_mask.reshape(-1)]
+    if st.kept_points:
+        kept = jnp.asarray(st.kept_points, jnp.int32)
+        parts.append(jnp.repeat(data.point_mask[kept], 3))
+    return jnp.concatenate(parts)
+
+
+def kept_mask(st: Structure) -> Bool[Array, " n_pt"]:
+    """(n_pt,) True for the points kept on the camera side (`Structure.kept_points`)."""
+    m = jnp.zeros(st.n_pt, bool)
+    return m.at[jnp.asarray(st.kept_points, jnp.int32)].set(True) if st.kept_points else m
+
+
+def _route_kept(st: Structure, b: TermBlocks, is_kept) -> TermBlocks:
+    """A point-side term's rows on kept points as camera-side rows (their point Jacobian at
+    the point's camera-side columns); rows on eliminated points unchanged."""
+    if not st.kept_points or b.pt_jac is None:
+        return b
+    krow = is_kept[b.pt_idx].astype(b.pt_jac.dtype)[:, None, None]
+    cam = [b.pt_jac * krow]
+    cols = [kept_point_cols(st, b.pt_idx)]
+    if b.cam_jac is not None:
+        cam, cols = [b.cam_jac] + cam, [b.cam_cols] + cols
+    return TermBlocks(residual=b.residual, cam_jac=jnp.concatenate(cam, axis=2),
+                      cam_cols=jnp.concatenate(cols, axis=1), pt_jac=b.pt_jac * (1.0 - krow),
+                      pt_idx=b.pt_idx, pt_support=b.pt_support)
+
+
+def _kept_reprojection(st: Structure, rep: TermBlocks, data: ProblemData, cmask_ext):
+    """The reprojection rows of kept points as one camera-side block: their camera columns
+    and the point's, [Jc | Jp] (the main assembly leaves these rows out)."""
+    ko = data.index.kept_obs
+    pt = data.index.obs_pt[ko]
+    b = TermBlocks(residual=rep.residual[ko],
+                   cam_jac=jnp.concatenate([rep.cam_jac[ko], rep.pt_jac[ko]], axis=2),
+                   cam_cols=jnp.concatenate([data.index.obs_cols[ko], kept_point_cols(st, pt)],
+                                            axis=1))
+    return _camera_blocks(b, cmask_ext)
 
 
 def to_flat(st: Structure, data: ProblemData, per_obs):
@@ -111,13 +148,6 @@ def to_flat(st: Structure, data: ProblemData, per_obs):
     return K.segsum(per_img.reshape(-1), data.index.img_cols.reshape(-1), st.n_c)
 
 
-# Problems with at least CHUNKED_MIN_OBS observations linearise the reprojection term in
-# chunks of OBS_CHUNK (`_reprojection_blocks`): the same blocks up to rounding, without the
-# per-observation Jacobian temporaries that dominate a large solve's memory. Below it the
-# whole-array form is kept, bit for bit as the golden results were recorded: the inexact
-# (PCG) solves of those small problems amplify last-bit differences (a changed fusion
-# reorders float operations) into visible differences of where they stop.
-CHUNKED_MIN_OBS = 100_000
 OBS_CHUNK = 8192  # observations per step of the chunked reprojection linearisation
 
 
@@ -172,17 +202,19 @@ def _camera_blocks(b: TermBlocks, cmask_ext) -> CameraBlocks:
 
 
 def prior_linearizations(st: Structure, fr, data: ProblemData) -> tuple:
-    """The prior terms' TermBlocks at frame fr. A prior term's row touches camera-side
-    unknowns or a point, never both: only the reprojection term's camera-point cross blocks
-    (W) are assembled, so a term with both is refused (at trace time, before any step)
-    rather than its cross block silently dropped."""
+    """The prior terms' TermBlocks at frame fr. A term that couples a point to camera-side
+    unknowns declares it (`terms.keeps_points`): the plan keeps that point on the camera
+    side and the term's linearisation gives camera-side columns only. A linearisation that
+    still gives both point and camera-side Jacobians is refused (at trace time, before any
+    step) rather than its cross block silently dropped."""
     blocks = tuple(t.linearize(st, fr) for t in data.priors)
     for t, b in zip(data.priors, blocks):
         if b.cam_jac is not None and b.pt_jac is not None:
             raise ValueError(f"{type(t).__name__}.linearize gives rows over camera-side and point "
-                             "unknowns, but only the reprojection term's camera-point cross "
-                             "blocks enter the Schur complement: give each row camera-side "
-                             "blocks or a point.")
+                             "unknowns, whose cross blocks only the reprojection term's "
+                             "elimination assembles: declare the rows' blocks() (the plan then "
+                             "keeps the points on the camera side; see jaxcal.ba.terms) and "
+                             "return their point columns via kept_point_cols.")
     return blocks
 
 
@@ -208,6 +240,8 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
     pmask = data.point_mask
     idx = data.index
     rep, priors = term_linearizations(st, y, data) if linearized is None else linearized
+    is_kept = kept_mask(st)
+    priors = tuple(_route_kept(st, b, is_kept) for b in priors)
     chunked = st.n_obs >= CHUNKED_MIN_OBS
     if chunked:
         W, U_aug, V, gp, cnt = _reprojection_blocks(
@@ -219,7 +253,7 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
     for b in priors:
         if b.pt_jac is not None:
             cnt = cnt + K.segsum(b.pt_support, b.pt_idx, n_pt)
-    active = (cnt >= 2) & (pmask > 0)
+    active = (cnt >= 2) & (pmask > 0) & ~is_kept  # kept points: camera-side unknowns
     act = active.astype(dtype)
 
     if chunked:
@@ -231,6 +265,8 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
     else:
         e = rep.residual
         Jc = rep.cam_jac * cmask_ext[idx.obs_cols][:, None, :]
+        if st.kept_points:  # kept points' rows enter whole as a camera-side block instead
+            Jc = Jc * (1.0 - is_kept[idx.obs_pt].astype(dtype))[:, None, None]
         Jp = rep.pt_jac * act[idx.obs_pt][:, None, None]
         gc = to_flat(st, data, K.btv_reduce(Jc, e))
         diag_c = to_flat(st, data, jnp.sum(Jc * Jc, axis=1))
@@ -257,6 +293,13 @@ def normal_blocks(st: Structure, y: Unknowns, data: ProblemData, pose_mask,
             diag_c = diag_c + K.segsum(jnp.einsum("nii->ni", cb.H).reshape(-1),
                                        b.cam_cols.reshape(-1), n_c)
             camera_terms.append(cb)
+    if st.kept_points:
+        cb = _kept_reprojection(st, rep, data, cmask_ext)
+        gc = gc + K.segsum(jnp.einsum("nri,nr->ni", cb.jac, cb.residual).reshape(-1),
+                           cb.cols.reshape(-1), n_c)
+        diag_c = diag_c + K.segsum(jnp.einsum("nii->ni", cb.H).reshape(-1),
+                                   cb.cols.reshape(-1), n_c)
+        camera_terms.append(cb)
     V = jnp.where(active[:, None, None], V, jnp.eye(3, dtype=dtype))
     gp = jnp.where(active[:, None], gp, 0.0)
     gmax = jnp.max(jnp.abs(gc)) if n_c else jnp.zeros((), dtype)
@@ -279,11 +322,18 @@ def normal_blocks_struct(st: Structure, y: Unknowns, data: ProblemData,
     m = data.index.obs_cols.shape[1]
 
     def camera_terms():
-        if not data.priors:
-            return ()
-        fr, cmask_ext = frame(st, y, data), K.ext(camera_mask(st, data, pose_mask))
-        blocks = prior_linearizations(st, fr, data)
-        return tuple(_camera_blocks(b, cmask_ext) for b in blocks if b.cam_jac is not None)
+        out = ()
+        if data.priors:
+            fr, cmask_ext = frame(st, y, data), K.ext(camera_mask(st, data, pose_mask))
+            is_kept = kept_mask(st)
+            blocks = (_route_kept(st, b, is_kept) for b in prior_linearizations(st, fr, data))
+            out = tuple(_camera_blocks(b, cmask_ext) for b in blocks if b.cam_jac is not None)
+        if st.kept_points:  # `_kept_reprojection`'s block
+            n, c = data.index.kept_obs.shape[0], m + 3
+            out += (CameraBlocks(H=jnp.zeros((n, c, c), dtype), cols=jnp.zeros((n, c), jnp.int32),
+                                 jac=jnp.zeros((n, 2, c), dtype),
+                                 residual=jnp.zeros((n, 2), dtype)),)
+        return out
 
     def f(*shape, dt=dtype):
         return jax.ShapeDtypeStruct(shape, dt)
@@ -300,13 +350,18 @@ def flat_camera_step(st: Structure, d: Unknowns):
     parts = [jnp.concatenate([d.rot, d.trans], 1).reshape(-1)]
     if d.intr is not None:
         parts.append(d.intr.reshape(-1))
+    if st.kept_points:
+        parts.append(d.pts[jnp.asarray(st.kept_points, jnp.int32)].reshape(-1))
     return jnp.concatenate(parts)
 
 
 def split_step(st: Structure, dc, dp) -> Unknowns:
     """Flat camera step + point step -> Unknowns-shaped step."""
     pose = dc[: 6 * st.n_img].reshape(st.n_img, 6)
-    intr = dc[6 * st.n_img:].reshape(st.n_cam, st.k) if st.k else None
+    intr = dc[6 * st.n_img:st.kept_col0].reshape(st.n_cam, st.k) if st.k else None
+    if st.kept_points:  # their step is camera-side; the elimination left them at zero
+        dp = dp.at[jnp.asarray(st.kept_points, jnp.int32)].set(
+            dc[st.kept_col0:].reshape(-1, 3))
     return Unknowns(rot=pose[:, :3], trans=pose[:, 3:], intr=intr, pts=dp)
 
 

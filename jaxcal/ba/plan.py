@@ -10,8 +10,11 @@ A `Plan` splits what shapes the compiled solve from what does not:
   an unknown of the compiled solve, and a held one has a zero Jacobian column, a unit
   diagonal and so a step of exactly zero; it comes back bitwise unchanged.
 
-Camera-side unknowns, flat order: image i's (omega, t) at 6 i .. 6 i + 5, then intrinsic
-group g's `k` columns at 6 n_img + k g ...; the dump column n_c stands for "no unknown".
+Camera-side unknowns, flat order: pose block i's (omega, t) at 6 i .. 6 i + 5, then
+intrinsic group g's `k` columns at 6 n_img + k g ...; the dump column n_c stands for "no
+unknown". `Plan.layout` (`jaxcal.model.blocks.ParameterLayout`) names those blocks: the
+images, or a rig's sensors and frames (`pose_blocks`), or the ranges a problem declares in
+`BundleProblem.pose_blocks` (a hand-eye X and Y, a turntable's axis), then the groups.
 """
 
 from __future__ import annotations
@@ -21,14 +24,20 @@ import dataclasses
 import numpy as np
 
 from ..camera import get_model
+from ..model.blocks import ParameterLayout
 from .config import Gauge, Refine, SolveOptions
+from .data import PlanIndex
 from .gauge import GaugeMasks, gauge_masks
+from .solver_cost import choose as choose_linear_solver
+from .pose_blocks import PoseBlocks, image_poses, rig_poses
 
-# linear_solver="auto" without a narrow band: dense Cholesky up to this many camera-side
-# unknowns, the host sparse Cholesky above (see analyze). Schur-Jacobi PCG is never chosen
-# automatically: on the benchmark problems it is slower than a direct factorisation
-# (python -m benchmarks.bal).
-AUTO_DENSE_MAX = 3000
+# Problems with at least CHUNKED_MIN_OBS observations linearise the reprojection term in
+# chunks of OBS_CHUNK (`normal._reprojection_blocks`): the same blocks up to rounding, without the
+# per-observation Jacobian temporaries that dominate a large solve's memory. Below it the
+# whole-array form is kept, bit for bit as the golden results were recorded: the inexact
+# (PCG) solves of those small problems amplify last-bit differences (a changed fusion
+# reorders float operations) into visible differences of where they stop.
+CHUNKED_MIN_OBS = 100_000
 PAIR_CHUNK = 512  # track pairs per scan step of the Schur assembly (chosen in benchmarks/bal.py)
 RESOLVED_SOLVERS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
 
@@ -52,6 +61,9 @@ class Structure:
     # observations' images are n_view views, each with view_blocks (2) pose blocks
     n_view: int = 0  # 0: every image is its own pose block (n_view = n_img)
     view_blocks: int = 1
+    # points on the camera side (sorted): those a point-point or camera-point term couples
+    # (`terms.keeps_points`); few (scale-bar targets), so a static tuple
+    kept_points: tuple[int, ...] = ()
 
     @property
     def k(self) -> int:
@@ -68,8 +80,13 @@ class Structure:
         return 6 * self.view_blocks + self.k
 
     @property
-    def n_c(self) -> int:
+    def kept_col0(self) -> int:
+        """First camera-side column of the kept points (after the poses and groups)."""
         return 6 * self.n_img + self.k * self.n_cam
+
+    @property
+    def n_c(self) -> int:
+        return self.kept_col0 + 3 * len(self.kept_points)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -78,7 +95,7 @@ class Plan:
 
     structure: Structure
     options: SolveOptions
-    index: dict  # name -> np int32 array (PlanIndex fields)
+    index: PlanIndex  # the index maps, numpy int32 (host)
     pose_mask: np.ndarray  # (n_img, 6) 1 free, 0 held (Refine and gauge)
     cov_pose_mask: np.ndarray  # (n_img, 6) the covariance's mask (always fixes a datum)
     intr_mask: np.ndarray  # (n_cam, k) 1 free, 0 held
@@ -89,6 +106,9 @@ class Plan:
     datum: Gauge | None = None
     fingerprint: str = ""  # the problem structure it was built for (`problem_fingerprint`)
     extra_terms: int = 0  # how many user terms it was built for
+    layout: ParameterLayout | None = None  # the named parameter blocks (jaxcal.model.blocks)
+    # predicted seconds per LM step of each linear-solver path (solver_cost.choose)
+    linear_solver_estimates: dict = dataclasses.field(default_factory=dict)
 
     @property
     def image_free(self) -> np.ndarray:
@@ -148,16 +168,16 @@ def refine_masks(problem, refine: Refine):
 def analyze(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
             extra_terms: bool | tuple = False) -> Plan:
     """The Plan of a solve (see module docstring), for `solve(problem, plan=...)` to reuse.
-    Raises ValueError for unobserved free parameters and undefined datums, naming the image,
-    group or missing DOF. extra_terms: the user terms that will be added (`solve(terms=...)`;
-    True: some, unknown here); they may couple any camera-side columns, which the band
-    ordering (built from the tracks) does not know, so no band is used; poses and groups
-    their `support` names count as observed (pose blocks of a rig, hand-eye or axis term that
-    no image observation sees)."""
-    if getattr(problem, "rig", None) is not None:
-        plan = _analyze_rig(problem, refine, gauge, options, extra_terms)
-    else:
-        plan = _analyze_images(problem, refine, gauge, options, extra_terms)
+    Raises ValueError for unobserved free parameters and undefined datums, naming the
+    parameter block (`Plan.layout`) or missing DOF. extra_terms: the user terms that will be
+    added (`solve(terms=...)`; True: some, unknown here); they may couple any camera-side
+    columns, which the band ordering (built from the tracks) does not know, so no band is
+    used; the pose blocks and groups their `support` names count as observed (pose blocks
+    of a rig, hand-eye or axis term that no image observation sees)."""
+    host = _host_arrays(problem, refine)  # checks Refine's index lists first
+    poses = (rig_poses if getattr(problem, "rig", None) is not None else image_poses)(
+        problem, refine, gauge, options)
+    plan = _analyze(problem, options, extra_terms, poses, host)
     n_terms = len(extra_terms) if isinstance(extra_terms, tuple) else int(bool(extra_terms))
     return dataclasses.replace(plan, refine=refine, datum=gauge,
                                fingerprint=problem_fingerprint(problem), extra_terms=n_terms)
@@ -192,6 +212,9 @@ def problem_fingerprint(problem) -> str:
     add(None if cov is None else np.isfinite(np.diagonal(np.asarray(cov, float), 0, 1, 2)))
     rig = getattr(problem, "rig", None)
     add(None if rig is None else rig.view_blocks())
+    names = getattr(problem, "pose_blocks", None)
+    if names is not None:  # the layout's names (left out when absent: the hash is unchanged)
+        h.update(repr(tuple((str(n), int(c)) for n, c in names)).encode())
     return h.hexdigest()
 
 
@@ -213,27 +236,32 @@ def check_plan(plan: Plan, problem, refine, gauge, options, terms: tuple) -> Non
                          "analyze(..., extra_terms=terms).")
 
 
-def _analyze_images(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
-                    extra_terms) -> Plan:
-    """`analyze` for a problem whose pose blocks are its images."""
-    n_cam, n_img, n_pt, n_obs = (problem.num_cameras, problem.num_images, problem.num_points,
-                                 problem.num_observations)
-    cols, group_free, intr_mask, image_free, point_free, image_camera, obs_img, obs_pt = (
-        _host_arrays(problem, refine))
+def _analyze(problem, options: SolveOptions, extra_terms, poses: PoseBlocks, host) -> Plan:
+    """`analyze` on the problem's pose blocks (`pose_blocks.PoseBlocks`); host: `_host_arrays`."""
+    n_cam, n_pt, n_obs = problem.num_cameras, problem.num_points, problem.num_observations
+    cols, group_free, intr_mask, _, point_free, image_camera, obs_img, obs_pt = host
     k = len(cols)
+    vb = poses.view_blocks
+    n_blk = len(poses.free)
+    kept = _kept_points(problem, options, extra_terms, poses, obs_pt)
+    layout = ParameterLayout.build(poses.ranges, n_cam,
+                                   [get_model(problem.model).param_names[c] for c in cols], n_pt,
+                                   kept)
 
     # free parameters without any observation make the normal equations singular
-    seen_img = np.bincount(obs_img, minlength=n_img) > 0
+    seen_blk = np.zeros(n_blk, bool)
+    seen_blk[vb[np.bincount(obs_img, minlength=len(vb)) > 0].reshape(-1)] = True
     seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
     for term in extra_terms if isinstance(extra_terms, tuple) else ():
-        img_sup, grp_sup = term.support(n_img, n_cam)
-        seen_img |= np.asarray(img_sup, bool)
+        blk_sup, grp_sup = term.support(n_blk, n_cam)
+        seen_blk |= np.asarray(blk_sup, bool)
         seen_grp |= np.asarray(grp_sup, bool)
-    bad = np.flatnonzero(image_free & ~seen_img)
+    bad = np.flatnonzero(poses.free & ~seen_blk)
     if bad.size:
-        raise ValueError(f"image {int(bad[0])} has no observations, so its pose is undetermined "
-                         f"(rank-deficient normal equations; {bad.size} such images). Hold it "
-                         f"with Refine(fixed_images=({int(bad[0])},)) or remove it.")
+        b = int(bad[0])
+        raise ValueError(f"{layout.describe_pose(b)} has no observations, so its pose is "
+                         f"undetermined (rank-deficient normal equations; {bad.size} such pose "
+                         f"blocks). " + poses.hold_hint.format(b=b))
     _check_groups_seen(group_free, seen_grp)
 
     terms = []
@@ -244,23 +272,17 @@ def _analyze_images(problem, refine: Refine, gauge: Gauge, options: SolveOptions
         # and without positions share one compile; only finite ones count for the datum
         terms.append("position")
         sig = np.asarray(problem.position_prior_sigma, float)
-        pos_ok = np.all(np.isfinite(sig) & (sig > 0), axis=1) & image_free
+        pos_ok = np.all(np.isfinite(sig) & (sig > 0), axis=1) & poses.position_free
     if problem.intrinsic_prior_mean is not None:
         terms.append("intrinsic")
-    gm = gauge_masks(problem, gauge, options.method, image_free, point_free, gcp_ok, pos_ok)
-    dof_free = np.ones((n_img, 6))
-    for i, d in refine.fixed_pose_dofs:
-        if not (0 <= i < n_img and 0 <= d < 6):
-            raise ValueError(f"Refine(fixed_pose_dofs=...) contains ({i}, {d}), out of range: "
-                             f"there are {n_img} images and DOFs 0-5 (omega xyz, t xyz).")
-        dof_free[i, d] = 0.0
-    pose_mask = gm.solve * image_free[:, None] * dof_free
-    cov_pose_mask = gm.covariance * image_free[:, None] * dof_free
+    gm = gauge_masks(poses.gauge_proxy(problem), poses.gauge, options.method, poses.datum_free,
+                     point_free, gcp_ok, pos_ok)
+    held = poses.free[:, None] * poses.dof_free
+    pose_mask, cov_pose_mask = gm.solve * held, gm.covariance * held
 
-    n_c = 6 * n_img + k * n_cam
-    img_cols = np.concatenate([6 * np.arange(n_img)[:, None] + np.arange(6),
-                               6 * n_img + k * image_camera[:, None] + np.arange(k)], axis=1)
-
+    n_c = layout.n_c
+    img_cols = np.concatenate([6 * vb[:, j:j + 1] + np.arange(6) for j in range(vb.shape[1])]
+                              + [6 * n_blk + k * image_camera[:, None] + np.arange(k)], axis=1)
     linear_solver = options.linear_solver
     if linear_solver != "pcg" or options.covariance:
         pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
@@ -274,27 +296,35 @@ def _analyze_images(problem, refine: Refine, gauge: Gauge, options: SolveOptions
     n_pairs = len(pair_a)
     pair_a, pair_b, pair_ip = _pad_pairs(pair_a, pair_b, pair_ip, len(ip_a))
     band, band_perm = 0, np.zeros(0, np.int64)
-    if linear_solver in ("auto", "cholesky", "banded_cholesky") and n_c and not extra_terms:
+    # the band ordering follows the tracks of images that are single blocks
+    if (linear_solver in ("auto", "cholesky", "banded_cholesky") and n_c and not extra_terms
+            and not poses.composed):
         band, band_perm = band_ordering(n_c, img_cols, ip_a, ip_b,
                                         always=linear_solver == "banded_cholesky")
-    if linear_solver == "auto":
-        # from benchmarks/bal.py: banded where the camera graph has a narrow band
-        # (sequences); else dense up to AUTO_DENSE_MAX unknowns and the host supernodal
-        # Cholesky above, where the dense factorisation's cubic cost dominates
-        linear_solver = ("banded_cholesky" if band else
-                         "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky")
-    elif linear_solver in ("cholesky", "banded_cholesky"):
+    if linear_solver in ("cholesky", "banded_cholesky"):
         linear_solver = "banded_cholesky" if band else "dense_cholesky"
-    merged = bool(k and n_cam == n_img and np.array_equal(np.sort(image_camera), np.arange(n_img)))
+    # "auto": the path of least predicted cost on this structure (solver_cost); rigs and
+    # kept points take neither the band nor PCG (rig=True leaves both out)
+    linear_solver, estimates = choose_linear_solver(
+        linear_solver, n_c=n_c, img_cols=img_cols, ip_a=ip_a if len(ip_a) or n_pairs else None,
+        ip_b=ip_b, n_obs=n_obs, n_pairs=n_pairs, band=band, extra_terms=extra_terms,
+        pcg_max_iterations=options.pcg_max_iterations, rig=poses.composed or bool(len(kept)))
+    if linear_solver != "banded_cholesky":
+        band, band_perm = 0, np.zeros(0, np.int64)
+    merged = bool(k and not poses.composed and n_cam == n_blk
+                  and np.array_equal(np.sort(image_camera), np.arange(n_blk)))
 
     index = _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip,
-                        ip_a, ip_b, band_perm)
-    structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_img,
+                        ip_a, ip_b, band_perm, np.flatnonzero(np.isin(obs_pt, kept)))
+    structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_blk,
                           n_pt=n_pt, n_obs=n_obs, n_pairs=n_pairs, n_ip=len(ip_a),
-                          merged_blocks=merged, linear_solver=linear_solver, band=band)
+                          merged_blocks=merged, linear_solver=linear_solver, band=band,
+                          n_view=len(vb) if poses.composed else 0, view_blocks=vb.shape[1],
+                          kept_points=tuple(int(p) for p in kept))
     return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
                 cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
-                point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
+                point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms),
+                layout=layout, linear_solver_estimates=estimates)
 
 
 def _host_arrays(problem, refine: Refine):
@@ -322,16 +352,50 @@ def _check_groups_seen(group_free, seen_grp):
                          f"are undetermined. Hold it with Refine(fixed_cameras=({int(bad[0])},)).")
 
 
+def _kept_points(problem, options: SolveOptions, extra_terms, poses: PoseBlocks,
+                 obs_pt) -> np.ndarray:
+    """The sorted point indices the extra terms keep on the camera side (`terms.keeps_points`),
+    after refusing what the kept points cannot take yet (one line each)."""
+    from .terms import declared_points
+
+    terms = extra_terms if isinstance(extra_terms, tuple) else ()
+    kept = np.unique(np.concatenate([np.zeros(0, np.int64)]
+                                    + [declared_points(t) for t in terms]))
+    if not kept.size:
+        return kept
+    bad = kept[(kept < 0) | (kept >= problem.num_points)]
+    if bad.size:
+        raise ValueError(f"a term's blocks() name point {int(bad[0])}; there are "
+                         f"{problem.num_points} points.")
+    why = ("a rig problem" if poses.composed else
+           f"linear_solver={options.linear_solver!r}" if options.linear_solver in
+           ("pcg", "banded_cholesky") else
+           f"SolveOptions(devices={options.devices})" if options.devices > 1 else
+           f"{problem.num_observations} observations (chunked from {CHUNKED_MIN_OBS})"
+           if problem.num_observations >= CHUNKED_MIN_OBS else None)
+    if why:
+        raise ValueError(f"a term couples point {int(kept[0])} to another block (kept on the "
+                         f"camera side), which {why} does not take yet; use "
+                         "linear_solver='auto', 'cholesky' or 'sparse_cholesky' on one device.")
+    seen = np.bincount(obs_pt, minlength=problem.num_points)[kept]
+    if np.any(seen < 2):
+        p = int(kept[np.argmax(seen < 2)])
+        raise ValueError(f"point {p}, which a term couples to another block, has "
+                         f"{int(seen[np.argmax(seen < 2)])} image observation(s); it needs 2 "
+                         "rays to be determined.")
+    return kept
+
+
 def _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip, ip_a, ip_b,
-                band_perm) -> dict:
-    """The plan's index maps (data.PlanIndex's fields) as int32 host arrays; pair_a / pair_b
-    / pair_ip already padded (`_pad_pairs`)."""
+                band_perm, kept_obs) -> PlanIndex:
+    """The plan's index maps (a `data.PlanIndex` of int32 host arrays); pair_a / pair_b /
+    pair_ip already padded (`_pad_pairs`)."""
     i32 = lambda a: np.asarray(a, np.int32)  # noqa: E731
-    return dict(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
+    return PlanIndex(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
                 obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
                 pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
-                band_perm=i32(band_perm))
+                band_perm=i32(band_perm), kept_obs=i32(kept_obs))
 
 
 def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
@@ -343,109 +407,6 @@ def _pad_pairs(pair_a, pair_b, pair_ip, n_ip):
         return pair_a, pair_b, pair_ip
     pair_a, pair_b = (np.concatenate([x, np.zeros(pad, x.dtype)]) for x in (pair_a, pair_b))
     return pair_a, pair_b, np.concatenate([pair_ip, np.full(pad, n_ip, pair_ip.dtype)])
-
-
-def _analyze_rig(problem, refine: Refine, gauge: Gauge, options: SolveOptions,
-                 extra_terms) -> Plan:
-    """`analyze` for a rig problem (`jaxcal.model.rig_layout`): pose blocks are the sensors
-    (0..S-1) and the frames (S..S+F-1); image i is a view with columns (its frame's pose,
-    its sensor's pose, its group's intrinsics). Reference sensors and sensors with
-    sensor_free False are held. Position priors are on each image's composed projection
-    centre (`terms.RigCameraPositionPrior`). Gauges: controlled (GCPs, fixed points),
-    first_pose_and_scale(image, scale_image), which holds image's frame and one translation
-    component of scale_image's frame (COLMAP's TWO_CAMS_FROM_WORLD on frames), or free (the
-    covariance's datum on those frames; scale_image in image's frame: the next frame)."""
-    import types
-
-    rig = problem.rig
-    n_cam, n_img, n_pt = problem.num_cameras, problem.num_images, problem.num_points
-    S, F = rig.num_sensors, rig.num_frames
-    n_blk = S + F
-    if refine.fixed_images or refine.fixed_pose_dofs:
-        raise ValueError("Refine(fixed_images=..., fixed_pose_dofs=...) address images; a rig "
-                         "problem's poses are its sensors and frames: hold a sensor with "
-                         "RigLayout.sensor_free, or all poses with Refine(poses=False).")
-    if options.linear_solver in ("pcg", "banded_cholesky"):
-        raise ValueError(f"SolveOptions(linear_solver={options.linear_solver!r}) does not take "
-                         "rig problems; use 'auto', 'cholesky' or 'sparse_cholesky'.")
-    if options.devices > 1:
-        raise ValueError("SolveOptions(devices > 1) does not take rig problems yet.")
-    if gauge.kind not in ("controlled", "first_pose_and_scale", "free"):
-        raise ValueError(f"Gauge.{gauge.kind}() does not take rig problems; use "
-                         "Gauge.first_pose_and_scale(image, scale_image), Gauge.free() or "
-                         "Gauge.controlled().")
-    cols, group_free, intr_mask, _, point_free, image_camera, obs_img, obs_pt = (
-        _host_arrays(problem, refine))
-    k = len(cols)
-    sensor_free = np.asarray(rig.sensor_free, bool) & ~np.asarray(rig.sensor_is_ref, bool)
-    block_free = np.concatenate([sensor_free, np.ones(F, bool)]) & bool(refine.poses)
-    vb = rig.view_blocks()
-    seen_view = np.bincount(obs_img, minlength=n_img) > 0
-    seen_blk = np.zeros(n_blk, bool)
-    seen_blk[vb[seen_view].reshape(-1)] = True
-    for term in extra_terms if isinstance(extra_terms, tuple) else ():
-        seen_blk |= np.asarray(term.support(n_blk, n_cam)[0], bool)
-    bad = np.flatnonzero(block_free & ~seen_blk)
-    if bad.size:
-        b = int(bad[0])
-        what = f"sensor {b}" if b < S else f"frame {b - S}"
-        raise ValueError(f"rig {what} has no observations, so its pose is undetermined; hold "
-                         "it (RigLayout.sensor_free) or remove the frame's images.")
-    seen_grp = np.bincount(image_camera[obs_img], minlength=n_cam) > 0
-    _check_groups_seen(group_free, seen_grp)
-    terms = []
-    gcp_ok = _usable_gcps(problem, point_free, terms)
-    pos_ok = None
-    if problem.position_prior_xyz is not None:
-        # per image (its composed projection centre); the frame it moves must be free
-        terms.append("position")
-        sig = np.asarray(problem.position_prior_sigma, float)
-        pos_ok = np.all(np.isfinite(sig) & (sig > 0), axis=1) & block_free[vb[:, 0]]
-    if problem.intrinsic_prior_mean is not None:
-        terms.append("intrinsic")
-    qb, tb = rig.block_poses()
-    proxy = types.SimpleNamespace(num_images=n_blk, quat_wxyz=qb, translation=tb,
-                                  points=problem.points, gcp_xyz=problem.gcp_xyz,
-                                  position_prior_xyz=problem.position_prior_xyz)
-    g = gauge
-    if gauge.kind in ("first_pose_and_scale", "free"):
-        for name, i in (("image", gauge.image), ("scale_image", gauge.scale_image)):
-            if not 0 <= int(i) < n_img:
-                raise ValueError(f"Gauge({name}={i}) must be an image in 0..{n_img - 1}.")
-        b0, b1 = (S + int(rig.image_frame[int(i)]) for i in (gauge.image, gauge.scale_image))
-        if b0 == b1 and gauge.kind == "free" and F > 1:
-            # the free gauge's images only name the covariance's datum: the next frame
-            b1 = S + (int(rig.image_frame[int(gauge.image)]) + 1) % F
-        if b0 == b1:
-            raise ValueError(f"Gauge: images {gauge.image} and {gauge.scale_image} are in the same "
-                             "rig frame; pick a scale_image in another frame.")
-        g = dataclasses.replace(gauge, image=b0, scale_image=b1)
-    # sensors are never datum (their poses are rig-relative): only held frames count
-    gauge_free = block_free | (np.arange(n_blk) < S)
-    gm = gauge_masks(proxy, g, options.method, gauge_free, point_free, gcp_ok, pos_ok)
-    pose_mask = gm.solve * block_free[:, None]
-    cov_pose_mask = gm.covariance * block_free[:, None]
-
-    img_cols = np.concatenate([6 * vb[:, :1] + np.arange(6), 6 * vb[:, 1:] + np.arange(6),
-                               6 * n_blk + k * image_camera[:, None] + np.arange(k)], axis=1)
-    n_c = 6 * n_blk + k * n_cam
-    pair_a, pair_b, pair_ip, ip_a, ip_b = track_pairs(obs_pt, n_pt, obs_img)
-    n_pairs = len(pair_a)
-    pair_a, pair_b, pair_ip = _pad_pairs(pair_a, pair_b, pair_ip, len(ip_a))
-    linear_solver = options.linear_solver
-    if linear_solver == "auto":
-        linear_solver = "dense_cholesky" if n_c <= AUTO_DENSE_MAX else "sparse_cholesky"
-    elif linear_solver == "cholesky":
-        linear_solver = "dense_cholesky"
-    index = _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip,
-                        ip_a, ip_b, np.zeros(0, np.int32))
-    structure = Structure(model=problem.model, intr_cols=cols, n_cam=n_cam, n_img=n_blk,
-                          n_pt=n_pt, n_obs=problem.num_observations, n_pairs=n_pairs,
-                          n_ip=len(ip_a), merged_blocks=False, linear_solver=linear_solver,
-                          n_view=n_img, view_blocks=2)
-    return Plan(structure=structure, options=options, index=index, pose_mask=pose_mask,
-                cov_pose_mask=cov_pose_mask, intr_mask=intr_mask.astype(np.float64),
-                point_mask=point_free.astype(np.float64), gauge=gm, terms=tuple(terms))
 
 
 def band_ordering(n_c, img_cols, ip_a, ip_b, always=False):

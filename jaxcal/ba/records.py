@@ -99,3 +99,19 @@ class PosteriorCovariance(_Record):
     sigma0_sq: float
     cmask: np.ndarray
     redundancy: float
+
+    def camera(self, rows, cols) -> np.ndarray:
+        """Unscaled S^-1 at (rows, cols): integer index arrays (broadcast together, as
+        `np.ix_` gives them), where the column number n_c is the dump column and reads 0.
+        Dense or selected (`ba.selected_inverse.SelectedCovariance`) alike."""
+        C = self.camera_cov_unscaled
+        rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+        if isinstance(C, np.ndarray):
+            n = C.shape[0]
+            keep = (rows < n) & (cols < n)
+            return np.where(keep, C[np.minimum(rows, n - 1), np.minimum(cols, n - 1)], 0.0)
+        return C[rows, cols]
+
+    def camera_diagonal(self) -> np.ndarray:
+        """(n_c,) the unscaled variances of the camera-side unknowns."""
+        return np.asarray(self.camera_cov_unscaled.diagonal())

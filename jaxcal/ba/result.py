@@ -52,6 +52,8 @@ class Summary:
     linear_solver: str
     covariance_time_s: float = 0.0
     execution: str = "stepped"  # how the solve ran: "fused", "stepped" or "sharded"
+    # why no covariance came with covariance=True (a singular system: what it leaves free)
+    covariance_warning: str | None = None
 
     @property
     def success(self) -> bool:
@@ -94,33 +96,36 @@ class BundleResult:
         return self.plan
 
     def _free_camera_columns(self):
+        """(flat columns, labels) of the free camera-side unknowns, named by the plan's
+        parameter blocks (`Plan.layout`: "image3.wx", "frame0.tz", "X.wy", "camera0.f")."""
         plan = self.plan
         st = plan.structure
-        model = get_model(self.problem.model)
-        cols, labels = [], []
-        S = self.problem.rig.num_sensors if self.problem.rig is not None else 0
-        for i in np.flatnonzero(plan.image_free):
-            cols += list(range(6 * i, 6 * i + 6))
-            name = (f"image{i}" if self.problem.rig is None else
-                    f"sensor{i}" if i < S else f"frame{i - S}")
-            labels += [f"{name}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
-        for g in range(st.n_cam):
-            for j, c in enumerate(st.intr_cols):
-                if plan.intr_mask[g, j] > 0:
-                    cols.append(6 * st.n_img + st.k * g + j)
-                    labels.append(f"camera{g}.{model.param_names[c]}")
-        return np.asarray(cols, np.int64), labels
+        cols = [c for i in np.flatnonzero(plan.image_free) for c in range(6 * i, 6 * i + 6)]
+        cols += [6 * st.n_img + st.k * g + j for g in range(st.n_cam) for j in range(st.k)
+                 if plan.intr_mask[g, j] > 0]
+        cols += [st.kept_col0 + 3 * j + c for j, p in enumerate(st.kept_points)
+                 if plan.point_mask[p] > 0 for c in range(3)]
+        cols = np.asarray(cols, np.int64)
+        return cols, plan.layout.labels(cols)
 
     def camera_covariance(self) -> dict:
         """Posterior covariance of the free camera-side unknowns: dict(cov (n, n), labels).
         Order: per free image (omega_x, omega_y, omega_z, t_x, t_y, t_z) -- omega is a left
-        rotation increment in rad -- then per intrinsic group its free intrinsics. A rig
+        rotation increment in rad -- then per intrinsic group its free intrinsics, then the
+        free kept points (X, Y, Z in m; points a scale bar or similar term couples). A rig
         problem's pose blocks are its free sensors (sensor_from_rig), then its frames."""
         if self.covariance is None:
-            raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
+            raise ValueError(self.summary.covariance_warning
+                             or "No covariance: solve with SolveOptions(covariance=True).")
         cols, labels = self._free_camera_columns()
-        C = self.covariance.sigma0_sq * self.covariance.camera_cov_unscaled
-        return dict(cov=C[np.ix_(cols, cols)], labels=labels)
+        c = self.covariance
+        from .covariance import COV_DENSE_MAX
+
+        if not isinstance(c.camera_cov_unscaled, np.ndarray) and len(cols) > COV_DENSE_MAX:
+            raise ValueError(f"camera_covariance() is the dense {len(cols)} x {len(cols)} "
+                             "matrix, which this block's selected inverse does not hold; read "
+                             "pose_sigmas(), point_sigmas() or covariance.camera(rows, cols).")
+        return dict(cov=c.sigma0_sq * c.camera(*np.ix_(cols, cols)), labels=labels)
 
     def pose_sigmas(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Per image, from the posterior covariance: the sigma of its projection centre
@@ -133,7 +138,7 @@ class BundleResult:
         n = self.problem.num_images
         c = self.covariance
         idx = 6 * np.arange(n)[:, None] + np.arange(6)
-        C6 = c.sigma0_sq * np.asarray(c.camera_cov_unscaled)[idx[:, :, None], idx[:, None, :]]
+        C6 = c.sigma0_sq * c.camera(idx[:, :, None], idx[:, None, :])
         q = np.asarray(self.problem.quat_wxyz, np.float64)
         from ..geometry.so3_np import matrix_from_quat
 
@@ -160,31 +165,43 @@ class BundleResult:
             return None
         c = self.covariance
         index = self.plan.index
-        cols, obs_pt = np.asarray(index["obs_cols"]), np.asarray(index["obs_pt"])
-        n_pt = self.problem.num_points
-        Sc = np.pad(np.asarray(c.camera_cov_unscaled), ((0, 1), (0, 1)))
+        obs_pt, obs_img = np.asarray(index["obs_pt"]), np.asarray(index["obs_img"])
+        img_cols = np.asarray(index["img_cols"])  # an observation's columns are its image's
+        n_pt, n_img = self.problem.num_points, img_cols.shape[0]
         W = np.asarray(c.W)
         a, b = _point_pairs(obs_pt, n_pt)
-        M = np.zeros((n_pt, 3, 3))
+        # S^-1 is read once per image pair that shares a point, not once per observation pair
+        pair, pair_of = np.unique(obs_img[a] * n_img + obs_img[b], return_inverse=True)
+        ca, cb = img_cols[pair // n_img], img_cols[pair % n_img]
+        G = np.concatenate([c.camera(ca[k:k + chunk_pairs, :, None], cb[k:k + chunk_pairs, None, :])
+                            for k in range(0, len(pair), chunk_pairs)]) if len(pair) else \
+            np.zeros((0, img_cols.shape[1], img_cols.shape[1]))
+        M = np.zeros((n_pt, 9))
         for k in range(0, len(a), chunk_pairs):
             ia, ib = a[k:k + chunk_pairs], b[k:k + chunk_pairs]
-            G = Sc[cols[ia][:, :, None], cols[ib][:, None, :]]  # (chunk, m, m)
-            np.add.at(M, obs_pt[ia], np.einsum("kmi,kmn,knj->kij", W[ia], G, W[ib]))
+            m = np.matmul(W[ia].transpose(0, 2, 1),  # (batched matmul: far faster than einsum)
+                          np.matmul(G[pair_of[k:k + chunk_pairs]], W[ib]))
+            for e in range(9):
+                M[:, e] += np.bincount(obs_pt[ia], weights=m[:, e // 3, e % 3], minlength=n_pt)
         Vi = np.asarray(c.Vinv)
-        cov = c.sigma0_sq * (Vi + Vi @ M @ Vi)
+        cov = c.sigma0_sq * (Vi + Vi @ M.reshape(n_pt, 3, 3) @ Vi)
         out = np.sqrt(np.maximum(np.einsum("pii->pi", cov), 0.0))
         out[~(np.asarray(c.active) > 0)] = np.nan
+        st = self.plan.structure
+        for j, p in enumerate(st.kept_points):  # camera-side unknowns: their own diagonal
+            d = c.camera_diagonal()[st.kept_col0 + 3 * j:][:3]
+            out[p] = np.sqrt(np.maximum(c.sigma0_sq * d, 0.0)) if np.all(d > 0) else np.nan
         return out
 
     def point_covariance(self, idx) -> np.ndarray:
         """(len(idx), 3, 3) posterior covariance of points idx (held points: zeros):
         V^-1 + V^-1 W^T Sigma_c W V^-1, times sigma0^2."""
         if self.covariance is None:
-            raise ValueError("No covariance: solve with SolveOptions(covariance=True).")
+            raise ValueError(self.summary.covariance_warning
+                             or "No covariance: solve with SolveOptions(covariance=True).")
         c = self.covariance
         index = self.plan.index
         cols, obs_pt = index["obs_cols"], index["obs_pt"]
-        Sc = np.pad(c.camera_cov_unscaled, ((0, 1), (0, 1)))
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
         out = np.zeros((len(idx), 3, 3))
         for j, p in enumerate(idx):
@@ -197,7 +214,7 @@ class BundleResult:
             M = np.zeros((3, 3))
             for a in range(len(obs)):
                 for b in range(len(obs)):
-                    M += Wp[a].T @ Sc[np.ix_(cc[a], cc[b])] @ Wp[b]
+                    M += Wp[a].T @ c.camera(*np.ix_(cc[a], cc[b])) @ Wp[b]
             out[j] = c.sigma0_sq * (Vi + Vi @ M @ Vi)
         return out
 
@@ -325,7 +342,10 @@ def similarity_to_initial(cur: BundleProblem, orig: BundleProblem):
 
 
 def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accepted, compile_s,
-                 solve_s, covariance_s=0.0) -> BundleResult:
+                 solve_s, covariance_s=0.0, null=None) -> BundleResult:
+    """The BundleResult of a finished solve; null: `covariance.null_direction` where the
+    covariance's factorisation failed (then no covariance, and a warning naming the
+    unknowns it leaves undetermined, rather than NaN sigmas)."""
     st = plan.structure
     termination, message = termination_of(plan, out)
     uv, valid = project_all(cur)
@@ -341,12 +361,21 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
     per_image = PerImage(rms_px=np.where(cnt > 0, np.sqrt(ssum / np.maximum(cnt, 1)), np.nan),
                          num_obs=cnt)
     sigma0 = float(out["sigma0"]) if "sigma0" in out else None
-    cov = intr_report = None
-    if "intrinsics_cov" in out:
+    cov = intr_report = cov_warning = None
+    if "intrinsics_cov" in out and not bool(out["pd"]):
+        from .covariance import describe_null
+
+        where = "" if null is None else f"; it leaves undetermined {describe_null(plan.layout, null)}"
+        cov_warning = ("posterior covariance not computed: the normal matrix is singular at the "
+                       f"solution{where}. Hold those unknowns (Refine), add observations or "
+                       "control that fix them, or choose a gauge that does.")
+    elif "intrinsics_cov" in out:
         cov = PosteriorCovariance(camera_cov_unscaled=out["camera_cov_unscaled"], W=out["W"],
                                   Vinv=out["Vinv"], active=out["active"], sigma0_sq=sigma0 ** 2,
                                   cmask=out["cmask"], redundancy=float(out["redundancy"]))
-        intr_report = intrinsics_report(plan, cur, out["intrinsics_cov"], bool(out["pd"]))
+        ni = 6 * plan.structure.n_img  # the intrinsic columns follow the pose blocks'
+        intr_report = intrinsics_report(
+            plan, cur, lambda sl: cov.sigma0_sq * cov.camera(*np.ix_(ni + sl, ni + sl)))
     summary = Summary(
         method=plan.options.method, initial_cost=float(initial_cost),
         final_cost=float(out["final_cost"]), rms_px=rms, iterations=steps,
@@ -355,16 +384,20 @@ def build_result(plan: Plan, orig, cur, out, inlier, initial_cost, steps, accept
         num_outliers_rejected=int((~inlier).sum()), num_invalid=int((~valid).sum()),
         num_cameras=cur.num_cameras, num_images=n_img, num_points=cur.num_points,
         num_observations=cur.num_observations, linear_solver=st.linear_solver,
-        covariance_time_s=covariance_s, execution=resolve_execution(plan.options))
+        covariance_time_s=covariance_s, execution=resolve_execution(plan.options),
+        covariance_warning=cov_warning)
     check = (check_points(cur) if cur.check_xyz is not None and cur.check_obs_pixels is not None
              and len(cur.check_obs_pixels) else None)
     return BundleResult(problem=cur, summary=summary, intrinsics_report=intr_report,
                         per_image=per_image, check_points=check, covariance=cov, plan=plan)
 
 
-def intrinsics_report(plan: Plan, cur, C, pd):
+def intrinsics_report(plan: Plan, cur, block):
     """Per intrinsic group with free parameters: values, sigma, correlation, t-statistics and
-    warnings (|rho| > 0.9, |t| < 2, covariance invalid)."""
+    warnings (|rho| > 0.9, |t| < 2). block(sl): the posterior covariance (sigma0^2 included)
+    of the intrinsic columns sl (group g's parameter j is column g k + j) from a valid
+    (positive definite) covariance; a singular one gets no report
+    (`Summary.covariance_warning`)."""
     st = plan.structure
     model = get_model(cur.model)
     k = st.k
@@ -377,13 +410,11 @@ def intrinsics_report(plan: Plan, cur, C, pd):
         names = [model.param_names[c] for c in cols]
         vals = np.asarray(cur.intrinsics[g])[cols]
         sl = g * k + free
-        Cg = C[np.ix_(sl, sl)]
+        Cg = block(sl)
         sig = np.sqrt(np.maximum(np.diag(Cg), 0.0))
         corr = Cg / np.outer(np.where(sig > 0, sig, 1), np.where(sig > 0, sig, 1))
         t = vals / np.where(sig > 0, sig, np.inf)
         warn = []
-        if not pd:
-            warn.append("normal matrix not positive definite at the solution: covariance invalid")
         for a in range(len(free)):
             for b in range(a + 1, len(free)):
                 if abs(corr[a, b]) > 0.9:

@@ -15,11 +15,15 @@ The solver sums every term's blocks into the normal equations, the reduced camer
 the PCG preconditioner, the predicted reduction and the covariance; adding a term kind
 (rig, hand-eye, rotation axis) means writing one class, not editing the solver.
 
-The reprojection term is the one term that couples camera and point unknowns (the point
-blocks are eliminated through it: the Schur complement); every other term touches either
-camera-side unknowns (any columns: several poses and intrinsics may share a row) or one
-point per row. A term that declares other coupling (camera-point, point-point) is refused
-when it is built, one whose hand-written blocks have it when the solve is built.
+The reprojection term is the one term whose camera-point coupling is eliminated through the
+Schur complement (the points' 3 x 3 blocks). A term whose rows couple a point to another
+point, or to a camera-side block (a scale bar between two targets, a target on a camera
+station), keeps its points instead: `analyze` moves every point such a term declares from
+the eliminated side to the camera side (`Structure.kept_points`, Ceres's ordering rule that
+eliminated blocks are independent), where any coupling is assembled; the reprojection rows of
+those points then enter as camera-side rows too. A term that does not declare its blocks
+and returns camera-side and point Jacobians from a hand-written `linearize` is refused when
+the solve is built (the plan cannot know which points to keep).
 Rotations are solved on increments omega about the start rotation R0: R = exp(omega) R0.
 """
 
@@ -56,10 +60,11 @@ class TermBlocks(eqx.Module):
 
 class Blocks(eqx.Module):
     """The unknown blocks each row of a term touches, as per-row index arrays (n,) (int), one
-    array per block of a row: `poses` image indices (6 unknowns each: omega, t on the
+    array per block of a row: `poses` pose-block indices (6 unknowns each: omega, t on the
     manifold R = exp(omega) R0), `intrinsics` intrinsic-group indices (the group's solve
-    columns, `Structure.intr_cols`), `points` point indices: at most one, since the Schur
-    complement eliminates each point on its own (see `AbstractTerm.__check_init__`)."""
+    columns, `Structure.intr_cols`), `points` point indices (3 unknowns each, world m). A
+    row over two points, or over a point and a camera-side block, keeps those points on the
+    camera side (module docstring)."""
 
     poses: tuple = ()
     intrinsics: tuple = ()
@@ -99,11 +104,13 @@ class Intrinsics(eqx.Module):
 
 class RowValues(eqx.Module):
     """The values one row of a term sees, in the order of its `Blocks`: `poses` (`Pose`s),
-    `intrinsics` (`Intrinsics`) and `point` (world, m; None without a point block)."""
+    `intrinsics` (`Intrinsics`), `points` (world, m, one (3,) per point block) and `point`,
+    the first of them (None without a point block)."""
 
     poses: tuple
     intrinsics: tuple
     point: Float[Array, "*batch 3"] | None
+    points: tuple = ()
 
 
 class AbstractTerm(eqx.Module):
@@ -114,8 +121,8 @@ class AbstractTerm(eqx.Module):
     `linearize` follow (vmap over the rows; the Jacobian by `jax.jacfwd` in the tangent space
     of the blocks, Ceres's AutoDiffCostFunction). A term may instead, or as well, override
     `residual` and `linearize` by hand (for speed); then `blocks` and `row` serve as its
-    reference. Coupling is checked when a term is built: a row over two points, or over a
-    camera-side and a point block outside the reprojection term, is refused with the reason.
+    reference. A row over two points, or over a camera-side and a point block (outside the
+    reprojection term), keeps its points on the camera side (`keeps_points`).
     """
 
     # True only for the reprojection term: the solver assembles its camera-point cross
@@ -158,7 +165,8 @@ class AbstractTerm(eqx.Module):
             intrinsics=tuple(Intrinsics(model=model, params=frame.intrinsics[g],
                                         solved=frame.intrinsics[g][:, cols])
                              for g in b.intrinsics),
-            point=frame.X[b.points[0]] if b.points else None)
+            point=frame.X[b.points[0]] if b.points else None,
+            points=tuple(frame.X[p] for p in b.points))
 
         def one(k, v):
             loss, scale, flag = self.row_loss(k)
@@ -182,7 +190,10 @@ class AbstractTerm(eqx.Module):
             o, k = 6 * len(poses), cols.shape[0]
             intr = tuple(Intrinsics(model=model, params=p.at[cols].set(z[o + k * j:o + k * j + k]),
                                     solved=z[o + k * j:o + k * j + k]) for j, p in enumerate(base[1]))
-            return RowValues(poses=poses, intrinsics=intr, point=z[-3:] if b.points else None)
+            o += k * len(intr)
+            pts = tuple(z[o + 3 * j:o + 3 * j + 3] for j in range(len(b.points)))
+            return RowValues(poses=poses, intrinsics=intr, point=pts[0] if pts else None,
+                             points=pts)
 
         def one(k, z, base):
             def f(z):
@@ -197,9 +208,12 @@ class AbstractTerm(eqx.Module):
             return r, J
 
         e, J = jax.vmap(one)(jnp.arange(b.num_rows), z, base)
-        n_cam = J.shape[2] - 3 * len(b.points)
         cam = [pose_cols(st, i.astype(jnp.int32)) for i in b.poses]
         cam += [intrinsic_cols(st, g.astype(jnp.int32)) for g in b.intrinsics]
+        if keeps_points(self):  # every block on the camera side: one camera-side row
+            cam += [kept_point_cols(st, p.astype(jnp.int32)) for p in b.points]
+            return TermBlocks(residual=e, cam_jac=J, cam_cols=jnp.concatenate(cam, axis=1))
+        n_cam = J.shape[2] - 3 * len(b.points)
         pt = self.point_support()
         return TermBlocks(
             residual=e,
@@ -250,14 +264,40 @@ def _check_blocks(term: AbstractTerm) -> None:
             jnp.issubdtype(a.dtype, jnp.integer) for a in idx):
         raise ValueError(f"{name}.blocks() must give one integer index array (n,) per block, all "
                          f"of one length n (the rows); got shapes {sorted(shapes)}.")
-    if len(b.points) > 1:
-        raise ValueError(f"{name} couples {len(b.points)} points in one row, which the Schur "
-                         "complement cannot eliminate point by point (point-point coupling "
-                         "is not assembled): give each row at most one point block.")
-    if b.points and (b.poses or b.intrinsics) and not term.eliminates_points:
-        raise ValueError(f"{name} couples camera-side and point blocks in one row, but only the "
-                         "reprojection term's camera-point cross blocks are assembled into "
-                         "the Schur complement: give each row camera-side blocks or a point.")
+    if len(b.points) > 1 and term.eliminates_points:
+        raise ValueError(f"{name} eliminates points but couples {len(b.points)} points in one "
+                         "row; the Schur complement eliminates one point per row.")
+
+
+def keeps_points(term) -> bool:
+    """Whether `term`'s rows couple a point to another block outside the Schur elimination
+    (two points, or a point and a camera-side block), so its points are kept on the camera
+    side (`Structure.kept_points`)."""
+    if term.eliminates_points or type(term).blocks is AbstractTerm.blocks:
+        return False
+    b = eqx.filter_eval_shape(lambda t: t.blocks(), term)
+    return b is not None and bool(b.points) and (len(b.points) > 1 or bool(b.poses or b.intrinsics))
+
+
+def declared_points(term) -> np.ndarray:
+    """Host side: the point indices a point-keeping term's rows touch (empty otherwise)."""
+    if not keeps_points(term):
+        return np.zeros(0, np.int64)
+    return np.unique(np.concatenate([np.asarray(p, np.int64).reshape(-1)
+                                     for p in term.blocks().points]))
+
+
+def kept_point_cols(st, point_idx) -> Int[Array, "n 3"]:
+    """Flat camera-side columns (X, Y, Z) of kept points `point_idx`; the dump column n_c
+    for a point that is eliminated (not in `st.kept_points`)."""
+    n = len(st.kept_points)
+    if not n:
+        return jnp.full((point_idx.shape[0], 3), st.n_c, jnp.int32)
+    kept = jnp.asarray(st.kept_points, jnp.int32)
+    j = jnp.clip(jnp.searchsorted(kept, point_idx), 0, n - 1)
+    base = st.kept_col0 + 3 * j.astype(jnp.int32)
+    cols = base[:, None] + jnp.arange(3, dtype=jnp.int32)
+    return jnp.where((kept[j] == point_idx)[:, None], cols, st.n_c)
 
 
 def pose_cols(st, image_idx) -> Int[Array, "n 6"]:

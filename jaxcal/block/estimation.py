@@ -197,9 +197,9 @@ def adjust_estimated(prep, roles=None, *, accuracy: str = "estimate", snooping: 
 
     run = solve(start)
     if run.result.covariance is None:
-        notes.append("no posterior covariance (the block exceeds the dense covariance limit): "
-                     "variance components and data snooping were skipped; the a-priori "
-                     "sigmas were used")
+        why = run.result.summary.covariance_warning or "it was not computed"
+        notes.append(f"no posterior covariance ({why}): variance components and data "
+                     "snooping were skipped; the a-priori sigmas were used")
         return EstimatedRun(run, factors, [], [], (), {}, [], steps, alpha, snooping, accuracy,
                             notes)
     vce_it = 0

@@ -143,7 +143,7 @@ class _Inverse:
         c = result.covariance
         self.plan = result.plan
         self.n_c = self.plan.structure.n_c
-        self.S = np.pad(np.asarray(c.camera_cov_unscaled, np.float64), ((0, 1), (0, 1)))
+        self.cov = c
         self.W = np.asarray(c.W)
         self.Vinv = np.asarray(c.Vinv)
         self.active = np.asarray(c.active) > 0
@@ -165,7 +165,7 @@ class _Inverse:
         """g^T S^-1 g for g (n_c + 1, c), over its non-zero rows only."""
         nz = np.flatnonzero(np.any(g != 0, axis=1))
         G = g[nz]
-        return G.T @ self.S[np.ix_(nz, nz)] @ G
+        return G.T @ self.cov.camera(*np.ix_(nz, nz)) @ G
 
     def point_cov(self, p):
         """Unscaled 3 x 3 covariance of point p."""
@@ -182,7 +182,8 @@ def block_statistics(result, prep, marker_obs, loss: str, loss_scale: float) -> 
 
     if result.covariance is None:
         raise ValueError("block statistics need the posterior covariance (SolveOptions("
-                         "covariance=True) and a block within the dense covariance limit)")
+                         "covariance=True) at a non-singular solution): "
+                         f"{result.summary.covariance_warning or 'it was not computed'}")
     inv = _Inverse(result)
     p = result.problem
     plan = inv.plan
@@ -277,7 +278,7 @@ def _position_rows(p, inv) -> RowGroup:
     r = np.full(e.shape, np.nan)
     for i in np.flatnonzero(ok):
         cols = np.arange(6 * i, 6 * i + 6)
-        h = J[i] @ inv.S[np.ix_(cols, cols)] @ J[i].T
+        h = J[i] @ inv.cov.camera(*np.ix_(cols, cols)) @ J[i].T
         r[i] = 1.0 - np.diag(h)
     e = np.where(ok[:, None], e, np.nan)
     return RowGroup(e=e, r=np.clip(r, 0.0, 1.0), owner=np.arange(len(e)))
@@ -300,7 +301,7 @@ def _intrinsic_rows(p, plan, inv):
         if not rows.size:
             continue
         c = 6 * st.n_img + st.k * g + np.arange(st.k)
-        h = L[g] @ inv.S[np.ix_(c, c)] @ L[g].T
+        h = L[g] @ inv.cov.camera(*np.ix_(c, c)) @ L[g].T
         r[g, rows] = 1.0 - np.diag(h)[rows]
     e = np.where(np.isfinite(r), e, np.nan)
     return RowGroup(e=e, r=np.clip(r, 0.0, 1.0), owner=np.arange(st.n_cam))

@@ -231,6 +231,9 @@ def predict(plan: CalibrationPlan) -> dict:
     Raises ValueError when the adjustment does not converge or the network is singular (the
     solver's message)."""
     res = solve_plan(plan)
+    if res.summary.covariance_warning:  # singular at the solution: no covariance to report
+        raise ValueError("the planned poses do not determine the intrinsics (normal matrix singular): "
+                         "add tilted views and views near the frame corners.")
     s0 = res.summary.sigma0
     cc = res.camera_covariance()
     if not s0 or not np.isfinite(s0) or s0 * s0 < np.finfo(np.float64).tiny:
@@ -245,10 +248,6 @@ def predict(plan: CalibrationPlan) -> dict:
         names = [cc["labels"][i].split(".", 1)[1] for i in idx]
         assert names == plan.free_names(), (names, plan.free_names())
         how = "jaxcal.ba.solve covariance"
-    rep = res.intrinsics_report[0] if res.intrinsics_report else None
-    if rep is not None and any("not positive definite" in w for w in rep["warnings"]):
-        raise ValueError("the planned poses do not determine the intrinsics (normal matrix singular): "
-                         "add tilted views and views near the frame corners.")
     sig = np.sqrt(np.clip(np.diag(C), 0, None))
     corr = C / np.outer(np.where(sig > 0, sig, 1), np.where(sig > 0, sig, 1))
     m = get_model(plan.model)

@@ -375,8 +375,8 @@ def _resect_views(m, params, views):
 
 def _handeye_problem(model: str, params, cR, ct, best, obj, pix, obs_st, corner_sigma_px: float,
                      names, size):
-    """The BundleProblem of the adjustment: images 0..n-1 are the stations' cam_from_board
-    (cR, ct), image n is X and image n + 1 is Y (started from the closed form `best`); the
+    """The BundleProblem of the adjustment: parameter blocks "station" (pose rows 0..n-1,
+    the stations' cam_from_board (cR, ct)), "X" (row n) and "Y" (row n + 1) (started from the closed form `best`); the
     board corners `obj` are its points, `pix` (px) its observations of station `obs_st`."""
     from .. import ba
 
@@ -390,7 +390,7 @@ def _handeye_problem(model: str, params, cR, ct, best, obj, pix, obs_st, corner_
         points=uniq.astype(np.float64), obs_pixels=pix, obs_image=obs_st.astype(np.int64),
         obs_point=np.asarray(inverse, np.int64).ravel(),
         obs_sigma_px=np.full(len(pix), corner_sigma_px),
-        image_names=tuple(names) + ("X", "Y"),
+        image_names=tuple(names) + ("X", "Y"), pose_blocks=(("station", n), ("X", 1), ("Y", 1)),
         camera_sizes=np.array([[size[0], size[1]]], np.int64))
 
 
@@ -413,7 +413,7 @@ def _solve_with_loop(problem, refine, opts, views, names, rR, rt, sig_rot: float
                                rot_weight=jnp.asarray(weights / sig_rot),
                                trans_weight=jnp.asarray(weights / sig_t),
                                eye_to_hand=jnp.asarray(1.0 if eye_to_hand else 0.0),
-                               x_img=n, y_img=n + 1)
+                               x_img=problem.pose_index("X"), y_img=problem.pose_index("Y"))
         result = ba.solve(problem, refine=refine, gauge=ba.Gauge.controlled(), options=opts,
                           throw=False, terms=(term,))
         stations, flagged_now = _stations(result, views, names, rR, rt, sig_rot, sig_t,
@@ -441,7 +441,7 @@ def _result_sigmas(result, m, n: int):
         cc = None
     if cc is not None:
         pos = {lab: k for k, lab in enumerate(cc["labels"])}
-        sel = [pos[f"image{b}.{c}"] for b in (n, n + 1) for c in ("wx", "wy", "wz", "tx", "ty", "tz")]
+        sel = [pos[f"{b}.{c}"] for b in ("X", "Y") for c in ("wx", "wy", "wz", "tx", "ty", "tz")]
         cov = np.asarray(cc["cov"])[np.ix_(sel, sel)]
     if result.intrinsics_report:
         rep = result.intrinsics_report[0]

@@ -36,6 +36,7 @@ from jaxtyping import Array, Float, Int
 
 from ..camera import get_model
 from ..geometry.rigid import Rigid3
+from .blocks import validate_pose_ranges
 from .rig_layout import RigLayout
 
 
@@ -144,6 +145,9 @@ class BundleProblem:
     origin: np.ndarray | None = None  # (3,) local origin added back on export
     # camera rig: per-image poses composed of sensor and frame poses (jaxcal.model.rig_layout)
     rig: RigLayout | None = None
+    # names of the pose rows as parameter blocks ((name, count), ... in row order; None: all
+    # "image"), for pose blocks that are not images, e.g. a hand-eye X (jaxcal.model.blocks)
+    pose_blocks: tuple[tuple[str, int], ...] | None = None
     meta: dict = dataclasses.field(default_factory=dict)
 
     @property
@@ -161,6 +165,28 @@ class BundleProblem:
     @property
     def num_observations(self) -> int:
         return int(self.obs_pixels.shape[0])
+
+    def solve_pose_ranges(self) -> tuple[tuple[str, int], ...]:
+        """The solve's pose blocks as (name, count) ranges: a rig's sensors and frames, else
+        `pose_blocks`, else every pose row an "image"."""
+        if self.rig is not None:
+            return (("sensor", self.rig.num_sensors), ("frame", self.rig.num_frames))
+        if self.pose_blocks is not None:
+            return tuple((str(n), int(c)) for n, c in self.pose_blocks)
+        return (("image", self.num_images),)
+
+    def pose_index(self, name: str, i: int = 0) -> int:
+        """The solve's pose row of block i of the range `name` (`solve_pose_ranges`): the
+        index a term's `Blocks.poses` or `pose_cols` takes."""
+        row = 0
+        for n, c in self.solve_pose_ranges():
+            if n == name:
+                if not 0 <= i < c:
+                    raise IndexError(f"pose block range {name!r} has {c} blocks; asked for {i}.")
+                return row + i
+            row += c
+        raise KeyError(f"no pose block range {name!r}; the problem has "
+                       f"{[n for n, _ in self.solve_pose_ranges()]}.")
 
     # ---- typed parts (numpy leaves; see the module docstring) ----
 
@@ -294,6 +320,11 @@ class BundleProblem:
         if self.intrinsic_prior_mean is not None:
             shape("intrinsic_prior_mean", (n_cam, model.num_params))
             shape("intrinsic_prior_cov", (n_cam, model.num_params, model.num_params))
+        if self.pose_blocks is not None:
+            if self.rig is not None:
+                raise ValueError("BundleProblem: give pose_blocks or rig, not both (a rig's pose "
+                                 "blocks are its sensors and frames).")
+            validate_pose_ranges(self.pose_blocks, n_img)
         if self.rig is not None:
             self.rig.validate(n_img)
             q, t = self.rig.compose()

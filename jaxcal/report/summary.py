@@ -7,6 +7,15 @@ def _g(v, fmt=".6g", unit=""):
     return "n/a" if v is None else f"{v:{fmt}}{unit}"
 
 
+def _solver_line(name, estimates) -> str:
+    """The chosen path, with its predicted time per LM step and the next cheapest one's."""
+    if not estimates or name not in estimates:
+        return str(name)
+    others = sorted((v, k) for k, v in estimates.items() if k != name)
+    text = f"{name} (predicted {estimates[name]:.3g} s per step"
+    return text + (f"; next {others[0][1]} {others[0][0]:.3g} s)" if others else ")")
+
+
 def format_summary(report: dict, solver_full: str = "") -> str:
     """A few aligned lines (sizes, costs in px^2, RMS in px, termination, timings, settings),
     then the solver's own full summary text when given."""
@@ -30,7 +39,8 @@ def format_summary(report: dict, solver_full: str = "") -> str:
         ("refined intrinsics", str(st.get("refine_intrinsics"))),
         ("gauge", str(st.get("gauge"))),
         ("loss", f"{st.get('loss')} (scale {st.get('loss_scale_px')} px)"),
-        ("linear solver", str(st.get("linear_solver"))),
+        ("linear solver", _solver_line(st.get("linear_solver"),
+                                       (report.get("solver") or {}).get("linear_solver_estimates"))),
     ]
     if st.get("calibration"):
         rows.append(("calibration", f"{st['calibration']['path']} ({st['calibration']['mode']})"))

@@ -1,7 +1,8 @@
 """The joint adjustment of a camera rig: one `jaxcal.ba.solve` with a `RigReprojection` term.
 
-Layout of the BundleProblem (see `jaxcal.rig.term`): pose blocks 0..C-1 are the cameras'
-sensor_from_rig, blocks C..C+F-1 the frames' rig_from_board; intrinsic group c is camera c.
+Layout of the BundleProblem (see `jaxcal.rig.term`): parameter blocks "sensor" (pose rows
+0..C-1, the cameras' sensor_from_rig) and "frame" (rows C..C+F-1, the frames'
+rig_from_board; `BundleProblem.pose_blocks`); intrinsic group c is camera c.
 The board corners are fixed points (the datum, `Gauge.controlled()`); the reference camera's
 block is held at the identity. The problem's own reprojection term holds one observation of
 weight 0 (sigma inf: no information), since a BundleProblem needs one.
@@ -73,7 +74,9 @@ class RigSolution:
         out = np.zeros((6, 6))
         if self.covariance is None:
             return out
-        names = [f"image{block}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+        C = self.num_cameras
+        name = f"sensor{block}" if block < C else f"frame{block - C}"
+        names = [f"{name}.{n}" for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
         idx = [self.labels.index(n) if n in self.labels else -1 for n in names]
         ok = [i for i, j in enumerate(idx) if j >= 0]
         jj = [idx[i] for i in ok]
@@ -144,7 +147,7 @@ def adjust_rig(model: str, intrinsics, sensor_from_rig, rig_from_board, obs: Rig
         quat_wxyz=np.concatenate([_quat(Rs), _quat(Rf)]), translation=np.concatenate([ts, tf]),
         points=points, obs_pixels=np.array([[cx, cy]]), obs_image=np.array([reference]),
         obs_point=np.array([len(board)]), obs_sigma_px=np.array([np.inf]),
-        camera_sizes=None)
+        camera_sizes=None, pose_blocks=(("sensor", C), ("frame", F)))
     term = RigReprojection(pixels=jnp.asarray(pix), points=jnp.asarray(pts), weight=jnp.asarray(w),
                            sensor=jnp.asarray(cam, jnp.int32), group=jnp.asarray(cam, jnp.int32),
                            frame=jnp.asarray(C + frm, jnp.int32))

@@ -483,11 +483,12 @@ def rig_dict(rc: RigCalibration) -> dict:
 
 
 def _is_extrinsic(label: str, C: int) -> bool:
-    return label.startswith("image") and int(label[5:].split(".")[0]) < C
+    """A covariance label of a camera's sensor_from_rig block ("sensor2.wx")."""
+    return label.startswith("sensor") and int(label[6:].split(".")[0]) < C
 
 
 def _label(label: str, names) -> str:
-    i, k = label[5:].split(".")
+    i, k = label[6:].split(".")
     return f"{names[int(i)]}.{k}"
 
 

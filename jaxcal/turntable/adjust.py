@@ -246,7 +246,8 @@ def calibrate_axis(views, calibration: dict, angle_deg=None, *,
         model=model, intrinsics=intrinsics, image_camera=image_camera,
         quat_wxyz=quat, translation=np.asarray(tblocks, np.float64), points=points,
         obs_pixels=obs_px, obs_image=obs_img, obs_point=obs_pt,
-        obs_sigma_px=np.full(len(obs_px), float(sigma_px)))
+        obs_sigma_px=np.full(len(obs_px), float(sigma_px)),
+        pose_blocks=_pose_blocks(K, bridge is not None))
     terms = [*_axis_terms(views, pt_of, sigma_px, enc, angle_sigma_deg), *extra_terms]
     held = [(AXIS, 2), (AXIS, 5)] + [(1 + k, d) for k in range(1, K) for d in (0, 1, 3, 4, 5)]
     intr = _refined_intrinsics(calibration, model) if refine_intrinsics else ()
@@ -345,7 +346,7 @@ def _stage_angles(Rf, theta0, lab: dict, C):
     K = len(theta0)
     theta = np.array([0.0] + [float(np.arctan2(Rf[1 + k][1, 0], Rf[1 + k][0, 0])) for k in range(1, K)])
     theta = theta0 + (theta - theta0 + np.pi) % (2 * np.pi) - np.pi  # the start's winding
-    sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"image{1 + k}.wz"], lab[f"image{1 + k}.wz"]], 0.0)))
+    sig_theta = np.array([0.0] + [float(np.sqrt(max(C[lab[f"stage{k - 1}.wz"], lab[f"stage{k - 1}.wz"]], 0.0)))
                                   for k in range(1, K)])
     return theta, sig_theta
 
@@ -370,6 +371,13 @@ def _encoder_angles(angle_deg, angle_sigma_deg: float, K: int):
     if not angle_sigma_deg > 0:
         raise ValueError(f"angle_sigma_deg must be positive, got {angle_sigma_deg}.")
     return angle_deg - angle_deg[0]
+
+
+def _pose_blocks(K: int, bridge: bool) -> tuple:
+    """The problem's parameter blocks by name (`BundleProblem.pose_blocks`): stage j is
+    position j + 1 (position 0 is the axis frame itself)."""
+    return (("board", 1), ("axis", 1)) + ((("stage", K - 1),) if K > 1 else ()) + (
+        (("watcher_from_large", 1), ("mounted_from_watcher", 1)) if bridge else ())
 
 
 def _bridge_blocks(bridge, model: str, params, names, K: int, sigma_px: float, image_camera,
@@ -442,7 +450,7 @@ def _axis_posterior(result, Rf, tf, R0):
     cov = result.camera_covariance()
     lab = {name: i for i, name in enumerate(cov["labels"])}
     C = np.asarray(cov["cov"])
-    ia = [lab[f"image{AXIS}.{n}"] for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+    ia = [lab[f"axis.{n}"] for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
     Cdp = J @ C[np.ix_(ia, ia)] @ J.T
     return dp, Cdp[:3, :3], Cdp[3:, 3:], lab, C
 
@@ -468,7 +476,8 @@ def _mounted_axis(result, Rf, tf, R0, K, lab, C) -> dict:
 
     v = np.asarray(f(z))
     J = np.asarray(jax.jacfwd(f)(z))
-    idx = [lab[f"image{i}.{n}"] for i in (AXIS, iT) for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
+    idx = [lab[f"{b}.{n}"] for b in ("axis", "mounted_from_watcher")
+           for n in ("wx", "wy", "wz", "tx", "ty", "tz")]
     Cv = J @ C[np.ix_(idx, idx)] @ J.T
     RT = Rf[iT]
     return {"direction": v[:3].tolist(), "point_m": v[3:6].tolist(),

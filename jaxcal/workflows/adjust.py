@@ -147,9 +147,15 @@ def build_report(result, problem, *, path, kind, refine_intrinsics, gauge, optio
                      "calibration": None if calib is None else {"path": calib["_path"], "mode": mode}},
         "weak_points": weak,
         "rig": _rig_report(result),
-        "solver": result.report(),
+        "solver": {**result.report(), "linear_solver_estimates": _estimates(result)},
     }
     return to_json(rep)
+
+
+def _estimates(result) -> dict:
+    """{linear-solver path: predicted seconds per LM step} of the plan (solver_cost)."""
+    plan = getattr(result, "plan", None)
+    return {k: float(v) for k, v in (getattr(plan, "linear_solver_estimates", None) or {}).items()}
 
 
 def _rig_report(result) -> dict | None:
@@ -228,7 +234,6 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
         AdjustOutcome. Raises ValueError (one line) for bad input, options or datum.
     """
     from .. import ba
-    from ..ba.covariance import COV_DENSE_MAX
     from ..report.summary import format_summary
 
     if (calibration is None) != (calibration_mode is None) or calibration_mode not in (None, "fixed", "prior"):
@@ -269,23 +274,21 @@ def adjust_file(path, out_dir, *, max_steps: int | None = None, loss: str | None
         plan = ba.analyze(problem, refine, gauge, options)
     except ValueError as e:  # datum / rank / option problems named by the solver
         raise ValueError(f"cannot adjust {path}: {e}") from None
-    if point_covariance and plan.structure.n_c > COV_DENSE_MAX:
-        raise ValueError(f"cannot give point sigmas for {path}: the posterior covariance is dense "
-                         f"up to {COV_DENSE_MAX} camera-side unknowns and this problem has "
-                         f"{plan.structure.n_c}; leave out --point-covariance.")
     if verbose:
         log("compiling the solver (cached after the first run) ...")
     try:
         result = ba.solve(problem, plan=plan, throw=False)
     except ValueError as e:
         raise ValueError(f"cannot adjust {path}: {e}") from None
+    if result.summary.covariance_warning:
+        log(f"warning: {result.summary.covariance_warning}")
 
     report = build_report(result, problem, path=path, kind=kind, refine_intrinsics=refine_intrinsics,
                           gauge=gauge, options=options, notes=notes, calib=calib, mode=calibration_mode)
     with folder as tmp:
         adjusted = write_problem(result.problem, tmp, kind)
         atomic_write_json(tmp / "report.json", report)
-        if point_covariance:
+        if point_covariance and result.covariance is not None:  # else: the warning says why
             atomic_write_npy(tmp / "point_sigmas.npy", result.point_sigmas())
         atomic_write_text(tmp / "summary.txt", format_summary(report, result.summary.full()))
     return AdjustOutcome(result, report, out / "report.json", out / adjusted.relative_to(tmp),

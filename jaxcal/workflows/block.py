@@ -348,8 +348,8 @@ def write_block_outputs(block: LoadedBlock, outcome: dict, out: Path, *, title: 
 
     sig = outcome["run"].result.point_sigmas() if point_covariance else None
     if point_covariance and sig is None:
-        raise ValueError("point sigmas need the posterior covariance, which this adjustment "
-                         "skipped (more camera-side unknowns than its dense limit); leave out "
+        why = outcome["run"].result.summary.covariance_warning or "it was not computed"
+        raise ValueError(f"point sigmas need the posterior covariance: {why}; leave out "
                          "--point-covariance.")
     from ..io.colmap import write_colmap
     from ..io.exports import write_block_exports

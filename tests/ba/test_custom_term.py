@@ -5,6 +5,7 @@ the minimum that scipy finds on the same dense residual function."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 import scipy.optimize
 
 import jaxcal.ba as ba
@@ -48,6 +49,7 @@ class CentreDistance(AbstractTerm):
         return jnp.asarray(self.a.shape[0], jnp.float64)
 
 
+@pytest.mark.slow  # CI time (20 s); user terms also run in test_term_autodiff and the tutorial
 def test_user_term_plugs_in_and_reaches_the_scipy_minimum():
     # the block's shape and the plain solve's options are test_masks.py's: one compile serves both
     truth, start = make_block(seed=8, n_img=6, n_pt=50, noise_px=0.5, n_gcp=5)

@@ -241,17 +241,22 @@ class _HandWrittenCentreToPoint(_CentreToPoint):
                           pt_jac=Jx, pt_idx=self.pt, pt_support=jnp.zeros(self.pt.shape))
 
 
-def test_a_term_over_two_points_is_refused_when_built():
-    one = jnp.array([0], jnp.int32)
-    with pytest.raises(ValueError, match="_PointDistance couples 2 points in one row, which the "
-                       "Schur complement cannot eliminate point by point"):
-        _PointDistance(a=one, b=one + 1, d=jnp.array([1.0]))
+def test_terms_over_two_points_or_a_pose_and_a_point_keep_their_points():
+    """Point-point and camera-point rows are taken: the plan keeps their points on the camera
+    side (host-side analysis only; tests/ba/test_kept_points.py solves with them)."""
+    import jaxcal.ba as ba
+    from jaxcal.ba.terms import keeps_points
+    from tests.ba.synth import make_block
 
-
-def test_a_term_over_a_pose_and_a_point_is_refused_when_built():
+    _, start = make_block(seed=1, n_img=4, n_pt=20, n_gcp=4)
     one = jnp.array([0], jnp.int32)
-    with pytest.raises(ValueError, match="_CentreToPoint couples camera-side and point blocks"):
-        _CentreToPoint(img=one, pt=one, d=jnp.array([1.0]))
+    for term, kept in ((_PointDistance(a=one, b=one + 3, d=jnp.array([1.0])), (0, 3)),
+                       (_CentreToPoint(img=one, pt=one + 5, d=jnp.array([1.0])), (5,))):
+        assert keeps_points(term)
+        plan = ba.analyze(start, ba.Refine(), ba.Gauge.controlled(), ba.SolveOptions(),
+                          extra_terms=(term,))
+        assert plan.structure.kept_points == kept
+        assert plan.structure.n_c == plan.structure.kept_col0 + 3 * len(kept)
 
 
 def test_blocks_of_unequal_lengths_are_refused_when_built():

@@ -18,6 +18,9 @@ from __future__ import annotations
 
 from ..config import EXECUTIONS as EXECUTIONS, SolveOptions
 
+# the dense paths hold S, its factor and the solve's temporaries: about this many n_c x n_c
+# float64 matrices at once
+DENSE_COPIES = 3
 
 
 def resolve(options: SolveOptions) -> str:
@@ -33,6 +36,25 @@ def resolve(options: SolveOptions) -> str:
         raise ValueError(f"SolveOptions(execution={ex!r}) runs on one device but devices={n}; "
                          "use execution='sharded' (or 'auto') to split the solve over devices.")
     return ex
+
+
+def check_memory(st, covariance: bool) -> None:
+    """ValueError before anything is compiled where the chosen linear solver's dense matrices
+    (and a dense covariance) would not fit the memory available now, with the estimate and
+    the path that fits."""
+    from ...runtime.memory import available_bytes
+
+    dense = st.linear_solver == "dense_cholesky" or covariance
+    need = DENSE_COPIES * 8.0 * st.n_c ** 2 if dense and st.n_c else 0.0
+    have = available_bytes()
+    if have is None or need <= have:
+        return
+    what = ("SolveOptions(linear_solver='dense_cholesky')" if st.linear_solver == "dense_cholesky"
+            else "the dense posterior covariance")
+    fix = ("use linear_solver='sparse_cholesky' (its memory grows with the factor's fill, "
+           "not n_c^2)" if st.linear_solver == "dense_cholesky" else "solve with covariance=False")
+    raise ValueError(f"{what} needs about {need / 2**30:.1f} GiB for {st.n_c} camera-side "
+                     f"unknowns, more than the {have / 2**30:.1f} GiB available; {fix}.")
 
 
 def run(what: str, st, options: SolveOptions, *args):

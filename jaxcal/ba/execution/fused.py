@@ -10,28 +10,33 @@ import jax
 from ...runtime.blas import blas_threads
 from ...runtime.executables import compiled
 from ..config import SolveOptions
-from ..covariance import posterior_covariance
+from ..covariance import covariance_inverse, posterior_covariance, posterior_covariance_parts
 from ..data import ProblemData, solution
 from ..lm import run_solve
 from ..plan import Structure
+from ..solve_output import CovarianceOutput, SolveOutput
 
 
-def solve_fn(st: Structure, options: SolveOptions, data: ProblemData) -> dict:
+def solve_fn(st: Structure, options: SolveOptions, data: ProblemData) -> SolveOutput:
     """The Levenberg-Marquardt solve and the problem's parameters at its solution."""
     out = run_solve(st, options, data)
-    out.update(solution(st, out["y"], data))
-    return out
+    return out.with_solution(solution(st, out.y, data))
 
 
-def covariance_fn(st: Structure, options: SolveOptions, y, data: ProblemData, cost) -> dict:
+def covariance_fn(st: Structure, options: SolveOptions, y, data: ProblemData,
+                  cost) -> CovarianceOutput:
+    """The posterior covariance, or on the selected-inverse path its compiled part
+    (`ba.covariance.finish_selected` completes it on the host)."""
+    if covariance_inverse(st, options) == "selected":
+        return posterior_covariance_parts(st, y, data, cost)
     return posterior_covariance(st, y, data, cost)
 
 
-def core_fn(st: Structure, options: SolveOptions, data: ProblemData) -> dict:
+def core_fn(st: Structure, options: SolveOptions, data: ProblemData) -> SolveOutput:
     """Solve and, with `options.covariance`, the posterior covariance: one pure function."""
     out = solve_fn(st, options, data)
     if options.covariance and st.n_c:
-        out.update(posterior_covariance(st, out["y"], data, out["final_cost"]))
+        out = out.with_covariance(posterior_covariance(st, out.y, data, out.final_cost))
     return out
 
 

@@ -26,6 +26,7 @@ state's blocks and residual are lin's, put back on the host rather than copied t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 
@@ -41,6 +42,7 @@ from ...runtime.executables import cached
 from ..lm import SchurLevenbergMarquardt, all_finite, loop_fn, make_solver
 from ..normal import cost_of, residual_fn
 from ..plan import Structure
+from ..solve_output import SolveOutput
 
 
 def _start(st: Structure, options, data: ProblemData):
@@ -107,14 +109,13 @@ def _with_lin(state, lin):
 def _finish(st: Structure, options, data: ProblemData, y, state, terminate, result):
     result = optx.RESULTS.where((result == optx.RESULTS.successful) & ~terminate,
                                 optx.RESULTS.nonlinear_max_steps_reached, result)
-    out = dict(y=y, initial_cost=state.initial_cost, final_cost=cost_of(state.residual),
-               num_steps=state.num_steps, num_accepted=state.num_accepted_steps,
-               termination=state.termination,
-               max_steps_reached=result == optx.RESULTS.nonlinear_max_steps_reached,
-               nonfinite=result == optx.RESULTS.nonfinite,
-               successful=result == optx.RESULTS.successful)
-    out.update(solution(st, y, data))
-    return out
+    out = SolveOutput(y=y, initial_cost=state.initial_cost, final_cost=cost_of(state.residual),
+                      num_steps=state.num_steps, num_accepted=state.num_accepted_steps,
+                      termination=state.termination,
+                      max_steps_reached=result == optx.RESULTS.nonlinear_max_steps_reached,
+                      nonfinite=result == optx.RESULTS.nonfinite,
+                      successful=result == optx.RESULTS.successful)
+    return out.with_solution(solution(st, y, data))
 
 
 def _flat_data(f):
@@ -184,6 +185,23 @@ def _compile_phases(st: Structure, options, data: ProblemData) -> dict:
     return exes
 
 
+_PROFILE: list = []  # the innermost `profile_phases` record, while one is open
+
+
+@contextlib.contextmanager
+def profile_phases():
+    """Within the block, every stepped solve waits for each phase's result and adds its wall
+    time (s) and call count to the yielded dict {phase: [seconds, calls]}: the per-phase
+    profile of a step (benchmarks/step_profile.py). The waits cost a little overlap, so
+    solve times inside the block are not the solver's."""
+    rec: dict = {}
+    _PROFILE.append(rec)
+    try:
+        yield rec
+    finally:
+        _PROFILE.remove(rec)
+
+
 def run_stepped(st: Structure, options, data: ProblemData):
     """The solve of `lm.run_solve` (same outputs, plus the problem's parameters at the
     solution) with a host loop over per-phase executables, compiled once per (structure,
@@ -191,8 +209,17 @@ def run_stepped(st: Structure, options, data: ProblemData):
     exes, compile_s = cached("stepped", _compile_phases, st, options, data)
     leaves = tuple(jax.tree_util.tree_leaves(data))
 
+    rec = _PROFILE[-1] if _PROFILE else None
+
     def call(name, *args):
-        return exes[name](leaves, *args)
+        if rec is None:
+            return exes[name](leaves, *args)
+        t = time.perf_counter()
+        out = jax.block_until_ready(exes[name](leaves, *args))
+        entry = rec.setdefault(name, [0.0, 0])
+        entry[0] += time.perf_counter() - t
+        entry[1] += 1
+        return out
 
     # the plan's and the last result's freed host temporaries, before the loop's buffers
     # (without the trim a repeated solve's loop peaks higher)
