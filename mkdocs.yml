@@ -49,6 +49,7 @@ nav:
       - literature: guides/literature.md
       - colmap-check: guides/colmap-check.md
       - models, project, unproject: guides/models.md
+      - reliability (XLA:CPU hangs): guides/reliability.md
   - Tutorials:
       - A research script: tutorials/research-script.md
       - A residual term of your own: tutorials/custom-term.md

@@ -5,11 +5,13 @@ Why fresh processes: inside one long process, XLA:CPU's compiler has hung for go
 the main thread in backend_compile_and_load or executable.serialize, waiting on a futex; CPU
 time flat), each time in a different test that passes on its own or after its neighbours.
 Some earlier test leaves XLA in a state where a later compile never returns; until that is
-found, folders run in fresh processes. Separate processes share no XLA state, so two run at
+found, folders run in fresh processes (benchmarks/hang_repro.py hunts for it in one process;
+docs/guides/reliability.md records what it found). Separate processes share no XLA state, so two run at
 once (JAXCAL_TEST_JOBS, default min(2, CPU count)), which on a 2-core machine finishes the
 suite sooner than one at a time. A group's output is printed whole when it ends; the slowest
 groups start first (SECONDS: their wall time beside another group on the 2-core CI machine;
-only the order depends on it).
+only the order depends on it). A group whose process stops using CPU gets every thread's
+native stack printed (`tests.stall_watch`), so a hang in CI leaves its cause in the log.
 
 Usage: python -m tests.run_all [pytest args...]  (e.g. -m slow); exit status 1 if any failed.
 """
@@ -22,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from tests.stall_watch import FLAT_CPU_S, StallWatch
 
 HERE = Path(__file__).resolve().parent
 # wall time (s) of each group beside another on the 2-core CI machine: the start order
@@ -45,6 +49,8 @@ def main(argv: list[str]) -> int:
     jobs = max(1, int(os.environ.get("JAXCAL_TEST_JOBS", min(2, os.cpu_count() or 1))))
     pending = sorted(groups(), key=lambda g: -SECONDS.get(_name(g), 30))
     running, failed = [], []
+    watches: dict[int, StallWatch] = {}  # pid -> its group's stall watch (tests.stall_watch)
+    stall_dir = Path(tempfile.gettempdir()) / f"jaxcal-test-stalls-{os.getpid()}"
     t_all = time.monotonic()
     try:
         while pending or running:
@@ -55,7 +61,15 @@ def main(argv: list[str]) -> int:
                                         stdout=log, stderr=subprocess.STDOUT)
                 print(f"-- {_name(g)}: started", flush=True)
                 running.append((_name(g), proc, log, time.monotonic()))
+                watches[proc.pid] = StallWatch(proc.pid, stall_dir, _name(g))
             time.sleep(0.2)
+            for name, proc, _, _ in running:
+                stacks = watches[proc.pid].poll()
+                if stacks is not None:  # printed whole: it outlives the machine in CI's log
+                    print(f"-- {name}: under {FLAT_CPU_S:.0f} s of CPU in "
+                          f"{watches[proc.pid].stall_s:.0f} s; every thread's stack "
+                          f"({stacks}):", flush=True)
+                    print(stacks.read_text(), flush=True)
             for item in [r for r in running if r[1].poll() is not None]:
                 running.remove(item)
                 name, proc, log, t0 = item
