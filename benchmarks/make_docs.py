@@ -30,10 +30,15 @@ UNTABULATED = {
     "design": "gradient design against a grid search (no peer timing)",
     "device": "device suite (jaxcal only)",
     "handeye": "accuracy against OpenCV's closed forms (no timing)",
+    "hang_repro": "in-process XLA:CPU hang hunt: iterations run, hung or not (no peer)",
+    "linear_solver_costs": "rate constants of jaxcal.ba.solver_cost, fitted to timed factorisations (no peer)",
+    "linear_solver_overheads": "per-call and per-entry constants of jaxcal.ba.solver_cost, fitted to timed solves (no peer)",
+    "pcg_iterations": "PCG iterations per LM step against the camera graph's diameter: the fit of solver_cost.PCG_ITERATIONS_PER_HOP (no peer)",
     "plan_calibration": "predicted against Monte Carlo sigmas (no peer)",
     "sharding": "sharded against one-device solve (jaxcal only)",
     "sim_montecarlo": "batched Monte Carlo against a loop of solves (jaxcal only)",
     "turntable": "axis accuracy against a circle-fit baseline (no timing)",
+    "uav_shapes": "linear_solver='auto' against the fastest path on UAV block shapes (jaxcal only)",
 }
 
 
@@ -180,10 +185,48 @@ def opencv_rows(files: list[tuple[str, str, dict]]) -> list[str]:
 # ----------------------------------------------------------------------------- page
 
 
+def covariance_rows(files: list[tuple[str, dict]]) -> list[str]:
+    """One row per covariance_scale run: the selected inverse's time against the solve's."""
+    rows = []
+    for name, d in sorted(files, key=lambda f: _date(f[1].get("date"))):
+        for r in d["rows"]:
+            diff = r.get("max_rel_diff")
+            rows.append([f"{r['n_img']} / {r['n_pt']} / {r['n_obs']}", str(r["n_c"]),
+                         _sec(r["solve_s"]), _sec(r["covariance_s"]),
+                         _sec(r["pose_sigmas_s"] + r["point_sigmas_s"]),
+                         _ratio(r["covariance_over_solve"]),
+                         _num(max(diff.values())) if diff else "-",
+                         _show_date(d.get("date")), f"`{name}`"])
+    head = ["images / points / obs", "n_c", "solve s", "covariance s", "pose + point sigmas s",
+            "(covariance + sigmas) / solve", "max rel. diff. to dense", "date", "file"]
+    return _table(head, rows) if rows else ["No results yet."]
+
+
+def profile_rows(files: list[tuple[str, dict]]) -> list[str]:
+    """One row per step_profile grid: ms per call of the phases that matter."""
+    rows = []
+    for name, d in sorted(files, key=lambda f: _date(f[1].get("date"))):
+        for r in d["rows"]:
+            ph = r["phases"]
+            ms = {k: ph[k]["ms_per_call"] if k in ph else None
+                  for k in ("descend", "linearize", "eliminate", "evaluate")}
+            h = r.get("host_sparse_solve")
+            rows.append([f"{r['n_img']} / {r['n_obs']}", r["linear_solver"],
+                         *(_num(v, ".4g") if v is not None else "-" for v in ms.values()),
+                         _num(h["ms_per_call"], ".4g") if h else "-",
+                         _num(h["gflop_per_s"]) if h else "-",
+                         _show_date(d.get("date")), f"`{name}`"])
+    head = ["images / obs", "path", "descend ms", "linearize ms", "eliminate ms",
+            "evaluate ms", "host factor + solve ms (in descend)", "factor GFLOP/s", "date",
+            "file"]
+    return _table(head, rows) if rows else ["No results yet."]
+
+
 def classify(results: Path) -> dict[str, list]:
     """Sort every results JSON by its layout."""
     groups: dict[str, list] = {"bal": [], "colmap": [], "real_block": [], "opencv": [],
-                               "other": [], "unknown": []}
+                               "covariance": [], "profile": [], "other": [],
+                               "unknown": []}
     for path in sorted(results.glob("*.json")):
         name = path.name
         try:
@@ -203,6 +246,10 @@ def classify(results: Path) -> dict[str, list]:
             groups["real_block"].append((name, d))
         elif kind in ("calib", "rig", "projection") and "date" in d:
             groups["opencv"].append((kind, name, d))
+        elif kind == "step_profile":
+            groups["profile"].append((name, d))
+        elif kind == "covariance_scale":
+            groups["covariance"].append((name, d))
         elif kind in UNTABULATED or name.startswith("compile-memory"):
             kind = kind or "compile_memory"
             groups["other"].append((name, d.get("date", "-"), UNTABULATED[kind]))
@@ -248,6 +295,22 @@ def render(results: Path = RESULTS) -> str:
         "## Calibration and projection: jaxcal against OpenCV",
         "",
         *opencv_rows(g["opencv"]),
+        "",
+        "## Posterior covariance for every camera and point",
+        "",
+        "`python -m benchmarks.covariance_scale`: a nadir UAV grid solved with the sparse",
+        "Cholesky path, its covariance by the selected inverse (S^-1 on the sparse factor's",
+        "pattern), and every image's and point's sigmas from it; with `--dense-check` also",
+        "against the dense inverse of the same solution. jaxcal only.",
+        "",
+        *covariance_rows(g["covariance"]),
+        "",
+        "## Where an LM step's time goes",
+        "",
+        "`python -m benchmarks.step_profile`: the stepped solve's phases, each waited for and",
+        "timed, per call (one call per LM step), on nadir UAV grids. jaxcal only.",
+        "",
+        *profile_rows(g["profile"]),
         "",
         "## Other recorded results",
         "",

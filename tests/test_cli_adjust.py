@@ -58,6 +58,12 @@ def test_adjust_writes_report_with_the_contract_keys(adjusted):
     assert 1 <= report["iterations"] <= 50
     assert report["compile_time_s"] >= 0 and report["solve_time_s"] > 0
     assert "solver" in report and (out / "summary.txt").read_text().startswith("jaxcal adjust summary")
+    # the predicted cost of every path the plan could take, the one it took among them
+    est = report["solver"]["linear_solver_estimates"]
+    chosen = report["settings"]["linear_solver"]
+    assert chosen in est and all(v > 0 for v in est.values())
+    assert est[chosen] == min(est.values())  # requested "auto": the cheapest
+    assert chosen in (out / "summary.txt").read_text()
 
 
 def test_adjust_costs_agree_with_an_independent_numpy_cost(adjusted):

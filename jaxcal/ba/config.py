@@ -105,12 +105,16 @@ class SolveOptions:
         Cuthill-McKee order), "sparse_cholesky" (supernodal sparse Cholesky of the
         block-sparse S on the host, jaxcal.ba.sparse), "pcg" (Schur-Jacobi PCG), "cholesky"
         (banded where the camera graph's band makes that clearly cheaper, else dense) or
-        "auto" (banded where so, else dense up to `plan.AUTO_DENSE_MAX` camera-side unknowns
-        and sparse above; thresholds measured in benchmarks/bal.py). "dense", "banded" and
-        "sparse" are short names of the three Cholesky paths (the command line's).
+        "auto" (the path of least predicted cost per LM step on the plan's structure,
+        `jaxcal.ba.solver_cost`; rates measured by benchmarks/linear_solver_costs.py).
+        "dense", "banded" and "sparse" are short names of the three Cholesky paths (the command line's).
     outlier_sigma / outlier_rounds: iterative rejection of observations whose normalised
         residual exceeds `outlier_sigma` times sigma0, re-solving `outlier_rounds` times (0 = off).
     covariance: compute posterior intrinsic covariance at the solution.
+    covariance_inverse: how the covariance inverts the reduced camera system S
+        (jaxcal.ba.covariance): "dense" (S^-1 whole), "selected" (S^-1 on the sparse
+        factor's pattern: every pose, point and intrinsic block, without the n_c x n_c
+        inverse) or "auto" (dense up to covariance.COV_DENSE_MAX camera-side unknowns).
     verbose: print one line per iteration (cost, step norm, lambda).
     devices: shard the observations (and points) over the first `devices` devices JAX sees
         (jaxcal.ba.execution.sharded); 1 = one device.
@@ -132,6 +136,7 @@ class SolveOptions:
     outlier_sigma: float = 0.0
     outlier_rounds: int = 0
     covariance: bool = True
+    covariance_inverse: Literal["auto", "dense", "selected"] = "auto"
     verbose: bool = False
     pcg_max_iterations: int = 500
     """PCG iteration cap per LM step (linear_solver="pcg")."""
@@ -151,6 +156,9 @@ class SolveOptions:
             object.__setattr__(self, "linear_solver", LINEAR_SOLVER_ALIASES[self.linear_solver])
         if self.linear_solver not in LINEAR_SOLVERS:
             raise ValueError(f"SolveOptions(linear_solver={self.linear_solver!r}) must be one of {LINEAR_SOLVERS}.")
+        if self.covariance_inverse not in ("auto", "dense", "selected"):
+            raise ValueError(f"SolveOptions(covariance_inverse={self.covariance_inverse!r}) must "
+                             "be 'auto', 'dense' or 'selected'.")
         if self.execution not in EXECUTIONS:
             raise ValueError(f"SolveOptions(execution={self.execution!r}) must be one of {EXECUTIONS}.")
         if not (isinstance(self.devices, int) and self.devices >= 1):

@@ -43,14 +43,11 @@ import lineax as lx
 import numpy as np
 
 from .linear import ReducedCameraSystem, _SymmetricSolver
+from .ordering import amalgamate as _amalgamate
+from .ordering import elimination_tree as _elimination_tree
+from .ordering import minimum_degree as _minimum_degree
+from .ordering import postorder as _postorder
 
-# relaxed amalgamation (in scalar columns of the merged supernode, as CHOLMOD's nrelax /
-# zrelax): merge a child into its parent when the merged supernode stays at most NRELAX[i]
-# columns wide and its share of explicit zeros below ZRELAX[i] (the first: always merge).
-# Wide supernodes matter more here than in C: each front costs a few Python-level BLAS calls
-# and an extend-add whose volume is ~ flops / width.
-NRELAX = (64, 256, 1024)
-ZRELAX = (0.8, 0.3, 0.1)
 CACHE_SIZE = 2  # sparsity patterns kept (each ~ 16 bytes per COO entry)
 
 
@@ -141,41 +138,6 @@ def _supervariables(n, a, b):
     return rank[grp]
 
 
-def _minimum_degree(adj, size):
-    """Minimum degree order of the node graph (degree: scalar columns of the neighbours),
-    eliminating with explicit fill (the node graph is small: one node per image or group)."""
-    import heapq
-
-    A = [set(a.tolist()) for a in adj]
-    uniform = bool(np.all(size == size[0]))
-
-    def degree(x):
-        return len(A[x]) if uniform else int(size[list(A[x])].sum()) if A[x] else 0
-
-    alive = np.ones(len(A), bool)
-    deg = [degree(i) for i in range(len(A))]
-    heap = [(d, i) for i, d in enumerate(deg)]
-    heapq.heapify(heap)
-    order = []
-    while heap:
-        d, i = heapq.heappop(heap)
-        if not alive[i] or d != deg[i]:
-            continue
-        alive[i] = False
-        order.append(i)
-        N = A[i]
-        A[i] = set()
-        for x in N:
-            ax = A[x]
-            ax.discard(i)
-            ax |= N
-            ax.discard(x)
-        for x in N:
-            deg[x] = degree(x)
-            heapq.heappush(heap, (deg[x], x))
-    return np.asarray(order, np.int64)
-
-
 def _off_diagonal_pattern(n, rows, cols):
     """The unique off-diagonal positions (lower, upper pairs) of COO rows /
     cols of an n x n symmetric matrix. Temporaries are dropped as soon as they are used:
@@ -207,89 +169,6 @@ def _node_graph(n, pa, pb):
     na, nb = na[o], np.concatenate([eb, ea])[o]
     split = np.searchsorted(na, np.arange(nn + 1))
     return node, nn, size, [nb[split[i]:split[i + 1]] for i in range(nn)]
-
-
-def _elimination_tree(adj, order, nn):
-    """(parent node (-1: root), the node's column structure below it) of the elimination
-    tree in `order`, by symbolic elimination on the node graph."""
-    pos = np.empty(nn, np.int64)
-    pos[order] = np.arange(nn)
-    parent = np.full(nn, -1, np.int64)
-    struct = [None] * nn
-    pend = [set() for _ in range(nn)]
-    for j in order:
-        pj = pos[j]
-        s = pend[j]
-        s.update(x for x in adj[j].tolist() if pos[x] > pj)
-        struct[j] = s
-        pend[j] = None
-        if s:
-            p = min(s, key=pos.__getitem__)
-            parent[j] = p
-            t = pend[p]
-            t |= s
-            t.discard(p)
-    return parent, struct
-
-
-def _postorder(order, parent, nn):
-    """The elimination tree's postorder (children in elimination order)."""
-    children = [[] for _ in range(nn)]
-    for j in order:
-        if parent[j] >= 0:
-            children[parent[j]].append(j)
-    post = []
-    for root in (j for j in order if parent[j] < 0):
-        stack = [(root, False)]
-        while stack:
-            v, done = stack.pop()
-            if done:
-                post.append(v)
-            else:
-                stack.append((v, True))
-                stack.extend((ch, False) for ch in reversed(children[v]))
-    return np.asarray(post, np.int64)
-
-
-def _amalgamate(ssize, nstruct, rcount, par_p, nn):
-    """Fundamental supernodes merged by relaxed amalgamation (contiguous ranges of the
-    postordered nodes): (first node, last node, parent supernode) per supernode."""
-    nchild = np.bincount(par_p[par_p >= 0], minlength=nn)
-    first = [0]
-    for t in range(1, nn):
-        if not (par_p[t - 1] == t and nchild[t] == 1 and nstruct[t - 1] == nstruct[t] + 1):
-            first.append(t)
-    first = np.asarray(first, np.int64)
-    last = np.concatenate([first[1:], [nn]]) - 1
-    S = len(first)
-    sn_of = np.repeat(np.arange(S), last - first + 1)
-    sparent = np.where(par_p[last] >= 0, sn_of[np.maximum(par_p[last], 0)], -1)
-    ncol = np.array([int(ssize[f:e + 1].sum()) for f, e in zip(first, last)])
-    nrow = rcount[last]
-    # explicit zeros already in a fundamental supernode (none) and the true entries
-    stored = ncol * (ncol + 1) // 2 + ncol * nrow
-    zeros = np.zeros(S, np.int64)
-    alive = np.ones(S, bool)
-    f_of = first.copy()
-    for s in range(S - 1):
-        p = s + 1
-        if sparent[s] != p:
-            continue
-        cs, cp = ncol[s], ncol[p]
-        m_cols = cs + cp
-        m_stored = m_cols * (m_cols + 1) // 2 + m_cols * nrow[p]
-        z = zeros[s] + zeros[p] + (m_stored - stored[s] - stored[p])
-        frac = z / m_stored
-        if (m_cols <= NRELAX[0] and frac < ZRELAX[0]) or \
-           (m_cols <= NRELAX[1] and frac < ZRELAX[1]) or \
-           (m_cols <= NRELAX[2] and frac < ZRELAX[2]):
-            alive[s] = False
-            ncol[p], stored[p], zeros[p] = m_cols, m_stored, z
-            f_of[p] = f_of[s]
-    keep = np.flatnonzero(alive)
-    sfirst, slast = f_of[keep], last[keep]
-    sn_of = np.repeat(np.arange(len(keep)), slast - sfirst + 1)  # postordered node -> supernode
-    return sfirst, slast, np.where(par_p[slast] >= 0, sn_of[np.maximum(par_p[slast], 0)], -1)
 
 
 def _front_rows(S, slast, node_start, post, ppos, struct):
@@ -326,10 +205,11 @@ def _extend_add_maps(S, sparent, nr, R, c0, c1, ns):
     return rel, kcut, kids
 
 
-def _coo_slots(n, rows, cols, gpos, S, R, c0, c1, ns, nr, offs):
+def _coo_slots(n, rows, cols, gpos, S, R, c0, c1, ns, nr, offs, checked=False):
     """COO entry -> slot of its (lower, permuted) position in the panels. A supernode's
     panel is two column-major blocks: its diagonal block D (ns x ns) at offs, then the rows
-    below it, B (nr x ns), so LAPACK/BLAS factor both in place."""
+    below it, B (nr x ns), so LAPACK/BLAS factor both in place. checked: -1 for an entry
+    outside the factor's pattern (the COO entries of S are all inside it)."""
     gpos = gpos.astype(np.int32 if n < 2 ** 31 else np.int64)
     lo, hi = gpos[rows], gpos[cols]
     swap = lo > hi  # to column, row (row >= column)
@@ -344,9 +224,23 @@ def _coo_slots(n, rows, cols, gpos, S, R, c0, c1, ns, nr, offs):
     slot = offs[sn_col] + lo.astype(np.int64) * ns[sn_col] + (hi - c0[sn_col])
     if below.any():
         sb = sn_col[below].astype(np.int64)
-        j = np.searchsorted(rkey, sb * n + hi[below]) - roff[sb]  # row within B
+        key = sb * n + hi[below]
+        at = np.searchsorted(rkey, key)
+        j = at - roff[sb]  # row within B
         slot[below] = offs[sb] + ns[sb] ** 2 + lo[below] * nr[sb] + j
+        if checked:
+            inside = np.take(rkey, np.minimum(at, len(rkey) - 1), mode="clip") == key
+            slot[np.flatnonzero(below)[~inside]] = -1
     return slot
+
+
+def _tri(L, b, trans):
+    """L^-1 b (trans 0) or L^-T b (trans 1) for a lower-triangular L, b (m,) or (m, k)."""
+    from scipy.linalg.blas import dtrsm, dtrsv
+
+    if b.ndim == 1:
+        return dtrsv(L, b, lower=1, trans=trans)
+    return dtrsm(1.0, L, b, lower=1, trans_a=trans)
 
 
 class SymbolicCholesky:
@@ -390,6 +284,7 @@ class SymbolicCholesky:
         rel, kcut, kids = _extend_add_maps(S, sparent, nr, R, c0, c1, ns)
         offs = np.concatenate([[0], np.cumsum(m * ns)])
         self.slot = _coo_slots(n, self.rows, self.cols, gpos, S, R, c0, c1, ns, nr, offs)
+        self.gpos, self.sparent = gpos, sparent
         self.total = int(offs[-1])
         self.perm, self.c0, self.c1, self.ns, self.nr = perm, c0, c1, ns, nr
         self.R, self.rel, self.kcut, self.kids, self.offs = R, rel, kcut, kids, offs
@@ -446,14 +341,23 @@ class SymbolicCholesky:
                         U4[:kb, :, kb:].transpose(0, 2, 1, 3)
                 Q4[rout[:, None], :, rout[None, :], :] += U4[kb:, :, kb:].transpose(0, 2, 1, 3)
 
-    def solve(self, vals, b):
-        """x = S^-1 b for the values `vals` of the pattern. Raises LinAlgError if S is not
+    def slots(self, rows, cols):
+        """Slots in the panels' layout of the entries (rows, cols) (original column numbers,
+        any shape; either triangle): -1 where the entry is outside the factor's pattern."""
+        r, c = np.broadcast_arrays(np.asarray(rows, np.int64), np.asarray(cols, np.int64))
+        out = _coo_slots(self.n, r.reshape(-1), c.reshape(-1), self.gpos, self.num_supernodes,
+                         self.R, self.c0, self.c1, self.ns, self.nr, self.offs, checked=True)
+        return out.reshape(r.shape)
+
+    def factor(self, vals, x=None):
+        """The numeric factor of the pattern's values `vals`: per supernode (L11 (ns, ns)
+        lower, L21 (nr, ns)), in postorder. With x (n,) in the factor's order, the forward
+        sweep L y = x is fused in (x is overwritten by y). Raises LinAlgError if S is not
         (numerically) positive definite."""
         from scipy.linalg.blas import dsyrk, dtrsm, dtrsv
         from scipy.linalg.lapack import dpotrf
 
         buf = np.bincount(self.slot, weights=vals, minlength=self.total)
-        x = b[self.perm]
         c0, c1, ns, nr, offs = self.c0, self.c1, self.ns, self.nr, self.offs
         pending = {}
         Ls = []
@@ -470,21 +374,46 @@ class SymbolicCholesky:
             L11, info = dpotrf(D, lower=1, clean=0, overwrite_a=1)  # in place
             if info != 0:
                 raise np.linalg.LinAlgError("sparse Cholesky: not positive definite")
-            xs = dtrsv(L11, x[c0[s]:c1[s]], lower=1)
-            x[c0[s]:c1[s]] = xs
+            if x is not None:
+                xs = dtrsv(L11, x[c0[s]:c1[s]], lower=1)
+                x[c0[s]:c1[s]] = xs
             if n_r:
                 L21 = dtrsm(1.0, L11, B, side=1, lower=1, trans_a=1, overwrite_b=1)
-                x[self.R[s]] -= L21 @ xs
+                if x is not None:
+                    x[self.R[s]] -= L21 @ xs
                 pending[s] = dsyrk(-1.0, L21, beta=1.0, c=Q, lower=1, overwrite_c=1)
             else:
                 L21 = None
             Ls.append((L11, L21))
+        return Ls
+
+    def backward(self, Ls, x):
+        """L^T z = x in place for x (n,) or (n, k) in the factor's order (after `factor`'s
+        sweep)."""
         for s in range(self.num_supernodes - 1, -1, -1):
             L11, L21 = Ls[s]
-            xs = x[c0[s]:c1[s]]
+            xs = x[self.c0[s]:self.c1[s]]
             if L21 is not None:
                 xs = xs - L21.T @ x[self.R[s]]
-            x[c0[s]:c1[s]] = dtrsv(L11, xs, lower=1, trans=1)
+            x[self.c0[s]:self.c1[s]] = _tri(L11, xs, trans=1)
+        return x
+
+    def forward(self, Ls, x):
+        """L y = x in place for x (n,) or (n, k) in the factor's order."""
+        for s in range(self.num_supernodes):
+            L11, L21 = Ls[s]
+            xs = _tri(L11, x[self.c0[s]:self.c1[s]], trans=0)
+            x[self.c0[s]:self.c1[s]] = xs
+            if L21 is not None:
+                x[self.R[s]] -= L21 @ xs
+        return x
+
+    def solve(self, vals, b):
+        """x = S^-1 b for the values `vals` of the pattern. Raises LinAlgError if S is not
+        (numerically) positive definite."""
+        x = b[self.perm]
+        Ls = self.factor(vals, x)
+        self.backward(Ls, x)
         out = np.empty_like(x)
         out[self.perm] = x
         return out

@@ -29,3 +29,15 @@ def trim_heap() -> bool:
         return False
     fn(0)
     return True
+
+
+def available_bytes() -> int | None:
+    """Memory the OS can give this process now (Linux MemAvailable, bytes); None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None

@@ -100,3 +100,19 @@ def shuffled_collection():
     inv = np.argsort(perm)
     a = dict(a, cameras=a["cameras"][perm], camera_index=inv[a["camera_index"]])
     return problem_from_bal_arrays(*(a[k] for k in ARRAY_KEYS))
+
+
+def random_block_spd(seed, sizes, density):
+    """A random SPD matrix (n, n) of supervariable blocks `sizes`, each pair of blocks
+    coupled with probability `density` (the host sparse factorisation's test matrices)."""
+    rng = np.random.default_rng(seed)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    n = int(starts[-1])
+    B = np.zeros((n, n))
+    for i in range(len(sizes)):
+        for j in range(i, len(sizes)):
+            if i == j or rng.random() < density:
+                blk = rng.normal(size=(sizes[i], sizes[j]))
+                B[starts[i]:starts[i + 1], starts[j]:starts[j + 1]] = blk
+                B[starts[j]:starts[j + 1], starts[i]:starts[i + 1]] = blk.T
+    return B @ B.T + 0.1 * n * np.eye(n), rng

@@ -21,24 +21,14 @@ from jaxcal.ba import linear, lm, normal, sparse  # noqa: E402
 from jaxcal.ba.adjustment import problem_data  # noqa: E402
 from jaxcal.ba.data import initial_unknowns  # noqa: E402
 from jaxcal.ba.plan import analyze  # noqa: E402
-from tests.ba.synth import shuffled_collection  # noqa: E402
+from tests.ba.synth import random_block_spd, shuffled_collection  # noqa: E402
 
 
 def _random_spd_coo(seed, sizes, density=0.08):
     """A random SPD matrix of supervariable blocks and its lower triangle as COO triplets,
     each entry once, a random half of the off-diagonal ones in the (c, r) orientation (as
     ReducedCameraSystem.coo() emits them), some split into two summed duplicates."""
-    rng = np.random.default_rng(seed)
-    starts = np.concatenate([[0], np.cumsum(sizes)])
-    n = int(starts[-1])
-    B = np.zeros((n, n))
-    for i in range(len(sizes)):
-        for j in range(i, len(sizes)):
-            if i == j or rng.random() < density:
-                blk = rng.normal(size=(sizes[i], sizes[j]))
-                B[starts[i]:starts[i + 1], starts[j]:starts[j + 1]] = blk
-                B[starts[j]:starts[j + 1], starts[i]:starts[i + 1]] = blk.T
-    A = B @ B.T + 0.1 * n * np.eye(n)
+    A, rng = random_block_spd(seed, sizes, density)
     r, c = np.nonzero(np.tril(A))
     v = A[r, c]
     flip = (rng.random(len(r)) < 0.5) & (r != c)

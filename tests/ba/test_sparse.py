@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxcal.ba as ba
-from jaxcal.ba import linear, lm, normal, sparse
+from jaxcal.ba import linear, lm, normal, ordering, sparse
 from jaxcal.ba.adjustment import problem_data
 from jaxcal.ba.data import initial_unknowns
 from jaxcal.ba.plan import analyze
@@ -42,8 +42,8 @@ def test_sparse_cholesky_step_equals_dense_cholesky_step(collection, monkeypatch
         blocks = normal.normal_blocks(st, initial_unknowns(st, data), data, data.pose_mask)
         # default amalgamation, and fundamental supernodes only (many fronts, deep
         # extend-add chains)
-        for relax in (sparse.NRELAX, (0, 0, 0)):
-            monkeypatch.setattr(sparse, "NRELAX", relax)
+        for relax in (ordering.NRELAX, (0, 0, 0)):
+            monkeypatch.setattr(ordering, "NRELAX", relax)
             sparse._CACHE.clear()
             for lam in (1e-4, 1.0):
                 dc0, dp0 = steps["dense"](blocks, data, lam)

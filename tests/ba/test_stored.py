@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = r'''
@@ -61,6 +63,7 @@ def test_second_process_loads_the_phase_set_and_takes_the_same_steps(tmp_path):
     assert second["points"] == dense["points"]  # bitwise
 
 
+@pytest.mark.slow  # CI time (20 s); the load path is tested above
 def test_damaged_file_is_compiled_again(tmp_path):
     first = _run(tmp_path, "dense_cholesky")["dense_cholesky"]
     (path,) = (tmp_path / "jaxcal-stepped").glob("*.pkl")

@@ -1,0 +1,133 @@
+"""UAV block shapes beside benchmarks/uav_grid.py's grid: does linear_solver="auto" pick a
+path within AUTO_TOLERANCE of the fastest one on each?
+
+Run:  python -m benchmarks.uav_shapes [--small] [--shapes NAME...] [--steps N] [--label L]
+
+Shapes (`SHAPES`, all from `uav_grid.make_uav_grid` with its strips, overlaps and camera
+parameterised): square and rectangular footprints at 60-80 % forward / side overlap, a
+corridor (2 long strips) and a 3000-image grid; `--small` scales each to about 100-250
+images. For each shape every linear-solver path (`jaxcal.ba.solve` with
+SolveOptions(linear_solver=...)) runs a fixed number of LM steps (ftol, xtol, gtol 0: no
+early stop), after a warm-up solve that compiles; the time per step is the solve time
+(compilation excluded) over the steps taken. The auto choice and its estimates
+(`Plan.linear_solver_estimates`) are recorded beside the measured times, and whether auto's
+path is within AUTO_TOLERANCE of the fastest. Writes benchmarks/results/uav-shapes-<label>.json.
+Ceres is not run here (benchmarks/bal.py runs it on the uav-grid problems).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from .uav_grid import make_uav_grid
+
+RESULTS = Path(__file__).resolve().parent / "results"
+AUTO_TOLERANCE = 1.15
+PATHS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
+# name -> (strips, images per strip, forward overlap, side overlap), full size and --small
+SHAPES = {
+    "square-80-60": ((32, 32, 0.8, 0.6), (12, 12, 0.8, 0.6)),
+    "square-70-70": ((32, 32, 0.7, 0.7), (12, 12, 0.7, 0.7)),
+    "rect-80-60": ((15, 70, 0.8, 0.6), (6, 30, 0.8, 0.6)),
+    "rect-60-60": ((15, 70, 0.6, 0.6), (6, 30, 0.6, 0.6)),
+    "corridor-80-60": ((2, 300, 0.8, 0.6), (2, 100, 0.8, 0.6)),
+    "grid-3000": ((50, 60, 0.8, 0.6), None),
+}
+
+
+def _problem(strips, per_strip, fwd, side):
+    from jaxcal.io.bal import problem_from_bal_arrays
+
+    a = make_uav_grid(strips, per_strip, forward_overlap=fwd, side_overlap=side,
+                      points_per_image=40)
+    return problem_from_bal_arrays(a["cameras"], a["points"], a["camera_index"],
+                                   a["point_index"], a["pixels"])
+
+
+def run_shape(name, spec, steps):
+    """Times per LM step (s) of every path and the auto choice on one shape."""
+    import jaxcal.ba as ba
+
+    problem = _problem(*spec)
+    refine, gauge = ba.Refine(intrinsics="all"), ba.Gauge.free()
+
+    def options(path):
+        return ba.SolveOptions(loss="trivial", max_steps=steps, ftol=0.0, xtol=0.0, gtol=0.0,
+                               covariance=False, linear_solver=path)
+
+    auto_plan = ba.analyze(problem, refine, gauge, options("auto"))
+    row = {"shape": name, "strips": spec[0], "images_per_strip": spec[1],
+           "forward_overlap": spec[2], "side_overlap": spec[3],
+           "n_img": problem.num_images, "n_pt": problem.num_points,
+           "n_obs": problem.num_observations, "n_c": auto_plan.structure.n_c,
+           "auto": auto_plan.structure.linear_solver,
+           "estimates_s": dict(auto_plan.linear_solver_estimates), "paths": {}}
+    for path in PATHS:
+        try:
+            ba.solve(problem, refine=refine, gauge=gauge, options=options(path), throw=False)
+            t0 = time.perf_counter()
+            r = ba.solve(problem, refine=refine, gauge=gauge, options=options(path), throw=False)
+            wall = time.perf_counter() - t0
+        except ValueError as e:  # a path the plan refuses for this shape
+            row["paths"][path] = {"error": str(e)}
+            continue
+        s = r.summary
+        row["paths"][path] = {"solve_s": float(s.solve_time_s), "wall_s": wall,
+                              "iterations": int(s.iterations),
+                              "per_step_s": float(s.solve_time_s) / max(int(s.iterations), 1),
+                              "final_cost": float(s.final_cost),
+                              "used": str(s.linear_solver)}
+        print(f"  {name} {path}: {row['paths'][path]['per_step_s']:.4f} s/step", flush=True)
+    times = {p: v["per_step_s"] for p, v in row["paths"].items() if "per_step_s" in v}
+    fastest = min(times, key=times.__getitem__)
+    row["fastest"] = fastest
+    row["auto_over_fastest"] = times[row["auto"]] / times[fastest]
+    row["auto_within_tolerance"] = bool(row["auto_over_fastest"] <= AUTO_TOLERANCE)
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--small", action="store_true", help="each shape at ~100-250 images")
+    ap.add_argument("--shapes", nargs="*", default=None, help=f"of {list(SHAPES)}")
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--label", default=datetime.date.today().isoformat())
+    args = ap.parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    names = args.shapes or list(SHAPES)
+    rows = []
+    for name in names:
+        spec = SHAPES[name][1 if args.small else 0]
+        if spec is None:
+            print(f"  {name}: no small size, skipped", flush=True)
+            continue
+        rows.append(run_shape(name, spec, args.steps))
+    out = {"benchmark": "uav_shapes",
+           "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+           "command": "python -m benchmarks.uav_shapes " + " ".join(argv or sys.argv[1:]),
+           "small": bool(args.small), "steps": args.steps, "auto_tolerance": AUTO_TOLERANCE,
+           "machine": {"platform": platform.platform(), "device": str(jax.devices()[0]),
+                       "jax": jax.__version__},
+           "rows": rows}
+    # "rows" beside a top-level "benchmark": make_docs reads meta.benchmark only under "meta"
+    out["meta"] = {"benchmark": "uav_shapes"}
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / f"uav-shapes-{args.label}.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    for r in rows:
+        print(f"{r['shape']}: auto {r['auto']}, fastest {r['fastest']}, "
+              f"auto/fastest {r['auto_over_fastest']:.2f}")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
