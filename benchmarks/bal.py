@@ -23,7 +23,8 @@ for all three; its initial cost is 850802.09 px^2 against the cookbook's 850912.
 the generated problems of `GENERATED`: the synthetic strips of benchmarks/synthetic_bal.py
 (synthetic-50/250/1000), the same under random camera/point labels (unordered-50/1000,
 `synthetic_bal.permute_bal`) and the UAV grid blocks of benchmarks/uav_grid.py (uav-grid-100:
-5 serpentine strips x 20 nadir images, uav-grid-1000: 25 x 40). Default: Ladybug and every
+5 serpentine strips x 20 nadir images, uav-grid-250: 10 x 25, uav-grid-1000: 25 x 40,
+uav-grid-3000: 50 x 60; benchmarks/growth.py runs the last three). Default: Ladybug and every
 problem of `FULL`; `--quick`: Ladybug + synthetic-50; `--problems NAME...`: any of them.
 Results go to benchmarks/results/bal-<label>.json and a Markdown table on stdout.
 """
@@ -64,7 +65,9 @@ GENERATED = {
     "unordered-1000": (lambda seed: make_unordered(1000, seed=seed),
                        "benchmarks/synthetic_bal.py: permute_bal(synthetic-1000)"),
     "uav-grid-100": (lambda seed: make_uav_grid(5, 20, seed=seed), "benchmarks/uav_grid.py: 5 strips x 20"),
+    "uav-grid-250": (lambda seed: make_uav_grid(10, 25, seed=seed), "benchmarks/uav_grid.py: 10 strips x 25"),
     "uav-grid-1000": (lambda seed: make_uav_grid(25, 40, seed=seed), "benchmarks/uav_grid.py: 25 strips x 40"),
+    "uav-grid-3000": (lambda seed: make_uav_grid(50, 60, seed=seed), "benchmarks/uav_grid.py: 50 strips x 60"),
 }
 FULL = ("ladybug-49", *SIZES, "uav-grid-1000", "unordered-1000")  # the default problem set
 

@@ -4,6 +4,7 @@ callback, the COO sums and the fronts' Python work) and the dense path's cost pe
 S (assembly and the damped diagonal).
 
 Run:  python -m benchmarks.linear_solver_overheads [--label L]
+      python -m benchmarks.linear_solver_overheads --banded-from RESULTS.json [--label L]
 
 For each block size (`SIZES`, `jaxcal.sim` blocks of about 100 and 360 images) both paths run
 MAX_STEPS LM steps without early stopping (warm: after a compiling solve, best of REPEATS);
@@ -12,6 +13,13 @@ common work (linearisation, elimination) plus the path's own overhead. The diffe
 two paths' residuals at each size is fitted as SPARSE_S_PER_CALL - DENSE_S_PER_ENTRY n_c^2
 (least squares over the sizes). Writes benchmarks/results/linear-solver-overheads-<label>.json.
 Run it alone on a quiet machine.
+
+`--banded-from` fits BANDED_S_PER_CALL instead, from a `benchmarks.uav_shapes --converge`
+results file (the simulated blocks here take no band): on each shape, the banded path's time
+per step beyond its estimate less the sparse path's beyond its own (both paths do the same
+common work and the same assembly), averaged over the shapes, with the constant the banded
+estimate already holds added back. The estimates are recomputed from each shape's plan
+(host only, nothing compiled). Writes linear-solver-overheads-banded-<label>.json.
 """
 
 from __future__ import annotations
@@ -58,10 +66,56 @@ def _measure(width, length, ties):
     return row
 
 
+def fit_banded(shapes_json: Path, label: str) -> int:
+    """BANDED_S_PER_CALL from a uav_shapes --converge results file (module docstring)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxcal.ba as ba
+    from jaxcal.ba import solver_cost as sc
+
+    from .uav_shapes import SHAPES, _problem
+
+    d = json.loads(shapes_json.read_text())
+    rows = []
+    for r in d["rows"]:
+        spec = SHAPES[r["shape"]][1 if d.get("small") else 0]
+        problem = _problem(*spec)
+        est = {}
+        for path in ("banded_cholesky", "sparse_cholesky"):
+            plan = ba.analyze(problem, ba.Refine(intrinsics="all"), ba.Gauge.free(),
+                              ba.SolveOptions(loss="trivial", linear_solver=path,
+                                              covariance=False))
+            est[path] = plan.linear_solver_estimates[path]
+        meas = {p: r["paths"][p]["per_step_s"] for p in est}
+        excess = (meas["banded_cholesky"] - est["banded_cholesky"]) - (
+            meas["sparse_cholesky"] - est["sparse_cholesky"])
+        rows.append({"shape": r["shape"], "n_img": r["n_img"], "n_c": r["n_c"],
+                     "measured_s_per_step": meas, "estimate_s": est,
+                     "banded_excess_s": excess})
+        print(json.dumps(rows[-1]))
+    per_call = sc.BANDED_S_PER_CALL + float(np.mean([x["banded_excess_s"] for x in rows]))
+    out = {"benchmark": "linear_solver_overheads",
+           "command": f"python -m benchmarks.linear_solver_overheads --banded-from {shapes_json}",
+           "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+           "machine": d.get("machine"), "source": shapes_json.name, "rows": rows,
+           "fit": {"BANDED_S_PER_CALL": max(per_call, 0.0)}}
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / f"linear-solver-overheads-banded-{label}.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(json.dumps(out["fit"]), f"\nwrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--label", default=datetime.date.today().isoformat())
+    ap.add_argument("--banded-from", type=Path, default=None,
+                    help="a benchmarks.uav_shapes --converge results JSON: fit the banded "
+                         "path's per-call cost from it")
     args = ap.parse_args(argv)
+    if args.banded_from is not None:
+        return fit_banded(args.banded_from, args.label)
     rows = []
     for size in SIZES:
         rows.append(_measure(*size))

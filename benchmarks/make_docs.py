@@ -29,6 +29,7 @@ UNTABULATED = {
     "control_statistics": "Monte Carlo of variance components and data snooping (no peer)",
     "design": "gradient design against a grid search (no peer timing)",
     "device": "device suite (jaxcal only)",
+    "growth": "solve time against images, jaxcal and Ceres, with the fitted exponents (the bal rows it came from are tabulated above)",
     "handeye": "accuracy against OpenCV's closed forms (no timing)",
     "hang_repro": "in-process XLA:CPU hang hunt: iterations run, hung or not (no peer)",
     "linear_solver_costs": "rate constants of jaxcal.ba.solver_cost, fitted to timed factorisations (no peer)",
@@ -38,7 +39,6 @@ UNTABULATED = {
     "sharding": "sharded against one-device solve (jaxcal only)",
     "sim_montecarlo": "batched Monte Carlo against a loop of solves (jaxcal only)",
     "turntable": "axis accuracy against a circle-fit baseline (no timing)",
-    "uav_shapes": "linear_solver='auto' against the fastest path on UAV block shapes (jaxcal only)",
 }
 
 
@@ -202,6 +202,30 @@ def covariance_rows(files: list[tuple[str, dict]]) -> list[str]:
     return _table(head, rows) if rows else ["No results yet."]
 
 
+def shapes_rows(files: list[tuple[str, dict]]) -> list[str]:
+    """One row per uav_shapes shape, size and mode (fixed steps or to convergence): its
+    latest run's auto choice against the fastest path."""
+    latest = {}
+    for name, d in sorted(files, key=lambda f: _date(f[1].get("date"))):
+        mode = "to convergence" if d.get("converge") else f"{d.get('steps')} steps"
+        for r in d["rows"]:
+            latest[(r["shape"], r["n_img"], mode)] = (name, d, r)
+    rows = []
+    for (shape, n_img, mode), (name, d, r) in sorted(latest.items()):
+        key = "solve_s" if d.get("converge") else "per_step_s"
+        t = {p: v[key] for p, v in r["paths"].items() if key in v}
+        ratio = r.get("auto_over_fastest")
+        rows.append([shape, str(n_img), mode, r["auto"], r["fastest"],
+                     _sec(t.get(r["auto"])), _sec(t.get(r["fastest"])),
+                     _ratio(ratio) if ratio is not None else "stopped above the minimum",
+                     "yes" if r["auto_within_tolerance"] else "**no**",
+                     _show_date(d.get("date")), f"`{name}`"])
+    head = ["shape", "images", "measured", "auto", "fastest", "auto s", "fastest s",
+            "auto / fastest", f"within {files[0][1]['auto_tolerance'] if files else '-'}x",
+            "date", "file"]
+    return _table(head, rows) if rows else ["No results yet."]
+
+
 def profile_rows(files: list[tuple[str, dict]]) -> list[str]:
     """One row per step_profile grid: ms per call of the phases that matter."""
     rows = []
@@ -225,7 +249,7 @@ def profile_rows(files: list[tuple[str, dict]]) -> list[str]:
 def classify(results: Path) -> dict[str, list]:
     """Sort every results JSON by its layout."""
     groups: dict[str, list] = {"bal": [], "colmap": [], "real_block": [], "opencv": [],
-                               "covariance": [], "profile": [], "other": [],
+                               "covariance": [], "profile": [], "shapes": [], "other": [],
                                "unknown": []}
     for path in sorted(results.glob("*.json")):
         name = path.name
@@ -237,7 +261,8 @@ def classify(results: Path) -> dict[str, list]:
         if not isinstance(d, dict):
             groups["unknown"].append((name, "not a JSON object"))
             continue
-        kind = (d.get("meta") or {}).get("benchmark") if "rows" in d else d.get("benchmark")
+        # a "rows" file names its benchmark under "meta" (bal) or at the top (the others)
+        kind = (d.get("meta") or {}).get("benchmark") or d.get("benchmark")
         if kind == "bal":
             groups["bal"].append((name, d))
         elif kind == "colmap" and "results" in d:
@@ -248,6 +273,8 @@ def classify(results: Path) -> dict[str, list]:
             groups["opencv"].append((kind, name, d))
         elif kind == "step_profile":
             groups["profile"].append((name, d))
+        elif kind == "uav_shapes":
+            groups["shapes"].append((name, d))
         elif kind == "covariance_scale":
             groups["covariance"].append((name, d))
         elif kind in UNTABULATED or name.startswith("compile-memory"):
@@ -311,6 +338,19 @@ def render(results: Path = RESULTS) -> str:
         "timed, per call (one call per LM step), on nadir UAV grids. jaxcal only.",
         "",
         *profile_rows(g["profile"]),
+        "",
+        "## Which linear solver `auto` picks, by block shape",
+        "",
+        "`python -m benchmarks.uav_shapes`: generated nadir blocks of other shapes than",
+        "`benchmarks/uav_grid.py`'s (square and rectangular footprints, overlaps, a corridor of",
+        "two strips), each solved by every linear-solver path. \"N steps\": the time per LM",
+        "step over N steps without early stopping; \"to convergence\": the solve time to the",
+        "default tolerances, the fastest among the paths that reached the lowest final cost",
+        "(pcg's inexact steps are cheaper per step but gain less). \"auto\" is what the plan",
+        "chose in that run, with the cost constants of the code that ran it. jaxcal only;",
+        "seconds exclude compilation.",
+        "",
+        *shapes_rows(g["shapes"]),
         "",
         "## Other recorded results",
         "",

@@ -63,7 +63,7 @@ def measure(name, spec, steps):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    names = [*(n for n, (_, small) in SHAPES.items() if small), *GRIDS]
+    names = [*(n for n, (_, small) in SHAPES.items() if small and small[0] != "bal"), *GRIDS]
     ap.add_argument("--shapes", nargs="*", default=None, help=f"of {names}")
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--label", default=datetime.date.today().isoformat())

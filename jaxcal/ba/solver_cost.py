@@ -7,7 +7,8 @@ Each path's cost is a count of the work it does on this pattern times a rate:
 * dense_cholesky: n_c^3 / 3 flops at DENSE_FLOPS_PER_S;
 * banded_cholesky: per block of the band (nb blocks of bs columns) one Cholesky, one
   triangular solve and one symmetric update, 7/3 bs^3 flops at BANDED_FLOPS_PER_S, plus
-  BANDED_S_PER_BLOCK for the scan step;
+  BANDED_S_PER_BLOCK for the scan step and BANDED_S_PER_CALL per step (S permuted into the
+  band's blocks and the scan's fixed cost, which timing the factorisation alone misses);
 * sparse_cholesky: the flops of the supernodal factor in its fill-reducing order (the same
   minimum degree, elimination tree and relaxed amalgamation as `sparse.SymbolicCholesky`, run
   on the graph of the pattern's supervariables: one node per pose block and intrinsic group,
@@ -56,6 +57,9 @@ PCG_MIN_ITERATIONS = 20
 # callback, COO sums, the fronts' Python work) and the dense path's per entry of S (assembly)
 SPARSE_S_PER_CALL = 1.1e-2
 DENSE_S_PER_ENTRY = 2.9e-9
+# fitted by python -m benchmarks.linear_solver_overheads --banded-from <uav_shapes --converge
+# results>: the banded path's per-step time beyond its estimate, over the sparse path's
+BANDED_S_PER_CALL = 1.5e-2
 
 PATHS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
 
@@ -69,7 +73,8 @@ def dense_seconds(n_c: int) -> float:
 def banded_seconds(n_c: int, bs: int) -> float:
     """Predicted block-tridiagonal Cholesky time (s): ceil(n_c / bs) blocks of bs columns."""
     nb = -(-n_c // bs)
-    return nb * (7.0 / 3.0 * bs ** 3 / BANDED_FLOPS_PER_S + BANDED_S_PER_BLOCK)
+    return (BANDED_S_PER_CALL
+            + nb * (7.0 / 3.0 * bs ** 3 / BANDED_FLOPS_PER_S + BANDED_S_PER_BLOCK))
 
 
 def sparse_seconds(flops: float, num_supernodes: int, num_entries: int) -> float:

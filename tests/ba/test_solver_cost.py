@@ -41,7 +41,8 @@ def test_dense_estimate_is_its_flops_over_the_measured_rate_plus_its_assembly():
 def test_banded_estimate_is_its_closed_form():
     n_c, bs = 1000, 64
     nb = -(-n_c // bs)
-    expected = nb * (7 / 3 * bs ** 3 / C.BANDED_FLOPS_PER_S + C.BANDED_S_PER_BLOCK)
+    expected = C.BANDED_S_PER_CALL + nb * (7 / 3 * bs ** 3 / C.BANDED_FLOPS_PER_S
+                                           + C.BANDED_S_PER_BLOCK)
     assert C.banded_seconds(n_c, bs) == pytest.approx(expected, rel=1e-12)
 
 
