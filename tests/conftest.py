@@ -11,3 +11,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # the main thread in a futex). The in-memory cache still shares compiles within the run; tests
 # that start jaxcal processes set JAXCAL_CACHE_DIR themselves.
 os.environ.setdefault("JAXCAL_CACHE_DIR", "none")
+# pycolmap's import installs glog's fatal-signal handler, which deadlocks instead of crashing
+# when a fault hits inside a C++ exception's unwind (jaxcal.runtime.signals): loaded once here
+# without it, so the tests' own `import pycolmap` lines find it loaded and keep the handlers.
+from jaxcal.runtime.signals import import_pycolmap  # noqa: E402
+
+import_pycolmap()

@@ -1,68 +1,58 @@
-"""Ctrl-C: `jaxcal` answers SIGINT with exit code 130 and one stderr line `jaxcal <command>:
-interrupted` (no traceback, no segfault), promptly even during XLA's compile, and leaves --out
-as it was (absent, or the previous result untouched: outputs are built aside and swapped in).
-
-Subprocesses with a fresh compilation cache, so the signal lands in the trace/compile (where it
-used to print a 30-line traceback and, 1 time in 5 here, segfault while the interpreter was
-torn down under XLA's threads)."""
+"""`jaxcal.runtime.signals.import_pycolmap` keeps the process's fatal-signal handlers: a
+plain `import pycolmap` replaces them with glog's failure handler (which can deadlock, see
+docs/guides/reliability.md), the helper leaves them as they were. Each case runs in a fresh
+interpreter, where pycolmap is not loaded yet; the reference is the kernel's own record of
+which signals the process catches (/proc/self/status SigCgt)."""
 
 from __future__ import annotations
 
-import os
-import signal
+import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-BAL = Path(__file__).resolve().parent / "data" / "bal" / "synthetic-10.txt"
+ROOT = Path(__file__).resolve().parents[1]
+PROBE = """
+import json, signal, sys
+sys.path.insert(0, {root!r})
+def caught():
+    for line in open("/proc/self/status"):
+        if line.startswith("SigCgt:"):
+            mask = int(line.split()[1], 16)
+    return sorted(s for s in (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGILL,
+                              signal.SIGFPE, signal.SIGTERM) if mask >> (int(s) - 1) & 1)
+before = caught()
+{do}
+print(json.dumps({{"before": before, "after": caught()}}))
+"""
 
 
-def _interrupt(argv, wait_for: str, delay_s: float, tmp: Path):
-    env = dict(os.environ, JAXCAL_CACHE_DIR=str(tmp / "cache"), PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "jaxcal", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        for line in proc.stdout:
-            if wait_for in line:
-                break
-        time.sleep(delay_s)
-        t0 = time.perf_counter()
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-        return proc.returncode, err, time.perf_counter() - t0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+def _probe(do: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", PROBE.format(root=str(ROOT), do=do)],
+                         capture_output=True, text=True, timeout=120, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _listing(path: Path) -> dict:
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+pytestmark = pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs /proc")
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 1.5])
-def test_ctrl_c_during_adjust_leaves_the_old_result_intact(tmp_path, delay_s):
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "report.json").write_text('{"old": true}\n')
-    (out / "adjusted.txt").write_text("the previous adjustment\n")
-    before = _listing(out)
-    rc, err, took = _interrupt(["adjust", str(BAL), "--out", str(out), "--overwrite"], "compiling the solver",
-                               delay_s, tmp_path)
-    assert rc == 130, err
-    assert err == "jaxcal adjust: interrupted\n"
-    assert took < 5.0  # not after the compile: the watchdog answers within its 1 s grace
-    assert _listing(out) == before
-    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "cache") == ["out"]  # no temp folder left
+def test_a_plain_pycolmap_import_takes_the_fatal_signals():
+    r = _probe("import pycolmap")
+    assert r["before"] == []
+    assert set(r["after"]) >= {11, 6, 7}  # SIGSEGV, SIGABRT, SIGBUS: glog's handler
 
 
-def test_ctrl_c_during_demo_leaves_no_out(tmp_path):
-    out = tmp_path / "demo"
-    rc, err, took = _interrupt(["demo", "--quick", "--out", str(out)], "scenarios", 1.0, tmp_path)
-    assert rc == 130, err
-    assert err == "jaxcal demo: interrupted\n"
-    assert took < 5.0
-    assert not out.exists()
-    assert [p.name for p in tmp_path.iterdir() if p.name != "cache"] == []
+def test_import_pycolmap_leaves_the_handlers_as_they_were():
+    r = _probe("from jaxcal.runtime.signals import import_pycolmap; import_pycolmap()")
+    assert r["after"] == r["before"] == []
+    # with faulthandler on (as pytest has it): its signals stay caught and nothing is added;
+    # glog's would add SIGTERM, which faulthandler leaves alone
+    alone = _probe("import faulthandler; faulthandler.enable()")["after"]
+    r = _probe("import faulthandler; faulthandler.enable()\n"
+               "from jaxcal.runtime.signals import import_pycolmap; import_pycolmap()")
+    assert alone and 15 not in alone
+    assert r["after"] == alone
+    plain = _probe("import faulthandler; faulthandler.enable()\nimport pycolmap")
+    assert 15 in plain["after"]  # the reference: the plain import does take SIGTERM

@@ -91,7 +91,8 @@ def _check_numbers(args) -> None:
     for flag, pair in (("--gps-sigma", args.gps_sigma), ("--gcp-sigma", args.gcp_sigma)):
         if pair is not None and not all(v > 0 and v != float("inf") for v in pair):
             raise CLIError(f"{flag} XY Z must be positive numbers of metres, got {' '.join(map(str, pair))}.")
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     known = [n for n in pycolmap.CameraModelId.__members__ if n != "INVALID"]
     if args.camera_model not in known + ["auto"]:

@@ -126,7 +126,8 @@ def read_colmap(model_dir, *, pixel_origin: str = "colmap", model: str | None = 
     Raises:
       FormatError: bad files (see `load_reconstruction`) or cameras with mixed models.
     """
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     from ..model import BundleProblem
 

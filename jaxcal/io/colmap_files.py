@@ -27,7 +27,8 @@ COLMAP_MODEL_NAMES = (
 
 
 def _colmap_num_params(model_name: str) -> int:
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     cam = pycolmap.Camera.create_from_model_name(1, model_name, 1.0, 2, 2)
     return len(cam.params)
@@ -300,7 +301,8 @@ def load_reconstruction(model_dir: str | os.PathLike):
     and entity for missing files, truncated or corrupt binaries, unknown camera models, images
     referencing missing cameras and tracks referencing missing images or points2D.
     """
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     model_dir = Path(model_dir)
     fmt = _find_format(model_dir)

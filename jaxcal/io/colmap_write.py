@@ -57,7 +57,8 @@ def write_colmap(problem, out_dir, format: str = "bin", reference=None) -> Path:
 
     Returns the output folder.
     """
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     if format not in ("bin", "txt"):
         raise ValueError(f"write_colmap(format={format!r}) must be 'bin' or 'txt'.")

@@ -75,7 +75,8 @@ def colmap_gauge_images(rec) -> tuple[int, int, int]:
 def colmap_ba_config(rec):
     """pycolmap BundleAdjustmentConfig: every posed image, gauge TWO_CAMS_FROM_WORLD (the
     datum the cross-check compares in)."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     cfg = pycolmap.BundleAdjustmentConfig()
     for i in sorted(i for i, im in rec.images.items() if im.has_pose):
@@ -87,7 +88,8 @@ def colmap_ba_config(rec):
 def run_colmap(rec, *, loss: str, loss_scale: float, max_steps: int, covariance: bool):
     """pycolmap BA (Ceres) with explicit options; returns (summary, time_s, covariance or None,
     cov_time_s). `rec` is adjusted in place."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     o = pycolmap.BundleAdjustmentOptions()
     o.refine_focal_length = True
@@ -214,7 +216,8 @@ def crosscheck(model_dir, out_dir, *, loss="trivial", loss_scale=1.0, max_steps=
     `progress(msg)` receives one line per stage (default: silent). Returns the crosscheck.json
     dict. Raises FormatError/ValueError for bad input.
     """
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     from .. import ba
     from ..runtime.x64 import require_x64

@@ -40,7 +40,8 @@ def sfm(images_dir, out_dir, *, max_size=1600, max_features=4096, camera_model="
     parameters (adjust_camera_model "auto"). adjust_camera_model, gcp_accuracy, snooping,
     snooping_alpha: the adjustment's camera-model selection and control statistics
     (jaxcal.workflows.block.adjust_block)."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     if camera_model == "auto":  # COLMAP needs one model to start from; the adjustment picks
         camera_model, adjust_camera_model = "SIMPLE_RADIAL", "auto"
@@ -113,7 +114,8 @@ def _relocated(obj, old: str, new: str):
 def _camera_prior(images_dir: Path, names, camera_model, progress):
     """(EXIF priors per image, pycolmap reader options with the focal prior, the camera-prior
     dict of sfm.json, whether every image has GPS). ValueError for images of several sizes."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     from ..io.exif import read_exif_prior
 
@@ -144,7 +146,8 @@ def _extract_and_match(db: Path, images_dir: Path, names, reader, has_gps, times
     """SIFT extraction into a fresh database `db`, then matching; returns the matcher used
     ("auto" resolved: exhaustive up to `exhaustive_max` images, else spatial with GPS, else
     sequential)."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     if db.exists():
         db.unlink()
@@ -179,7 +182,8 @@ def _extract_and_match(db: Path, images_dir: Path, names, reader, has_gps, times
 def _map(out: Path, images_dir: Path, names, times, progress, *, threads, matcher, max_size, prior):
     """Incremental mapping into out/sparse/; the largest model is written there. Returns
     (sparse folder, the largest model's key, the COLMAP part of sfm.json)."""
-    import pycolmap
+    from ..runtime.signals import import_pycolmap
+    pycolmap = import_pycolmap()
 
     progress("incremental mapping ...")
     t0 = time.perf_counter()
