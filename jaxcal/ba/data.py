@@ -33,7 +33,6 @@ class PlanIndex(eqx.Module):
     # PAIR_CHUNKs with dump pairs (0, 0) in the dump image pair n_ip
     pair_b: Int[Array, " n_pairs"]
     pair_ip: Int[Array, " n_pairs"]
-    pair_pt: Int[Array, " n_pairs"]  # the point both observations of a track pair see
     ip_a: Int[Array, " n_ip"]  # image pairs
     ip_b: Int[Array, " n_ip"]
     band_perm: Int[Array, " n_band"]  # column order of the banded Cholesky (or empty)

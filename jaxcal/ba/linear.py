@@ -66,15 +66,15 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         return self._image_entries(mirrored) + self._term_entries()
 
     def _block_fns(self):
-        """(pair_block(a, c, p), self_block(i)): the track pair's block Z_a W_c^T and the
+        """(pair_block(a, c), self_block(i)): the track pair's block Z_a W_c^T and the
         observation's Z_i W_i^T (m, m) for index arrays of a scan chunk, Z = W V^-1."""
         b, idx = self.blocks, self.data.index
         # Z is formed per scan chunk, never for all observations at once (an (n_obs, m, 3)
         # array would be the solve's largest temporary beside W on a large block); the same
         # products in the same order, so the result equals the whole-array Z bitwise
 
-        def pair_block(a, c, p):
-            return K.outer_sum3(K.bmm(b.W[a], self.Vinv[p]), b.W[c])
+        def pair_block(a, c):  # the pair's point is a's (gathered here, not stored per pair)
+            return K.outer_sum3(K.bmm(b.W[a], self.Vinv[idx.obs_pt[a]]), b.W[c])
 
         def self_block(i):
             return K.outer_sum3(K.bmm(b.W[i], self.Vinv[idx.obs_pt[i]]), b.W[i])
@@ -100,7 +100,7 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
         out = self._self_entries(self_block)
         ic = idx.img_cols
         if st.n_ip:
-            Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b, idx.pair_pt),
+            Bip = K.scan_segment_sum(pair_block, (idx.pair_a, idx.pair_b),
                                      idx.pair_ip, st.n_ip, chunk=PAIR_CHUNK, sorted_=True)
             ca, cb_ = ic[idx.ip_a], ic[idx.ip_b]
             off = (idx.ip_a != idx.ip_b)[:, None, None]  # same-image pairs hold both orders
@@ -151,14 +151,13 @@ class ReducedCameraSystem(lx.AbstractLinearOperator):
             def chunks(x, fill):
                 return jnp.pad(x, (0, pad), constant_values=fill).reshape(-1, chunk)
 
-            xs = (chunks(idx.pair_a, 0), chunks(idx.pair_b, 0), chunks(idx.pair_pt, 0),
-                  chunks(idx.pair_ip, st.n_ip))
+            xs = (chunks(idx.pair_a, 0), chunks(idx.pair_b, 0), chunks(idx.pair_ip, st.n_ip))
 
             def body(acc, x):
-                a, c, p, seg = x
+                a, c, seg = x
                 va, vb_ = ia[seg], ib[seg]
                 off = (va != vb_)[:, None, None]
-                for vals, rows, cols in _mirrored(pair_block(a, c, p), ic[va], ic[vb_], off):
+                for vals, rows, cols in _mirrored(pair_block(a, c), ic[va], ic[vb_], off):
                     acc = _add_blocks(st, acc, vals, rows, cols)
                 return acc, None
 

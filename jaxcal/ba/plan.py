@@ -394,7 +394,7 @@ def _plan_index(obs_img, obs_pt, image_camera, img_cols, pair_a, pair_b, pair_ip
     return PlanIndex(obs_img=i32(obs_img), obs_pt=i32(obs_pt), obs_grp=i32(image_camera[obs_img]),
                 obs_cols=i32(img_cols[obs_img]), img_cols=i32(img_cols), img_grp=i32(image_camera),
                 pair_a=i32(pair_a), pair_b=i32(pair_b), pair_ip=i32(pair_ip),
-                pair_pt=i32(obs_pt[pair_a]), ip_a=i32(ip_a), ip_b=i32(ip_b),
+                ip_a=i32(ip_a), ip_b=i32(ip_b),
                 band_perm=i32(band_perm), kept_obs=i32(kept_obs))
 
 
