@@ -24,7 +24,9 @@ the generated problems of `GENERATED`: the synthetic strips of benchmarks/synthe
 (synthetic-50/250/1000), the same under random camera/point labels (unordered-50/1000,
 `synthetic_bal.permute_bal`) and the UAV grid blocks of benchmarks/uav_grid.py (uav-grid-100:
 5 serpentine strips x 20 nadir images, uav-grid-250: 10 x 25, uav-grid-1000: 25 x 40,
-uav-grid-3000: 50 x 60; benchmarks/growth.py runs the last three). Default: Ladybug and every
+uav-grid-3000: 50 x 60; benchmarks/growth.py runs the last three; uav-<shape>: the other
+block shapes of `uav_grid.SHAPES` at about 1000 images, among them a double grid and a grid
+with cross strips). Default: Ladybug and every
 problem of `FULL`; `--quick`: Ladybug + synthetic-50; `--problems NAME...`: any of them.
 Results go to benchmarks/results/bal-<label>.json and a Markdown table on stdout.
 """
@@ -46,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .synthetic_bal import SIZES, bal_cost, make_named, make_unordered, rodrigues_rotate
-from .uav_grid import make_uav_grid
+from .uav_grid import SHAPES as UAV_SHAPES, make_shape, make_uav_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 LADYBUG_CANDIDATES = (ROOT.parent / "shared" / "data" / "bal" / "problem-49-7776-pre.txt.bz2",
@@ -68,6 +70,11 @@ GENERATED = {
     "uav-grid-250": (lambda seed: make_uav_grid(10, 25, seed=seed), "benchmarks/uav_grid.py: 10 strips x 25"),
     "uav-grid-1000": (lambda seed: make_uav_grid(25, 40, seed=seed), "benchmarks/uav_grid.py: 25 strips x 40"),
     "uav-grid-3000": (lambda seed: make_uav_grid(50, 60, seed=seed), "benchmarks/uav_grid.py: 50 strips x 60"),
+    # the other UAV block shapes at full size (uav_grid.SHAPES: about 1000 images each, the
+    # corridor 600), 75 points per image as the uav-grid problems
+    **{f"uav-{name}": ((lambda seed, spec=full: make_shape(spec, seed=seed)),
+                       f"benchmarks/uav_grid.py: SHAPES[{name!r}]")
+       for name, (full, _) in UAV_SHAPES.items() if name != "grid-3000"},
 }
 FULL = ("ladybug-49", *SIZES, "uav-grid-1000", "unordered-1000")  # the default problem set
 

@@ -44,12 +44,47 @@ DEFAULTS = dict(
     forward_overlap=0.8, side_overlap=0.6,
     width_px=4000, height_px=3000, focal_px=3000.0, k1=-0.05, k2=0.01, flying_height_m=100.0,
     points_per_image=75, terrain_amplitude_m=4.0, clutter_m=2.0, margin_px=10.0, noise_px=0.7,
+    # cross strips flown after the block along +y / -y, evenly spaced over its length, each
+    # covering its width at the block's base (0: none; at the block's own strip spacing, the
+    # pair of perpendicular grids is a double grid)
+    cross_strips=0,
     # start: dome sag / block half-diagonal, common f (relative) and k1 biases, then sigmas of
     # rotation (rad), centre (m), f (relative), k1, k2, points (m)
     start_dome=0.015, start_focal_bias=0.02, start_k1_bias=0.02,
     start_rotation=1e-3, start_centre_m=0.05, start_focal=0.005, start_k1=0.005, start_k2=0.002,
     start_point_m=0.05,
 )
+# named block shapes beside the default grid: name -> (full size, small size or None), each
+# (strips, images per strip, forward overlap, side overlap[, other `make_uav_grid` settings]);
+# benchmarks/uav_shapes.py times the linear-solver paths on them, benchmarks/bal.py runs the
+# full sizes against Ceres as uav-<name>
+_SQUARE_FRAME = {"width_px": 3000, "height_px": 3000}  # square footprints, 100 m a side
+SHAPES = {
+    "square-80-60": ((32, 32, 0.8, 0.6), (12, 12, 0.8, 0.6)),
+    "square-70-70": ((32, 32, 0.7, 0.7), (12, 12, 0.7, 0.7)),
+    "rect-80-60": ((15, 70, 0.8, 0.6), (6, 30, 0.8, 0.6)),
+    "rect-60-60": ((15, 70, 0.6, 0.6), (6, 30, 0.6, 0.6)),
+    "corridor-80-60": ((2, 300, 0.8, 0.6), (2, 100, 0.8, 0.6)),
+    "square-footprint-80-60": ((25, 40, 0.8, 0.6, _SQUARE_FRAME), (10, 16, 0.8, 0.6, _SQUARE_FRAME)),
+    # cross strips at about the block's strip spacing: two perpendicular grids
+    "double-grid-80-60": ((16, 32, 0.8, 0.6, {"cross_strips": 12}),
+                          (7, 14, 0.8, 0.6, {"cross_strips": 6})),
+    # a grid with a few cross strips (the calibration flight's usual addition)
+    "grid-cross-80-60": ((22, 40, 0.8, 0.6, {"cross_strips": 3}),
+                         (8, 20, 0.8, 0.6, {"cross_strips": 2})),
+    "grid-3000": ((50, 60, 0.8, 0.6), None),
+}
+
+
+def make_shape(spec, *, seed: int = 0, **kwargs) -> dict:
+    """`make_uav_grid` of a `SHAPES` spec (strips, images per strip, forward overlap, side
+    overlap[, settings]); kwargs override the spec's settings."""
+    strips, per_strip, fwd, side, *extra = spec
+    settings = {**(extra[0] if extra else {}), **kwargs}
+    return make_uav_grid(strips, per_strip, seed=seed, forward_overlap=fwd, side_overlap=side,
+                         **settings)
+
+
 _MAX_R2 = 1.0  # undistorted |p|^2 bound: inside the lens's monotone range (k1, k2 as above)
 
 
@@ -133,7 +168,8 @@ def make_uav_grid(num_strips: int = 25, images_per_strip: int = 40, *, seed: int
     """A UAV grid block as a BAL problem with a perturbed start.
 
     Args:
-        num_strips, images_per_strip: block size (images = num_strips * images_per_strip).
+        num_strips, images_per_strip: block size (images = num_strips * images_per_strip, plus
+            the cross strips' images where `cross_strips` is set).
         seed: the only source of randomness (the result is a function of the arguments).
         **kwargs: overrides of `DEFAULTS` (overlaps, camera, flying height, point density,
             noise_px = per-coordinate pixel noise sigma, ...).
@@ -151,19 +187,23 @@ def make_uav_grid(num_strips: int = 25, images_per_strip: int = 40, *, seed: int
     p = {**DEFAULTS, **kwargs}
     g = block_geometry(num_strips, images_per_strip, **p)
     rng = np.random.default_rng(seed)
-    n_cam = num_strips * images_per_strip
 
     # ---- flight plan: serpentine strips along x, stepping in y; image numbers in flight order
-    strip = np.repeat(np.arange(num_strips), images_per_strip)
-    k = np.tile(np.arange(images_per_strip), num_strips)
-    forward = strip % 2 == 0
-    xs = np.where(forward, k, images_per_strip - 1 - k) * g["base_m"]
-    centres = np.stack([xs, strip * g["strip_spacing_m"], np.full(n_cam, p["flying_height_m"])], axis=1)
+    xs, ys, heading0 = _strips(num_strips, images_per_strip, g["base_m"], g["strip_spacing_m"])
+    if p["cross_strips"]:
+        per_cross = int(np.floor(g["block_width_m"] / g["base_m"] + 1e-9)) + 1
+        step = g["block_length_m"] / max(p["cross_strips"] - 1, 1)
+        cy, cx, ch = _strips(p["cross_strips"], per_cross, g["base_m"], step)
+        xs, ys = np.concatenate([xs, cx]), np.concatenate([ys, cy])
+        # heading h points the camera's forward axis along (cos h, -sin h): -90 deg is +y
+        heading0 = np.concatenate([heading0, ch - np.pi / 2])
+    n_cam = len(xs)
+    centres = np.stack([xs, ys, np.full(n_cam, p["flying_height_m"])], axis=1)
     centres += rng.normal(0, [0.5, 0.5, 0.3], (n_cam, 3))
     # camera axes in the world for heading +x: x_cam = -y (right of the track), y_cam = +x
     # (forward), z_cam = +z (up: BAL cameras look down -z); heading -x turns it 180 deg about z.
     base = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    heading = np.where(forward, 0.0, np.pi) + rng.normal(0, np.deg2rad(2.0), n_cam)  # crab
+    heading = heading0 + rng.normal(0, np.deg2rad(2.0), n_cam)  # crab
     roll, pitch = (rng.normal(0, np.deg2rad(1.5), n_cam) for _ in range(2))
     # cam_from_world = attitude noise (camera frame) @ heading @ base
     R = _rot(1, roll) @ _rot(0, pitch) @ _rot(2, heading) @ base
@@ -244,6 +284,16 @@ def make_uav_grid(num_strips: int = 25, images_per_strip: int = 40, *, seed: int
             "true_cameras": cameras, "true_points": points,
             "image_size": np.array([p["width_px"], p["height_px"]]),
             "params": {"num_strips": num_strips, "images_per_strip": images_per_strip, "seed": seed, **p, **g}}
+
+
+def _strips(n_strips: int, per_strip: int, base_m: float, spacing_m: float):
+    """Serpentine strips along x stepping in y: (x (n,) m, y (n,) m, heading (n,) rad) of each
+    exposure in flight order, heading 0 along +x and pi along -x."""
+    strip = np.repeat(np.arange(n_strips), per_strip)
+    k = np.tile(np.arange(per_strip), n_strips)
+    forward = strip % 2 == 0
+    xs = np.where(forward, k, per_strip - 1 - k) * base_m
+    return xs, strip * spacing_m, np.where(forward, 0.0, np.pi)
 
 
 def images_per_point(problem: dict) -> np.ndarray:

@@ -5,9 +5,10 @@ Run:  python -m benchmarks.uav_shapes [--small] [--shapes NAME...] [--steps N | 
                                         [--repeats R] [--label L]
 
 Shapes (`SHAPES`, all from `uav_grid.make_uav_grid` with its strips, overlaps and camera
-parameterised): square and rectangular footprints at 60-80 % forward / side overlap, a
-corridor (2 long strips) and a 3000-image grid; `--small` scales each to about 100-250
-images. Beside them the BAL suite's synthetic-250 strip (a sequence, where the band is
+parameterised, `uav_grid.SHAPES`): square and rectangular blocks at 60-80 % forward / side
+overlap, square footprints, a corridor (2 long strips), a double grid (cross strips at the
+block's strip spacing), a grid with three cross strips and a 3000-image grid; `--small`
+scales each to about 100-250 images. Beside them the BAL suite's synthetic-250 strip (a sequence, where the band is
 narrow), so a constant fitted on the grids is checked where the banded path should win. For each shape every linear-solver path (`jaxcal.ba.solve` with
 SolveOptions(linear_solver=...)) runs a fixed number of LM steps (ftol, xtol, gtol 0: no
 early stop), after a warm-up solve that compiles; the time per step is the solve time
@@ -33,29 +34,21 @@ import sys
 import time
 from pathlib import Path
 
-from .uav_grid import make_uav_grid
+from . import uav_grid
 
 RESULTS = Path(__file__).resolve().parent / "results"
 AUTO_TOLERANCE = 1.15
 CONVERGE_MAX_STEPS = 200
 COST_RTOL = 1e-6
 PATHS = ("dense_cholesky", "banded_cholesky", "sparse_cholesky", "pcg")
-# name -> (strips, images per strip, forward overlap, side overlap), full size and --small
-SHAPES = {
-    "square-80-60": ((32, 32, 0.8, 0.6), (12, 12, 0.8, 0.6)),
-    "square-70-70": ((32, 32, 0.7, 0.7), (12, 12, 0.7, 0.7)),
-    "rect-80-60": ((15, 70, 0.8, 0.6), (6, 30, 0.8, 0.6)),
-    "rect-60-60": ((15, 70, 0.6, 0.6), (6, 30, 0.6, 0.6)),
-    "corridor-80-60": ((2, 300, 0.8, 0.6), (2, 100, 0.8, 0.6)),
-    "grid-3000": ((50, 60, 0.8, 0.6), None),
-    # not a UAV block: the BAL suite's synthetic strip (benchmarks/synthetic_bal.py), a
-    # sequence whose narrow band the banded path was built for; the same size either way
-    "synthetic-250": (("bal", "synthetic-250"), ("bal", "synthetic-250")),
-}
+# the UAV block shapes (uav_grid.SHAPES: full size, --small size) and, not a UAV block, the
+# BAL suite's synthetic strip (benchmarks/synthetic_bal.py), a sequence whose narrow band the
+# banded path was built for; the same size either way
+SHAPES = {**uav_grid.SHAPES, "synthetic-250": (("bal", "synthetic-250"), ("bal", "synthetic-250"))}
 
 
 def _problem(*spec):
-    """A shape's problem: a UAV grid (strips, images per strip, forward and side overlap) or
+    """A shape's problem: a UAV grid (a `uav_grid.SHAPES` spec, 40 points per image) or
     ("bal", name) for a generated problem of `bal.GENERATED` (seed 0)."""
     from jaxcal.io.bal import problem_from_bal_arrays
 
@@ -64,9 +57,7 @@ def _problem(*spec):
 
         a = GENERATED[spec[1]][0](0)
     else:
-        strips, per_strip, fwd, side = spec
-        a = make_uav_grid(strips, per_strip, forward_overlap=fwd, side_overlap=side,
-                          points_per_image=40)
+        a = uav_grid.make_shape(spec, points_per_image=40)
     return problem_from_bal_arrays(a["cameras"], a["points"], a["camera_index"],
                                    a["point_index"], a["pixels"])
 

@@ -116,6 +116,41 @@ def test_uav_grid_deterministic():
         uav_grid.make_uav_grid(2, 5, overlap=0.7)
 
 
+def test_uav_grid_cross_strips():
+    """Cross strips are flown along +-y after the block, evenly spaced over its length, at the
+    block's base; without them the block is the same problem draw for draw."""
+    strips, per, n_cross = 3, 8, 2
+    plain = uav_grid.make_uav_grid(strips, per, seed=1)
+    np.testing.assert_array_equal(plain["cameras"],
+                                  uav_grid.make_uav_grid(strips, per, seed=1, cross_strips=0)["cameras"])
+    g = uav_grid.block_geometry(strips, per)
+    per_cross = int(round(g["block_width_m"] / g["base_m"])) + 1
+    c = uav_grid.make_uav_grid(strips, per, seed=1, cross_strips=n_cross)
+    n0 = strips * per
+    assert c["true_cameras"].shape == (n0 + n_cross * per_cross, 9)
+    R = Rotation.from_rotvec(c["true_cameras"][:, :3]).as_matrix()
+    forward = np.einsum("nji,j->ni", R, [0.0, 1.0, 0.0])  # the image's y axis in the world
+    centres = -np.einsum("nji,nj->ni", R, c["true_cameras"][:, 3:6])
+    assert np.all(np.abs(forward[:n0, 0]) > 0.99)  # the block's strips run along x
+    cross = forward[n0:].reshape(n_cross, per_cross, 3)
+    assert np.all(cross[0, :, 1] > 0.99) and np.all(cross[1, :, 1] < -0.99)  # +y, then back
+    xy = centres[n0:, :2].reshape(n_cross, per_cross, 2)
+    np.testing.assert_allclose(xy[:, :, 0].mean(1), [0.0, g["block_length_m"]], atol=1.0)
+    np.testing.assert_allclose(np.abs(np.diff(xy[0, :, 1])), g["base_m"], atol=2.0)
+    # every cross image sees points, and the points' tracks grow
+    seen = np.bincount(c["camera_index"], minlength=len(c["cameras"]))
+    assert seen[n0:].min() > 0
+    assert uav_grid.images_per_point(c).mean() > uav_grid.images_per_point(plain).mean()
+
+
+def test_named_shapes_are_the_generator_with_their_settings():
+    spec = uav_grid.SHAPES["square-footprint-80-60"][1]
+    a = uav_grid.make_shape(spec, points_per_image=5)
+    assert tuple(a["image_size"]) == (3000, 3000) and len(a["cameras"]) == spec[0] * spec[1]
+    assert a["params"]["forward_overlap"] == spec[2] and a["params"]["side_overlap"] == spec[3]
+    assert {f"uav-{n}" for n in uav_grid.SHAPES if n != "grid-3000"} <= set(GENERATED)
+
+
 def test_unordered_is_the_ordered_problem_relabelled():
     ordered = make_named("synthetic-50")
     unordered = make_unordered(50)
