@@ -267,7 +267,7 @@ def end_to_end(problem, jaxcal_first=False) -> dict:
         sparse._CACHE.clear()
         # the compiled solve is kept per (structure, options), which do not name the linear
         # solver's class: drop it (and jax's trace caches) so each path compiles its own
-        executables._COMPILED.clear()
+        executables.clear()
         jax.clear_caches()
         lm.make_linear_solver = make
         try:

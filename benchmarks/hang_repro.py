@@ -141,7 +141,7 @@ def drop_caches() -> None:
 
     from jaxcal.runtime import executables
 
-    executables._COMPILED.clear()
+    executables.clear()
     jax.clear_caches()
 
 

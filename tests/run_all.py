@@ -1,14 +1,12 @@
 """The test suite, one pytest process per test folder (and one for the files at tests/'s top),
 two processes at a time.
 
-Why fresh processes: inside one long process, XLA:CPU's compiler has hung for good (py-spy:
-the main thread in backend_compile_and_load or executable.serialize, waiting on a futex; CPU
-time flat), each time in a different test that passes on its own or after its neighbours.
-Some earlier test leaves XLA in a state where a later compile never returns; until that is
-found, folders run in fresh processes (benchmarks/hang_repro.py hunts for it in one process;
-docs/guides/reliability.md records what it found). Separate processes share no XLA state, so two run at
-once (JAXCAL_TEST_JOBS, default min(2, CPU count)), which on a 2-core machine finishes the
-suite sooner than one at a time. A group's output is printed whole when it ends; the slowest
+Why several processes: the folders share no state, so two run at once (JAXCAL_TEST_JOBS,
+default min(2, CPU count)), which on a 2-core machine finishes the suite sooner than one
+process. The suite also passes in one process (`python -m pytest tests`): the in-process
+compile failures of earlier runs were the process reaching the kernel's memory-map limit
+with every compiled solver kept, which `jaxcal.runtime.executables` now prevents
+(docs/guides/reliability.md). A group's output is printed whole when it ends; the slowest
 groups start first (SECONDS: their wall time beside another group on the 2-core CI machine;
 only the order depends on it). A group whose process stops using CPU gets every thread's
 native stack printed (`tests.stall_watch`), so a hang in CI leaves its cause in the log.

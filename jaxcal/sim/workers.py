@@ -72,7 +72,7 @@ def compiled_keys() -> set:
     `jaxcal.ba.num_compiled` counts); they pickle, so workers' sets can be merged."""
     from ..runtime import executables
 
-    return {k for k in executables._COMPILED if k[0] in ("stepped", "solve")}
+    return executables.built_keys(("stepped", "solve"))
 
 
 def _init_worker(queue, platform: str) -> None:

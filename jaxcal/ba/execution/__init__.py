@@ -73,6 +73,6 @@ def run(what: str, st, options: SolveOptions, *args):
 def num_compiled() -> int:
     """How many solvers have been compiled in this process (one per problem structure and
     SolveOptions; every fix pattern of a structure shares it)."""
-    from ...runtime.executables import executables
+    from ...runtime.executables import built_keys
 
-    return len(executables("stepped")) + len(executables("solve"))
+    return len(built_keys(("stepped", "solve")))
