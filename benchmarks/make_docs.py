@@ -39,6 +39,7 @@ UNTABULATED = {
     "plan_calibration": "predicted against Monte Carlo sigmas (no peer)",
     "sharding": "sharded against one-device solve (jaxcal only)",
     "sim_montecarlo": "batched Monte Carlo against a loop of solves (jaxcal only)",
+    "suite_loop": "test folders run again and again, each run in one pytest process: how many passed without a hang or crash (no peer)",
     "turntable": "axis accuracy against a circle-fit baseline (no timing)",
 }
 
